@@ -1,0 +1,82 @@
+"""The ``auv-hil`` command line: one entry point, one subcommand per job.
+
+Every subcommand has ``--help``; bad arguments and bad files print one line naming what is wrong
+and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+from .errors import ConfigError, ModelError
+
+# Pin BLAS threads before numpy is imported anywhere (default threading multiplies p99 by 20).
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose errors are one line on stderr and exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def floats(n: int, what: str):
+    """argparse type: a comma-separated list of n finite numbers."""
+    def parse(text: str) -> list[float]:
+        import math
+        try:
+            vals = [float(x) for x in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what} must be {n} comma-separated numbers, "
+                                             f"got {text!r}") from None
+        if len(vals) != n or not all(math.isfinite(v) for v in vals):
+            raise argparse.ArgumentTypeError(f"{what} must be {n} finite comma-separated numbers, "
+                                             f"got {text!r}")
+        return vals
+    return parse
+
+
+def positive(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    import math
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import cli_commands as cmd
+
+    p = _Parser(prog="auv-hil", description="MAVLink HIL bridge and simulator for AUV dynamic "
+                "positioning with the velocity-form LPV-MPC (Jimoh, Yue & Kucukdemiral 2023).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                           metavar="COMMAND")
+    for register in cmd.REGISTRY:
+        register(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``auv-hil`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ConfigError, ModelError) as exc:
+        print(f"auv-hil {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+"""The simulated vehicle: RK4 integration of eqs. (1)-(2) with a zero-order hold on tau, and the
+INS measurement model (seeded additive Gaussian noise per channel).
+
+State x = [eta; nu] (NED m, rad; body FRD m/s, rad/s). Non-finite states or wrenches raise
+:class:`~auv_hil.errors.ModelError` and are never integrated.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .current import Current
+from .dynamics import Model, state_derivative
+from .errors import ModelError
+
+
+def rk4_step(model: Model, x: np.ndarray, tau: np.ndarray, current: Current, t: float,
+             dt: float) -> np.ndarray:
+    """One classical Runge-Kutta step of length dt (s) from time t, tau held constant."""
+    c0, ch, c1 = current.nu_c(t), current.nu_c(t + 0.5 * dt), current.nu_c(t + dt)
+    k1 = state_derivative(model, x, tau, c0)
+    k2 = state_derivative(model, x + 0.5 * dt * k1, tau, ch)
+    k3 = state_derivative(model, x + 0.5 * dt * k2, tau, ch)
+    k4 = state_derivative(model, x + dt * k3, tau, c1)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+class Plant:
+    """The vehicle's true state advanced at the physics step ``dt`` under a current."""
+
+    def __init__(self, model: Model, current: Current, dt: float, eta0: np.ndarray,
+                 nu0: np.ndarray) -> None:
+        if not dt > 0:
+            raise ValueError(f"physics step must be > 0, got {dt}")
+        self.model, self.current, self.dt = model, current, dt
+        self._x0 = np.concatenate((np.asarray(eta0, float), np.asarray(nu0, float)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state at t = 0."""
+        self.x = self._x0.copy()
+        self.t = 0.0
+        self.steps = 0
+
+    @property
+    def eta(self) -> np.ndarray:
+        return self.x[:6]
+
+    @property
+    def nu(self) -> np.ndarray:
+        return self.x[6:]
+
+    def step(self, tau: np.ndarray, n: int = 1) -> None:
+        """Advance n physics steps holding the wrench tau = [X Y Z K M N] (N, N m)."""
+        tau = np.asarray(tau, float)
+        if tau.shape != (6,) or not np.all(np.isfinite(tau)):
+            raise ModelError(f"wrench must be 6 finite numbers, got {tau!r}")
+        for _ in range(n):
+            x = rk4_step(self.model, self.x, tau, self.current, self.t, self.dt)
+            if not np.all(np.isfinite(x)):
+                raise ModelError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
+            self.x = x
+            self.steps += 1
+            self.t = self.steps * self.dt
+
+
+class INS:
+    """INS measurement: true [eta; nu] plus seeded white Gaussian noise, sigma per channel."""
+
+    def __init__(self, sigma: np.ndarray, seed: int, enabled: bool = True) -> None:
+        self.sigma = np.asarray(sigma, float)
+        if self.sigma.shape != (12,) or np.any(self.sigma < 0) or not np.all(
+                np.isfinite(self.sigma)):
+            raise ValueError(f"INS sigma must be 12 finite non-negative numbers, got {sigma!r}")
+        self.enabled = enabled and bool(np.any(self.sigma > 0))
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def measure(self, x: np.ndarray) -> np.ndarray:
+        """A noisy copy of the 12-state x."""
+        if not self.enabled:
+            return np.array(x, float)
+        return x + self.sigma * self.rng.standard_normal(12)
