@@ -1,0 +1,170 @@
+"""MPC1: the complete velocity-form LPV-MPC of Jimoh, Yue & Kucukdemiral (2023), eqs. (13)-(23).
+
+Augmented state x_k = [dnu_k; y_k] with dnu_k = nu_k - nu_{k-1} (body, m/s, rad/s) and
+y_k = eta_k (NED, m, rad). Model (16)-(18):
+
+    x_{k+1} = At_k x_k + Bt dtau_k + Dt dy_k,   y_k = Gt x_k,
+    At_k = [[A_k, 0], [H_k, I]],  Bt = [B; 0],  Dt = [0; I],  Gt = [0 I]
+
+with A_k, B, H_k of eqs. (13)-(14) evaluated at the measured state and dy held constant over the
+horizon (eq. 19, dy(k) = 1 (x) dy_k). The QP (22) minimises the cost (21) over
+dtau(k) = [dtau_{k|k}; ...; dtau_{k+Nu-1|k}], and tau_k = tau_{k-1} + dtau_{k|k} (eq. 23).
+
+Structure used: At^i = [[A^i, 0], [H S_i, I]] with S_i = sum_{j<i} A^j, so
+Gt At^i = [H S_i, I], Gt At^i Bt = H S_i B and Gt At^i Dt = I -- no general matrix powers.
+
+Terminal weight: P solves the DARE of the frozen augmented pair (At_k, Bt) with state weight
+Gt^T Q Gt and input weight R, re-solved every step at the measured operating point ("state-dependent
+DARE", Table 1); it weights the full terminal augmented error [dnu_{k+N}; y_{k+N} - ybar], i.e. it
+is the infinite-horizon LQR cost-to-go of the velocity-form model, so the tail beyond N is priced.
+
+Constraints: the paper's pitch output bound |theta_{k+i|k}| <= theta_max on every predicted step;
+optional wrench and wrench-rate limits (off by default). Fallback when the QP fails: hold
+tau_{k-1} (dtau = 0), flag it, count it.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..dynamics import Model
+from ..lpv import lpv_matrices
+from .base import Controller
+from .qp import make_qp
+from .riccati import dare
+from .tuning import MPC1_PAPER, MPCTuning, diag6
+
+
+class Prediction(NamedTuple):
+    """Eq. (19): Y = Phi x_k + Gamma dtau(k) + Psi dy_k, plus the terminal dnu rows.
+
+    Phi (6N x 12), Gamma (6N x 6Nu), Psi (6N x 6); dnu_{k+N} = PhiN x_k + GammaN dtau(k)
+    with PhiN (6 x 12), GammaN (6 x 6Nu).
+    """
+
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    Psi: np.ndarray
+    PhiN: np.ndarray
+    GammaN: np.ndarray
+
+
+def velocity_form_prediction(A: np.ndarray, B: np.ndarray, H: np.ndarray, N: int,
+                             Nu: int) -> Prediction:
+    """Prediction matrices of eq. (19) from the structure of At_k (see the module docstring)."""
+    pows = [np.eye(6)]
+    for _ in range(N):
+        pows.append(A @ pows[-1])
+    S = [np.zeros((6, 6))]
+    for i in range(N):
+        S.append(S[-1] + pows[i])
+    HSB = [H @ S[i] @ B for i in range(N)]
+    Phi = np.zeros((6 * N, 12))
+    Gamma = np.zeros((6 * N, 6 * Nu))
+    Psi = np.zeros((6 * N, 6))
+    for i in range(1, N + 1):
+        r = slice(6 * (i - 1), 6 * i)
+        Phi[r, :6] = H @ S[i]
+        Phi[r, 6:] = np.eye(6)
+        Psi[r] = i * np.eye(6)
+        for j in range(min(i, Nu)):
+            Gamma[r, 6 * j:6 * j + 6] = HSB[i - 1 - j]
+    PhiN = np.zeros((6, 12))
+    PhiN[:, :6] = pows[N]
+    GammaN = np.zeros((6, 6 * Nu))
+    for j in range(Nu):
+        GammaN[:, 6 * j:6 * j + 6] = pows[N - 1 - j] @ B
+    return Prediction(Phi, Gamma, Psi, PhiN, GammaN)
+
+
+def augmented(A: np.ndarray, B: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, ...]:
+    """At, Bt, Dt, Gt of eq. (18)."""
+    At = np.block([[A, np.zeros((6, 6))], [H, np.eye(6)]])
+    Bt = np.vstack((B, np.zeros((6, 6))))
+    Dt = np.vstack((np.zeros((6, 6)), np.eye(6)))
+    Gt = np.hstack((np.zeros((6, 6)), np.eye(6)))
+    return At, Bt, Dt, Gt
+
+
+class MPC1(Controller):
+    """Complete velocity-form LPV-MPC (Algorithm 1). No estimator."""
+
+    name = "mpc1"
+
+    def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC1_PAPER) -> None:
+        super().__init__(model, Ts)
+        self.tuning = t = tuning
+        if not (1 <= t.Nu <= t.N):
+            raise ValueError(f"need 1 <= Nu <= N, got N = {t.N}, Nu = {t.Nu}")
+        self.Q = diag6(t.Q)
+        self.R = diag6(t.R)
+        self.Rbar = np.kron(np.eye(t.Nu), self.R)
+        self.nz = 6 * t.Nu
+        lim = t.limits
+        self._tau_max = None if lim.tau_max is None else np.asarray(lim.tau_max, float)
+        self._dtau_max = None if lim.dtau_max is None else np.asarray(lim.dtau_max, float)
+        rows = t.N + (self.nz if self._tau_max is not None else 0) \
+            + (self.nz if self._dtau_max is not None else 0)
+        self._cum = np.kron(np.tril(np.ones((t.Nu, t.Nu))), np.eye(6))
+        self.qp = make_qp(t.qp, self.nz, rows)
+        self._reset()
+
+    def _reset(self) -> None:
+        self.nu_prev: np.ndarray | None = None
+        self.eta_prev: np.ndarray | None = None
+
+    def terminal_weight(self, A: np.ndarray, B: np.ndarray, H: np.ndarray) -> np.ndarray:
+        """12x12 terminal weight on [dnu; y - ybar]: state-dependent DARE, or p * blkdiag(0, I)."""
+        if self.tuning.P == "dare":
+            At, Bt, _, Gt = augmented(A, B, H)
+            return dare(At, Bt, Gt.T @ self.Q @ Gt, self.R)
+        P = np.zeros((12, 12))
+        P[6:, 6:] = float(self.tuning.P) * np.eye(6)
+        return P
+
+    def qp_matrices(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
+        """Build (H, f, A_c, lo, hi) of eq. (22) at the measured state; updates no history."""
+        t = self.tuning
+        N = t.N
+        A, B, _w, Hk = lpv_matrices(self.model, eta, nu, self.Ts)
+        dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
+        dy = eta - (self.eta_prev if self.eta_prev is not None else eta)
+        x = np.concatenate((dnu, eta))
+        pr = velocity_form_prediction(A, B, Hk, N, t.Nu)
+        free = pr.Phi @ x + pr.Psi @ dy                       # y_{k+i|k} with dtau = 0
+        e = free - np.tile(eta_ref, N)
+        Pt = self.terminal_weight(A, B, Hk)
+        G = pr.Gamma
+        GQ = G[:-6].T @ np.kron(np.eye(N - 1), self.Q)        # stages 1..N-1 weigh Q
+        GT = np.vstack((pr.GammaN, G[-6:]))                   # terminal [dnu; y] rows
+        eT = np.concatenate((pr.PhiN @ x, e[-6:]))
+        Hq = 2.0 * (GQ @ G[:-6] + GT.T @ Pt @ GT + self.Rbar)
+        fq = 2.0 * (GQ @ e[:-6] + GT.T @ Pt @ eT)
+        A_rows = [G[4::6]]
+        th = t.theta_max
+        lo = [-th - free[4::6]]
+        hi = [th - free[4::6]]
+        if self._tau_max is not None:
+            tm = np.tile(self._tau_max, t.Nu)
+            tp = np.tile(self.tau_prev, t.Nu)
+            A_rows.append(self._cum)
+            lo.append(-tm - tp)
+            hi.append(tm - tp)
+        if self._dtau_max is not None:
+            dm = np.tile(self._dtau_max, t.Nu)
+            A_rows.append(np.eye(self.nz))
+            lo.append(-dm)
+            hi.append(dm)
+        return 0.5 * (Hq + Hq.T), fq, np.vstack(A_rows), np.concatenate(lo), np.concatenate(hi)
+
+    def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
+        Hq, fq, Ac, lo, hi = self.qp_matrices(eta, nu, eta_ref)
+        z = self._solve(self.qp, Hq, fq, Ac, lo, hi)
+        self.nu_prev, self.eta_prev = nu.copy(), eta.copy()
+        dtau = np.zeros(6) if z is None else z[:6]
+        tau = self.tau_prev + dtau
+        if self._tau_max is not None:
+            self.info.saturated = bool(np.any(np.abs(tau) >= self._tau_max * (1 - 1e-9)))
+        return tau

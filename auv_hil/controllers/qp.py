@@ -1,0 +1,137 @@
+"""Dense QP backends for the predictive controllers.
+
+    minimise 1/2 z^T H z + f^T z   subject to   lo <= A z <= hi
+
+Both backends keep the problem's shape fixed for the controller's life:
+
+* ``daqp``: DAQP, an exact dense dual active-set solver; warm-started from the last active set.
+* ``osqp``: OSQP 1.x (ADMM), set up once with a dense sparsity pattern and then updated in place
+  each step with ``update(Px=..., Ax=..., q=..., l=..., u=...)``, warm-started, with tight
+  tolerances and polishing so that its answer matches an exact solve to about 1e-6 relative.
+
+A solver never raises on a numerical failure: it returns a :class:`QPResult` with ``ok = False``
+and a status string, and the controller takes its documented fallback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+BACKENDS = ("daqp", "osqp")
+_INF = 1e30
+
+
+@dataclass
+class QPResult:
+    """Solution z (or None), status text, iteration count, ok flag."""
+
+    z: np.ndarray | None
+    status: str
+    iterations: int
+    ok: bool
+
+
+class DaqpQP:
+    """DAQP backend (exact, dense). ``n`` variables, ``m`` general constraint rows."""
+
+    name = "daqp"
+
+    def __init__(self, n: int, m: int) -> None:
+        import daqp  # noqa: F401  (import cost paid once, here)
+
+        self.n, self.m = n, m
+        self._sense = np.zeros(m, dtype=np.int32)
+
+    def solve(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> QPResult:
+        import daqp
+
+        bu = np.minimum(np.asarray(hi, float), _INF)
+        bl = np.maximum(np.asarray(lo, float), -_INF)
+        sense = self._sense.copy()
+        z, _fval, flag, info = daqp.solve(np.ascontiguousarray(H), np.asarray(f, float),
+                                          np.ascontiguousarray(A), bu, bl, sense)
+        it = int(info.get("iterations", 0))
+        if flag in (1, 2) and np.all(np.isfinite(z)):
+            lam = info.get("lam")
+            if lam is not None and len(lam) == self.m:
+                self._sense = np.where(np.abs(lam) > 0, 1, 0).astype(np.int32)
+            return QPResult(np.asarray(z, float), "solved", it, True)
+        self._sense[:] = 0
+        status = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
+                  -5: "non-convex", -6: "initial working set infeasible"}.get(flag, f"flag {flag}")
+        return QPResult(None, status, it, False)
+
+
+class OsqpQP:
+    """OSQP 1.x backend: one setup, in-place updates, warm start, tight tolerances."""
+
+    name = "osqp"
+
+    def __init__(self, n: int, m: int, eps: float = 1e-7, max_iter: int = 20000) -> None:
+        import osqp
+        import scipy.sparse as sp
+
+        self.n, self.m = n, m
+        self._triu = np.triu_indices(n)
+        # CSC order of the upper triangle: column-major, i.e. sort by (col, row)
+        order = np.lexsort((self._triu[0], self._triu[1]))
+        self._triu = (self._triu[0][order], self._triu[1][order])
+        P = sp.csc_matrix((np.ones(len(self._triu[0])), self._triu), shape=(n, n))
+        A = sp.csc_matrix(np.ones((m, n)))
+        self._solver = osqp.OSQP()
+        with _quiet():
+            self._solver.setup(P, np.zeros(n), A, -np.inf * np.ones(m), np.inf * np.ones(m),
+                               verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter,
+                               polishing=True, warm_starting=True, adaptive_rho=True,
+                               check_termination=5)
+        self._setup_P = True
+
+    def solve(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, lo: np.ndarray,
+              hi: np.ndarray) -> QPResult:
+        lo = np.where(np.asarray(lo) <= -_INF, -np.inf, lo)
+        hi = np.where(np.asarray(hi) >= _INF, np.inf, hi)
+        with _quiet():
+            self._solver.update(Px=H[self._triu], Ax=np.asarray(A, float).ravel(order="F"),
+                                q=np.asarray(f, float), l=lo, u=hi)
+            res = self._solver.solve()
+        status = str(res.info.status)
+        it = int(res.info.iter)
+        if status in ("solved",) and np.all(np.isfinite(res.x)):
+            return QPResult(np.array(res.x, float), status, it, True)
+        return QPResult(None, status, it, False)
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Silence OSQP's C-level prints (polishing prints a line per solve, osqp#785)."""
+    try:
+        fd = os.dup(1)
+    except OSError:
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(io.StringIO()):
+            import sys
+            sys.stdout.flush()
+            os.dup2(devnull.fileno(), 1)
+            try:
+                yield
+            finally:
+                os.dup2(fd, 1)
+    finally:
+        os.close(fd)
+
+
+def make_qp(backend: str, n: int, m: int) -> DaqpQP | OsqpQP:
+    """A QP backend by name (``daqp`` or ``osqp``)."""
+    if backend == "daqp":
+        return DaqpQP(n, m)
+    if backend == "osqp":
+        return OsqpQP(n, m)
+    raise ValueError(f"unknown QP backend {backend!r}; choose one of {', '.join(BACKENDS)}")

@@ -1,0 +1,58 @@
+"""Controller tunings (paper Table 1 defaults) and the named presets users select by name."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+
+def diag6(v: float | tuple[float, ...]) -> np.ndarray:
+    """A 6x6 diagonal weight from a scalar or a 6-tuple."""
+    a = np.broadcast_to(np.asarray(v, float), (6,))
+    return np.diag(a)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Optional QP constraints beyond the paper (off by default).
+
+    ``tau_max``: symmetric per-axis wrench limit [X Y Z K M N] (N, N m);
+    ``dtau_max``: symmetric per-axis limit on the change of wrench per control period.
+    """
+
+    tau_max: tuple[float, ...] | None = None
+    dtau_max: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class MPCTuning:
+    """Weights and horizons of one predictive controller.
+
+    ``Q``: output weight (scalar or 6 diagonal entries); ``R``: input-move weight; ``P``:
+    ``"dare"`` for the state-dependent DARE terminal weight, or a scalar multiple of I on the output
+    error; ``N``/``Nu``: prediction / control horizon; ``theta_max``: pitch output bound (rad);
+    ``qp``: QP backend; MPC2-only: ``kf_q``/``kf_r`` Kalman process/measurement covariance scale.
+    """
+
+    N: int = 20
+    Nu: int = 2
+    Q: float | tuple[float, ...] = 1000.0
+    R: float | tuple[float, ...] = 2e-3
+    P: str | float = "dare"
+    theta_max: float = math.pi / 2 - 0.01
+    qp: str = "daqp"
+    limits: Limits = field(default_factory=Limits)
+    kf_q: float = 100.0
+    kf_r: float = 1000.0
+
+    def with_(self, **kw) -> MPCTuning:
+        return replace(self, **kw)
+
+
+# Paper Table 1.
+MPC1_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P="dare")
+MPC3_PAPER = MPCTuning(N=20, Nu=2, Q=1.0, R=20.0, P="dare")
+# MPC2: Table 1 lists Q as "(1, 1, 1)"; our reading is documented in mpc2.py.
+MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1.0, R=2e-3, P=1e5)
