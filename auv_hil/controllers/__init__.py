@@ -1,0 +1,31 @@
+"""The three predictive controllers and the factory that builds them by preset name."""
+
+from __future__ import annotations
+
+from ..dynamics import Model
+from .base import Controller, StepInfo
+from .mpc1 import MPC1
+from .mpc2 import MPC2
+from .mpc3 import MPC3
+from .tuning import PRESETS, MPCTuning
+
+ALGORITHMS = {"mpc1": MPC1, "mpc2": MPC2, "mpc3": MPC3}
+
+__all__ = ["Controller", "StepInfo", "MPC1", "MPC2", "MPC3", "MPCTuning", "PRESETS",
+           "make_controller"]
+
+
+def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
+                    **overrides) -> Controller:
+    """Build a controller from a preset name (``mpc1``, ``mpc2``, ``mpc3``, ...), optionally
+    overriding the QP backend and tuning fields."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(PRESETS)}")
+    algo, tuning = PRESETS[name]
+    if qp is not None:
+        overrides["qp"] = qp
+    if overrides:
+        tuning = tuning.with_(**overrides)
+    ctrl = ALGORITHMS[algo](model, Ts, tuning)
+    ctrl.name = name
+    return ctrl

@@ -32,6 +32,7 @@ import numpy as np
 from ..dynamics import Model
 from ..lpv import lpv_matrices
 from .base import Controller
+from .condense import InputConstraints, condensed_cost
 from .qp import make_qp
 from .riccati import dare
 from .tuning import MPC1_PAPER, MPCTuning, diag6
@@ -102,13 +103,8 @@ class MPC1(Controller):
         self.R = diag6(t.R)
         self.Rbar = np.kron(np.eye(t.Nu), self.R)
         self.nz = 6 * t.Nu
-        lim = t.limits
-        self._tau_max = None if lim.tau_max is None else np.asarray(lim.tau_max, float)
-        self._dtau_max = None if lim.dtau_max is None else np.asarray(lim.dtau_max, float)
-        rows = t.N + (self.nz if self._tau_max is not None else 0) \
-            + (self.nz if self._dtau_max is not None else 0)
-        self._cum = np.kron(np.tril(np.ones((t.Nu, t.Nu))), np.eye(6))
-        self.qp = make_qp(t.qp, self.nz, rows)
+        self.limits = InputConstraints(t.Nu, t.limits.tau_max, t.limits.dtau_max)
+        self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
         self._reset()
 
     def _reset(self) -> None:
@@ -137,27 +133,15 @@ class MPC1(Controller):
         e = free - np.tile(eta_ref, N)
         Pt = self.terminal_weight(A, B, Hk)
         G = pr.Gamma
-        GQ = G[:-6].T @ np.kron(np.eye(N - 1), self.Q)        # stages 1..N-1 weigh Q
         GT = np.vstack((pr.GammaN, G[-6:]))                   # terminal [dnu; y] rows
         eT = np.concatenate((pr.PhiN @ x, e[-6:]))
-        Hq = 2.0 * (GQ @ G[:-6] + GT.T @ Pt @ GT + self.Rbar)
-        fq = 2.0 * (GQ @ e[:-6] + GT.T @ Pt @ eT)
-        A_rows = [G[4::6]]
+        Hq, fq = condensed_cost(G, e, GT, eT, self.Q, Pt, self.Rbar)
         th = t.theta_max
-        lo = [-th - free[4::6]]
-        hi = [th - free[4::6]]
-        if self._tau_max is not None:
-            tm = np.tile(self._tau_max, t.Nu)
-            tp = np.tile(self.tau_prev, t.Nu)
-            A_rows.append(self._cum)
-            lo.append(-tm - tp)
-            hi.append(tm - tp)
-        if self._dtau_max is not None:
-            dm = np.tile(self._dtau_max, t.Nu)
-            A_rows.append(np.eye(self.nz))
-            lo.append(-dm)
-            hi.append(dm)
-        return 0.5 * (Hq + Hq.T), fq, np.vstack(A_rows), np.concatenate(lo), np.concatenate(hi)
+        lo_u, hi_u = self.limits.bounds(self.tau_prev)
+        Ac = np.vstack((G[4::6], self.limits.A))
+        lo = np.concatenate((-th - free[4::6], lo_u))
+        hi = np.concatenate((th - free[4::6], hi_u))
+        return Hq, fq, Ac, lo, hi
 
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
         Hq, fq, Ac, lo, hi = self.qp_matrices(eta, nu, eta_ref)
@@ -165,6 +149,5 @@ class MPC1(Controller):
         self.nu_prev, self.eta_prev = nu.copy(), eta.copy()
         dtau = np.zeros(6) if z is None else z[:6]
         tau = self.tau_prev + dtau
-        if self._tau_max is not None:
-            self.info.saturated = bool(np.any(np.abs(tau) >= self._tau_max * (1 - 1e-9)))
+        self.info.saturated = self.limits.saturated(tau)
         return tau

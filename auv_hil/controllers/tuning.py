@@ -33,7 +33,8 @@ class MPCTuning:
     ``Q``: output weight (scalar or 6 diagonal entries); ``R``: input-move weight; ``P``:
     ``"dare"`` for the state-dependent DARE terminal weight, or a scalar multiple of I on the output
     error; ``N``/``Nu``: prediction / control horizon; ``theta_max``: pitch output bound (rad);
-    ``qp``: QP backend; MPC2-only: ``kf_q``/``kf_r`` Kalman process/measurement covariance scale.
+    ``qp``: QP backend; MPC2-only: ``kf_q``/``kf_r`` Kalman process/measurement covariance scale,
+    ``kf_measure`` ``pose`` (eq. 11: the filter sees eta) or ``full`` (all 12 INS channels).
     """
 
     N: int = 20
@@ -46,6 +47,7 @@ class MPCTuning:
     limits: Limits = field(default_factory=Limits)
     kf_q: float = 100.0
     kf_r: float = 1000.0
+    kf_measure: str = "pose"
 
     def with_(self, **kw) -> MPCTuning:
         return replace(self, **kw)
@@ -55,4 +57,11 @@ class MPCTuning:
 MPC1_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P="dare")
 MPC3_PAPER = MPCTuning(N=20, Nu=2, Q=1.0, R=20.0, P="dare")
 # MPC2: Table 1 lists Q as "(1, 1, 1)"; our reading is documented in mpc2.py.
-MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1.0, R=2e-3, P=1e5)
+MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
+
+PRESETS: dict[str, tuple[str, MPCTuning]] = {
+    "mpc1": ("mpc1", MPC1_PAPER),
+    "mpc2": ("mpc2", MPC2_PAPER),
+    "mpc3": ("mpc3", MPC3_PAPER),
+}
+"""Named controller configurations: name -> (algorithm, tuning)."""

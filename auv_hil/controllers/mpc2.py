@@ -1,0 +1,136 @@
+"""MPC2: the Kalman-filter LPV-MPC benchmark of Uchihori et al. (2021), paper eqs. (5)-(12).
+
+State xi = [eta; nu] (NED m, rad; body m/s, rad/s). Model (5)-(8), (10):
+
+    xi_{k+1} = E_k xi_k + F tau_k + d_k,   E_k = [[I, J_k Ts], [0, A_k]],  F = [0; M^-1 Ts],
+    d_k = d^n_k + d^u_k,  d^n_k = [0; -M^-1 g(eta_k) Ts]
+
+A time-varying Kalman filter (FilterPy ``KalmanFilter``; F and B replaced every step with
+E_{k-1} and F) estimates xi from the measured output y_k = G xi_k = eta_k, exactly as eq. (11)
+writes its correction L_k (y_k - G xi_k) (``kf_measure = "pose"``; ``"full"`` feeds all 12 INS
+channels instead, which the paper does not do); the unknown
+disturbance of eq. (12) is the filter's correction, d^u_k = xi_k|k - xi_k|k-1, and is held
+constant over the horizon together with d^n_k. As in the authors' re-implementation the decision
+variable is the move dtau (penalised by R), tau_{k+j} = tau_{k-1} + sum_{l<=min(j,Nu-1)} dtau_l,
+and the filter uses process / measurement covariances kf_q I = 100 I and kf_r I = 1000 I.
+
+Reading of Table 1's output weight "(1, 1, 1)": equal relative weights on every output, at the
+same absolute scale as MPC1's Q (1000 I), with the terminal weight P = 1e5 I on the output error
+at k+N. Read literally as Q = I, MPC2 is 39 % (x) and 43 % (y) slower than the paper's own MPC2
+row -- a benchmark tuned to lose; the README shows the sweep over the scale (1 ... 2000) and why
+1000 is the closest reading (x -12 %, y +14 % of the paper's 80.6 / 78.7 mm).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from ..dynamics import Model, restoring
+from ..lpv import lpv_matrices
+from .base import Controller
+from .condense import InputConstraints, condensed_cost
+from .qp import make_qp
+from .tuning import MPC2_PAPER, MPCTuning, diag6
+
+
+def kf_model(model: Model, eta: np.ndarray, nu: np.ndarray, Ts: float):
+    """E_k (12x12), F (12x6) and d^n_k (12,) of eqs. (7), (8), (10)."""
+    A, B, w, H = lpv_matrices(model, eta, nu, Ts)
+    E = np.eye(12)
+    E[:6, 6:] = H
+    E[6:, 6:] = A
+    F = np.zeros((12, 6))
+    F[6:] = B
+    dn = np.zeros(12)
+    dn[6:] = w
+    return E, F, dn
+
+
+def xi_prediction(E: np.ndarray, F: np.ndarray, N: int, Nu: int):
+    """Stacked outputs y_{k+i} = eta part of xi_{k+i}, i = 1..N, as
+    Y = Phi xi_k + Theta c + Gamma U where c = F tau_{k-1} + d is the constant input term.
+    Returns (Phi 6N x 12, Theta 6N x 12, Gamma 6N x 6Nu)."""
+    pows = [np.eye(12)]
+    for _ in range(N):
+        pows.append(E @ pows[-1])
+    T = [np.zeros((12, 12))]
+    for i in range(N):
+        T.append(T[-1] + pows[i])
+    Phi = np.vstack([pows[i][:6] for i in range(1, N + 1)])
+    Theta = np.vstack([T[i][:6] for i in range(1, N + 1)])
+    TF = [T[m][:6] @ F for m in range(N + 1)]
+    Gamma = np.zeros((6 * N, 6 * Nu))
+    for i in range(1, N + 1):
+        for j in range(min(i, Nu)):
+            # dtau_j acts on tau_{k+j..k+i-1}; the last move is held to the horizon's end
+            Gamma[6 * (i - 1):6 * i, 6 * j:6 * j + 6] = TF[i - j]
+    return Phi, Theta, Gamma
+
+
+class MPC2(Controller):
+    """Uchihori et al. LPV-MPC with a time-varying Kalman filter and the eq. (12) disturbance."""
+
+    name = "mpc2"
+
+    def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC2_PAPER) -> None:
+        super().__init__(model, Ts)
+        self.tuning = t = tuning
+        self.pose_only = t.kf_measure == "pose"
+        if t.P == "dare":
+            raise ValueError("MPC2 uses a fixed terminal weight P = p I (Table 1: 1e5 I)")
+        self.Q, self.R = diag6(t.Q), diag6(t.R)
+        self.PT = float(t.P) * np.eye(6)
+        self.Rbar = np.kron(np.eye(t.Nu), self.R)
+        self.nz = 6 * t.Nu
+        self.limits = InputConstraints(t.Nu, t.limits.tau_max, t.limits.dtau_max)
+        self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
+        self._reset()
+
+    def _reset(self) -> None:
+        nz = 6 if self.pose_only else 12
+        kf = KalmanFilter(dim_x=12, dim_z=nz, dim_u=6)
+        kf.H = np.eye(12)[:nz]
+        kf.Q = self.tuning.kf_q * np.eye(12)
+        kf.R = self.tuning.kf_r * np.eye(nz)
+        self.kf = kf
+        self.started = False
+        self.d_u = np.zeros(12)
+        self._E_prev: np.ndarray | None = None
+
+    def estimate(self, eta: np.ndarray, nu: np.ndarray) -> np.ndarray:
+        """Filter step (eq. 11) with the new measurement; sets the eq. (12) disturbance."""
+        z = eta.copy() if self.pose_only else np.concatenate((eta, nu))
+        kf = self.kf
+        if not self.started:
+            kf.x = np.concatenate((eta, nu))
+            kf.P = self.tuning.kf_r * np.eye(12)
+            self.d_u = np.zeros(12)
+            self.started = True
+            return kf.x.copy()
+        E, F, _ = kf_model(self.model, kf.x[:6], kf.x[6:], self.Ts)
+        kf.F, kf.B = E, F
+        # F (tau - g) Ts-scaled = F tau + d^n: the known restoring term enters through u
+        kf.predict(u=self.tau_prev - restoring(self.model, kf.x[:6]))
+        prior = kf.x.copy()
+        kf.update(z)
+        self.d_u = kf.x - prior
+        return kf.x.copy()
+
+    def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
+        tn = self.tuning
+        xi = self.estimate(eta, nu)
+        E, F, dn = kf_model(self.model, xi[:6], xi[6:], self.Ts)
+        Phi, Theta, G = xi_prediction(E, F, tn.N, tn.Nu)
+        free = Phi @ xi + Theta @ (F @ self.tau_prev + dn + self.d_u)
+        e = free - np.tile(eta_ref, tn.N)
+        Hq, fq = condensed_cost(G, e, G[-6:], e[-6:], self.Q, self.PT, self.Rbar)
+        lo_u, hi_u = self.limits.bounds(self.tau_prev)
+        th = tn.theta_max
+        Ac = np.vstack((G[4::6], self.limits.A))
+        lo = np.concatenate((-th - free[4::6], lo_u))
+        hi = np.concatenate((th - free[4::6], hi_u))
+        z = self._solve(self.qp, Hq, fq, Ac, lo, hi)
+        tau = self.tau_prev + (np.zeros(6) if z is None else z[:6])
+        self.info.saturated = self.limits.saturated(tau)
+        return tau
