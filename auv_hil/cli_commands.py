@@ -37,4 +37,58 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-REGISTRY = [_simulate]
+def _controller_list(text: str) -> list[str]:
+    from .controllers import PRESETS
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in PRESETS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"unknown controller {bad[0] if bad else text!r}; choose from {', '.join(PRESETS)}")
+    return names
+
+
+def _compare(sub) -> None:
+    p = sub.add_parser(
+        "compare", help="run controllers in-process against the plant and compare with Table 2",
+        description="Run each controller in the loop with the plant (physics at its rate, INS "
+        "noise seeded), print a markdown RMSE table beside the paper's Table 2, and optionally "
+        "write the JSON report and a plot of outputs and wrenches.")
+    p.add_argument("--scenario", required=True, help="built-in scenario name or TOML path")
+    p.add_argument("--controllers", type=_controller_list, default=["mpc1", "mpc2", "mpc3"],
+                   help="comma-separated presets; default mpc1,mpc2,mpc3")
+    p.add_argument("--qp", choices=("daqp", "osqp"), help="QP backend (default: daqp)")
+    p.add_argument("--seed", type=int, help="INS noise seed (default: the scenario's)")
+    p.add_argument("--json", metavar="FILE", help="write the report as JSON")
+    p.add_argument("--plot", metavar="PNG", help="write outputs and wrenches per controller")
+    p.set_defaults(func=_run_compare)
+
+
+def _run_compare(args: argparse.Namespace) -> int:
+    from .compare import compare, markdown_table, plot, write_json
+    report, logs = compare(args.scenario, args.controllers, args.qp, args.seed)
+    print(markdown_table(report))
+    if args.json:
+        write_json(args.json, report)
+    if args.plot:
+        plot(logs, f"{report['scenario']} ({report['vehicle']})", args.plot)
+    return 0
+
+
+def _demo(sub) -> None:
+    p = sub.add_parser(
+        "demo", help="the docking demo: MPC1, MPC2 and MPC3 under no-current and max-current",
+        description="Run the paper's docking comparison in-process on both built-in scenarios "
+        "and print the tables. (The networked SITL loop is 'auv-hil sitl' once available.)")
+    p.set_defaults(func=_run_demo)
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    from .compare import compare, markdown_table
+    for sc in ("no-current", "max-current"):
+        report, _ = compare(sc, ["mpc1", "mpc2", "mpc3"])
+        print(markdown_table(report))
+        print()
+    return 0
+
+
+REGISTRY = [_simulate, _compare, _demo]

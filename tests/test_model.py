@@ -1,0 +1,94 @@
+"""Properties of the Fossen model: inertia, Coriolis, damping, kinematics, restoring forces."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from auv_hil.dynamics import coriolis_a, coriolis_rb, damping, restoring
+from auv_hil.errors import ModelError
+from auv_hil.kinematics import J, Rzyx
+from auv_hil.lpv import lpv_matrices
+
+vec6 = st.lists(st.floats(-3, 3, allow_nan=False), min_size=6, max_size=6).map(np.array)
+angle = st.floats(-math.pi, math.pi)
+pitch = st.floats(-1.5, 1.5)
+
+
+@pytest.mark.parametrize("name", ["naminow", "remus"])
+def test_inertia_symmetric_positive_definite(name, request):
+    M = request.getfixturevalue(name).M
+    assert np.allclose(M, M.T)
+    assert np.linalg.eigvalsh(M).min() > 0
+
+
+def test_added_mass_sign_convention(naminow):
+    # M_A = -[derivatives]: the surge entry is +6 kg, the sway-yaw coupling is -Y_rdot = -28.3
+    assert naminow.M_A[0, 0] == pytest.approx(6.0)
+    assert naminow.M_A[1, 5] == pytest.approx(-28.3)
+    assert naminow.M[1, 1] == pytest.approx(1940 / 9.8 + 230)
+
+
+@settings(max_examples=200, deadline=None)
+@given(nu=vec6)
+def test_coriolis_does_no_work(naminow, remus, nu):
+    for m in (naminow, remus):
+        assert abs(nu @ coriolis_rb(m, nu) @ nu) < 1e-9 * (1 + nu @ nu) ** 2
+        assert abs(nu @ coriolis_a(m, nu) @ nu) < 1e-9 * (1 + nu @ nu) ** 2
+
+
+@settings(max_examples=200, deadline=None)
+@given(nu=vec6)
+def test_damping_dissipates(naminow, remus, nu):
+    for m in (naminow, remus):
+        assert nu @ damping(m, nu) @ nu >= -1e-12
+
+
+def test_roll_damping_uses_p_not_q(naminow):
+    D = damping(naminow, np.array([0, 0, 0, 0.0, 2.0, 0]))
+    assert D[3, 3] == 0.0
+    D = damping(naminow, np.array([0, 0, 0, 2.0, 0.0, 0]))
+    assert D[3, 3] == pytest.approx(0.63 * 2.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(phi=angle, theta=pitch, psi=angle)
+def test_rotation_orthonormal(phi, theta, psi):
+    R = Rzyx(phi, theta, psi)
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    Jm = J(np.array([0, 0, 0, phi, theta, psi]))
+    assert np.allclose(Jm[:3, :3], R)
+
+
+def test_J_refuses_pitch_near_singularity():
+    with pytest.raises(ModelError, match="pitch"):
+        J(np.array([0, 0, 0, 0, math.pi / 2 - 1e-3, 0]), margin=0.01)
+    J(np.array([0, 0, 0, 0, math.pi / 2 - 0.02, 0]), margin=0.01)  # outside the margin: fine
+
+
+def test_restoring_matches_fossen_4_6_by_hand(remus, naminow):
+    # REMUS: W = 30.48 * 9.81 = 299.0088 N, B = 306 N, z_g = 0.0196 m, CB at the origin.
+    phi, theta = 0.3, -0.2
+    W, B, zg = 30.48 * 9.81, 306.0, 0.0196
+    c, s = math.cos, math.sin
+    expected = [(W - B) * s(theta), -(W - B) * c(theta) * s(phi), -(W - B) * c(theta) * c(phi),
+                zg * W * c(theta) * s(phi), zg * W * s(theta), 0.0]
+    got = restoring(remus, np.array([0, 0, 0, phi, theta, 0.7]))
+    assert np.allclose(got, expected, atol=1e-12)
+    # Naminow-D level: heave row is -(W - B) cos(theta) cos(phi) = +59 N (buoyant), not sin(phi)
+    g0 = restoring(naminow, np.zeros(6))
+    assert g0[2] == pytest.approx(59.0)
+    assert np.allclose(g0[[0, 1, 3, 4, 5]], 0.0)
+
+
+def test_lpv_matrices_at_rest(naminow):
+    A, B, w, H = lpv_matrices(naminow, np.zeros(6), np.zeros(6), 0.1)
+    assert np.allclose(A, np.eye(6))           # no Coriolis or damping at rest
+    assert np.allclose(B, np.linalg.inv(naminow.M) * 0.1)
+    assert np.allclose(w, -np.linalg.inv(naminow.M) @ restoring(naminow, np.zeros(6)) * 0.1)
+    assert np.allclose(H, np.eye(6) * 0.1)
