@@ -36,6 +36,13 @@ class QPResult:
     ok: bool
 
 
+def _bounds_conflict(lo: np.ndarray, hi: np.ndarray) -> QPResult | None:
+    """Rows with lo > hi make the QP infeasible before any solver runs."""
+    if np.any(np.asarray(lo) > np.asarray(hi) + 1e-12):
+        return QPResult(None, "infeasible (lower bound above upper bound)", 0, False)
+    return None
+
+
 class DaqpQP:
     """DAQP backend (exact, dense). ``n`` variables, ``m`` general constraint rows."""
 
@@ -51,6 +58,8 @@ class DaqpQP:
               hi: np.ndarray) -> QPResult:
         import daqp
 
+        if (bad := _bounds_conflict(lo, hi)) is not None:
+            return bad
         bu = np.minimum(np.asarray(hi, float), _INF)
         bl = np.maximum(np.asarray(lo, float), -_INF)
         sense = self._sense.copy()
@@ -94,12 +103,14 @@ class OsqpQP:
 
     def solve(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, lo: np.ndarray,
               hi: np.ndarray) -> QPResult:
+        if (bad := _bounds_conflict(lo, hi)) is not None:
+            return bad
         lo = np.where(np.asarray(lo) <= -_INF, -np.inf, lo)
         hi = np.where(np.asarray(hi) >= _INF, np.inf, hi)
         with _quiet():
             self._solver.update(Px=H[self._triu], Ax=np.asarray(A, float).ravel(order="F"),
                                 q=np.asarray(f, float), l=lo, u=hi)
-            res = self._solver.solve()
+            res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
         it = int(res.info.iter)
         if status in ("solved",) and np.all(np.isfinite(res.x)):
