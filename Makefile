@@ -7,7 +7,7 @@ export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: install test sitl lint bench clean
+.PHONY: install test sitl lint bench dialect clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,9 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
+
+dialect: $(STAMP)
+	$(BIN)/python tools/gen_dialect.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,8 +1,11 @@
 """In-process closed loop: plant + INS + controller, one control period at a time.
 
 This is the reference run that every transport must reproduce in lockstep: at each control
-instant t_k = k Ts the INS samples the true state (seeded noise), the controller computes tau_k,
-and the plant integrates Ts under the zero-order hold of tau_k.
+instant t_k = k Ts the INS samples the true state (seeded noise), the sample crosses the link
+model (the float32 fields of ODOMETRY), the controller computes tau_k, which crosses the link as
+float32 too, and the plant integrates Ts under the zero-order hold: the first ``delay_steps``
+physics steps still hold tau_{k-1} (the controller's compute delay in simulated time), the rest
+hold tau_k.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from .controllers.base import Controller
 from .dynamics import Model
 from .plant import INS, Plant
 from .scenario import Scenario
+from .wire.messages import state_on_wire, wrench_on_wire
 
 AXES = ("x_mm", "y_mm", "z_mm", "phi_mrad", "theta_mrad", "psi_mrad")
 _SCALE = 1000.0  # m -> mm, rad -> mrad
@@ -49,10 +53,19 @@ def metrics(log: RunLog, final_window_s: float = 5.0) -> dict[str, dict[str, flo
             "final_error": {k: float(v) for k, v in zip(AXES, final, strict=True)}}
 
 
+def hold_and_step(plant: Plant, tau_prev: np.ndarray, tau: np.ndarray, substeps: int,
+                  delay_steps: int) -> None:
+    """Advance one control period: ``delay_steps`` physics steps of tau_prev, then tau."""
+    d = min(max(delay_steps, 0), substeps)
+    if d:
+        plant.step(tau_prev, d)
+    plant.step(tau, substeps - d)
+
+
 def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
-                    seed: int | None = None) -> RunLog:
+                    seed: int | None = None, delay_steps: int = 0) -> RunLog:
     """Simulate the scenario with ``controller`` in the loop; INS seeded by ``seed`` (default
-    the scenario's)."""
+    the scenario's); ``delay_steps`` physics steps of compute delay per period."""
     plant = Plant(model, sc.current, sc.dt, sc.eta0, sc.nu0)
     ins = INS(sc.ins_sigma, sc.seed if seed is None else seed, sc.ins_noise)
     controller.reset()
@@ -62,16 +75,19 @@ def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
     taus = np.empty((n, 6))
     step_us = np.empty(n)
     fallbacks = sat = 0
+    applied = np.zeros(6)
     t0 = time.perf_counter()
     for k in range(n):
         tk = k * sc.Ts
         xs[k], refs[k] = plant.x, sc.eta_ref(tk)
         meas = ins.measure(plant.x)
-        tau = controller.step(tk, meas[:6], meas[6:], refs[k])
+        eta_m, nu_m = state_on_wire(meas[:6], meas[6:])
+        tau = wrench_on_wire(controller.step(tk, eta_m, nu_m, refs[k]))
         taus[k], step_us[k] = tau, controller.info.step_us
         fallbacks += controller.info.fallback
         sat += controller.info.saturated
-        plant.step(tau, sc.substeps)
+        hold_and_step(plant, applied, tau, sc.substeps, delay_steps)
+        applied = tau
     xs[n], refs[n] = plant.x, sc.eta_ref(n * sc.Ts)
     wall = time.perf_counter() - t0
     return RunLog(np.arange(n + 1) * sc.Ts, xs, refs, taus, step_us, controller.qp_failures,

@@ -1,0 +1,56 @@
+"""MAVLink 2 codec: framing, CRC, sequence numbers and signing are pymavlink's (generated dialect).
+
+``Codec.pack(msg)`` returns the bytes of one frame; ``Codec.parse(data)`` returns the messages in
+a datagram and counts what could not be parsed. The message helpers in ``messages.py`` build and
+read the project's messages; nothing here knows about sockets.
+"""
+
+from __future__ import annotations
+
+from . import dialect
+
+
+class _Sink:
+    """File-like target for pymavlink's ``MAVLink.send``: keeps the last packed frame."""
+
+    def __init__(self) -> None:
+        self.buf = b""
+
+    def write(self, data: bytes) -> None:
+        self.buf = bytes(data)
+
+
+class Codec:
+    """One MAVLink endpoint identity (system id, component id) with a robust parser."""
+
+    def __init__(self, sysid: int, compid: int) -> None:
+        if not (1 <= sysid <= 255 and 0 <= compid <= 255):
+            raise ValueError(f"bad MAVLink ids: system {sysid}, component {compid}")
+        self._sink = _Sink()
+        self.mav = dialect.MAVLink(self._sink, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.sysid, self.compid = sysid, compid
+        self.bad_frames = 0
+
+    def pack(self, msg: dialect.MAVLink_message) -> bytes:
+        """Frame one message (MAVLink 2; signed if signing is set up on ``self.mav``)."""
+        self.mav.send(msg)
+        return self._sink.buf
+
+    def parse(self, data: bytes) -> list[dialect.MAVLink_message]:
+        """Messages found in ``data``; frames with a bad CRC, length or id are counted in
+        ``bad_frames`` and dropped. Never raises on input."""
+        out = []
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 -- hostile input must never escape the parser
+            self.bad_frames += 1
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            return out
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.bad_frames += 1
+            else:
+                out.append(m)
+        return out
