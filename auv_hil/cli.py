@@ -60,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
                 "positioning with the velocity-form LPV-MPC (Jimoh, Yue & Kucukdemiral 2023).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser,
                            metavar="COMMAND")
-    for register in cmd.REGISTRY:
+    from . import cli_services as svc
+    for register in (*cmd.REGISTRY, *svc.REGISTRY):
         register(sub)
     return p
 

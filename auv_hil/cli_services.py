@@ -1,0 +1,160 @@
+"""``auv-hil plant``, ``auv-hil bridge`` and ``auv-hil sitl``: the networked services."""
+
+from __future__ import annotations
+
+import argparse
+
+from .cli import floats, positive
+
+
+def _nonneg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return v
+
+
+def _fraction(text: str) -> float:
+    v = _nonneg(text)
+    if v > 1:
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1], got {text!r}")
+    return v
+
+
+def add_impairment_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("link impairment (seeded; applied to what this side sends)")
+    g.add_argument("--latency-ms", type=_nonneg, default=0.0, help="one-way delay (ms)")
+    g.add_argument("--jitter-ms", type=_nonneg, default=0.0, help="delay std. deviation (ms)")
+    g.add_argument("--loss", type=_fraction, default=0.0, help="drop probability, 0..1")
+    g.add_argument("--reorder", type=_fraction, default=0.0,
+                   help="probability a datagram is held back so later ones overtake it")
+    g.add_argument("--impair-seed", type=int, default=0, help="impairment RNG seed")
+
+
+def _impairment(args):
+    from .transport.impair import Impairment
+    return Impairment(args.latency_ms, args.jitter_ms, args.loss, args.reorder, args.impair_seed)
+
+
+def _plant(sub) -> None:
+    p = sub.add_parser(
+        "plant", help="run the simulated vehicle as a MAVLink service",
+        description="Run the 6-DOF plant of a scenario behind a MAVLink 2 link: publishes "
+        "HEARTBEAT (SUBMARINE) and ODOMETRY (LOCAL_NED / BODY_FRD) to its peer, applies the "
+        "newest valid AUV_WRENCH with a zero-order hold, and falls back to the failsafe wrench "
+        "when commands stop. Stats are written on exit (SIGINT/SIGTERM or end of scenario).")
+    p.add_argument("--scenario", required=True, help="built-in scenario or TOML path")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--listen", required=True, metavar="URL",
+                   help="udp://HOST:PORT or zenoh://HOST:PORT to serve the controller on")
+    p.add_argument("--gcs", metavar="udp://HOST:PORT", help="also stream to a ground station")
+    p.add_argument("--zenoh-connect", metavar="tcp/HOST:PORT",
+                   help="join an existing Zenoh router instead of listening")
+    p.add_argument("--tlog", metavar="FILE", help="record every frame both ways (tlog)")
+    p.add_argument("--stats-json", metavar="FILE", help="write counters on exit")
+    p.add_argument("--record", metavar="NPZ", help="write the true trajectory on exit")
+    p.add_argument("--command-timeout", type=positive, default=0.5, metavar="S",
+                   help="failsafe after this long without a valid command (default 0.5 s)")
+    p.add_argument("--failsafe-wrench", type=floats(6, "--failsafe-wrench"),
+                   default=[0.0] * 6, metavar="X,Y,Z,K,M,N",
+                   help="wrench applied in failsafe (default zero: the buoyant hull rises)")
+    p.add_argument("--max-wrench", type=floats(6, "--max-wrench"), metavar="X,Y,Z,K,M,N",
+                   help="refuse commands beyond these magnitudes (default 2000 N, 1000 N m)")
+    p.add_argument("--compute-delay-ms", type=_nonneg, default=0.0,
+                   help="lockstep: controller compute delay modelled in simulated time")
+    p.add_argument("--no-wait", action="store_true",
+                   help="realtime: start the clock at once instead of at the first command")
+    p.add_argument("-v", "--verbose", action="store_true")
+    add_impairment_args(p)
+    p.set_defaults(func=_run_plant)
+
+
+def _run_plant(args) -> int:
+    from plant_sim.config import DEFAULT_MAX_WRENCH, PlantConfig
+    from plant_sim.service import PlantService
+
+    from .service import StopFlag, setup_logging
+    setup_logging(args.verbose)
+    cfg = PlantConfig(scenario=args.scenario, listen=args.listen, clock=args.clock,
+                      gcs=args.gcs, tlog=args.tlog, stats_json=args.stats_json,
+                      record=args.record, command_timeout=args.command_timeout,
+                      failsafe_wrench=tuple(args.failsafe_wrench),
+                      max_wrench=tuple(args.max_wrench or DEFAULT_MAX_WRENCH),
+                      compute_delay_ms=args.compute_delay_ms,
+                      wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
+                      impairment=_impairment(args))
+    PlantService(cfg, StopFlag().install()).run()
+    return 0
+
+
+def _bridge(sub) -> None:
+    from .controllers import PRESETS
+    p = sub.add_parser(
+        "bridge", help="run a controller as a MAVLink service",
+        description="Receive the vehicle's ODOMETRY, run the controller (at each new state in "
+        "lockstep, every Ts in real time on the newest state) and send AUV_WRENCH back. "
+        "Stats are written on exit (SIGINT/SIGTERM).")
+    p.add_argument("--controller", choices=sorted(PRESETS), required=True)
+    p.add_argument("--connect", required=True, metavar="URL",
+                   help="udp://HOST:PORT or zenoh://HOST:PORT of the vehicle")
+    p.add_argument("--scenario", required=True,
+                   help="scenario giving the vehicle model, Ts and the reference schedule")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--qp", choices=("daqp", "osqp"))
+    p.add_argument("--zenoh-connect", metavar="tcp/HOST:PORT")
+    p.add_argument("--tlog", metavar="FILE")
+    p.add_argument("--stats-json", metavar="FILE")
+    p.add_argument("-v", "--verbose", action="store_true")
+    add_impairment_args(p)
+    p.set_defaults(func=_run_bridge)
+
+
+def _run_bridge(args) -> int:
+    from bridge.service import BridgeConfig, BridgeService
+
+    from .service import StopFlag, setup_logging
+    setup_logging(args.verbose)
+    cfg = BridgeConfig(controller=args.controller, connect=args.connect,
+                       scenario=args.scenario, clock=args.clock, stats_json=args.stats_json,
+                       tlog=args.tlog, qp=args.qp, zenoh_connect=args.zenoh_connect,
+                       impairment=_impairment(args))
+    BridgeService(cfg, StopFlag().install()).run()
+    return 0
+
+
+def _sitl(sub) -> None:
+    from .controllers import PRESETS
+    p = sub.add_parser(
+        "sitl", help="start plant and bridge on loopback and run a scenario end to end",
+        description="Start 'auv-hil plant' and 'auv-hil bridge' as two processes on 127.0.0.1, "
+        "run the scenario, and report RMSE, final error, real-time factor, message counts, "
+        "lost commands, deadline misses and latency.")
+    p.add_argument("--transport", choices=("udp", "zenoh"), default="udp")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--controller", choices=sorted(PRESETS), default="mpc1")
+    p.add_argument("--scenario", default="max-current")
+    p.add_argument("--compute-delay-ms", type=_nonneg, default=0.0)
+    p.add_argument("--json", metavar="FILE")
+    p.add_argument("--tlog", metavar="FILE", help="plant-side tlog of both directions")
+    p.add_argument("--plot", metavar="PNG")
+    add_impairment_args(p)
+    p.set_defaults(func=_run_sitl)
+
+
+def _run_sitl(args) -> int:
+    from .compare import write_json
+    from .sitl import SitlOptions, print_table, run_sitl
+    res = run_sitl(SitlOptions(transport=args.transport, clock=args.clock,
+                               controller=args.controller, scenario=args.scenario,
+                               compute_delay_ms=args.compute_delay_ms, tlog=args.tlog,
+                               plot=args.plot, impairment=_impairment(args)))
+    print_table([res])
+    if args.json:
+        write_json(args.json, res)
+    return 0
+
+
+REGISTRY = [_plant, _bridge, _sitl]

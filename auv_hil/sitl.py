@@ -1,0 +1,135 @@
+"""``auv-hil sitl``: plant and bridge as two processes on loopback, one scenario end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .closed_loop import RunLog, metrics
+from .errors import ConfigError
+from .scenario import load_scenario
+from .transport.impair import Impairment
+
+
+@dataclass
+class SitlOptions:
+    transport: str = "udp"
+    clock: str = "lockstep"
+    controller: str = "mpc1"
+    scenario: str = "max-current"
+    compute_delay_ms: float = 0.0
+    tlog: str | None = None
+    plot: str | None = None
+    impairment: Impairment = field(default_factory=Impairment)
+    extra_plant_args: list[str] = field(default_factory=list)
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A currently free port on 127.0.0.1 (UDP for udp://, TCP for zenoh://)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "auv_hil.cli", *args]
+
+
+def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
+    if not im.active:
+        return []
+    return ["--latency-ms", str(im.latency_ms), "--jitter-ms", str(im.jitter_ms),
+            "--loss", str(im.loss), "--reorder", str(im.reorder),
+            "--impair-seed", str(im.seed + seed_offset)]
+
+
+def service_env() -> dict[str, str]:
+    env = dict(os.environ)
+    for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[v] = "1"
+    return env
+
+
+def run_sitl(opt: SitlOptions) -> dict:
+    """Run one SITL session; returns the report dict (see README 'SITL')."""
+    sc = load_scenario(opt.scenario)
+    port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)
+    url = f"{opt.transport}://127.0.0.1:{port}"
+    with tempfile.TemporaryDirectory(prefix="auv-hil-sitl-") as tmp:
+        d = Path(tmp)
+        plant_cmd = _cmd("plant", "--scenario", opt.scenario, "--clock", opt.clock, "--listen",
+                         url, "--stats-json", str(d / "plant.json"), "--record",
+                         str(d / "rec.npz"), "--compute-delay-ms", str(opt.compute_delay_ms),
+                         *(["--tlog", opt.tlog] if opt.tlog else []),
+                         *_impair_args(opt.impairment, 0), *opt.extra_plant_args)
+        bridge_cmd = _cmd("bridge", "--controller", opt.controller, "--connect", url,
+                          "--scenario", opt.scenario, "--clock", opt.clock, "--stats-json",
+                          str(d / "bridge.json"), *_impair_args(opt.impairment, 1000))
+        env = service_env()
+        t0 = time.monotonic()
+        plant = subprocess.Popen(plant_cmd, env=env, stderr=subprocess.PIPE, text=True)
+        bridge = subprocess.Popen(bridge_cmd, env=env, stderr=subprocess.PIPE, text=True)
+        limit = 600.0 if opt.clock == "lockstep" else sc.duration_s + 60.0
+        try:
+            _, plant_err = plant.communicate(timeout=limit)
+        except subprocess.TimeoutExpired:
+            plant.kill()
+            bridge.kill()
+            raise ConfigError(f"sitl: the plant did not finish within {limit:.0f} s") from None
+        finally:
+            if bridge.poll() is None:
+                bridge.send_signal(signal.SIGTERM)
+            try:
+                _, bridge_err = bridge.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                bridge.kill()
+                _, bridge_err = bridge.communicate()
+        wall = time.monotonic() - t0
+        if plant.returncode != 0:
+            raise ConfigError(f"sitl: plant exited with {plant.returncode}: {plant_err.strip()}")
+        if not (d / "bridge.json").exists():
+            raise ConfigError(f"sitl: bridge wrote no stats: {bridge_err.strip()}")
+        ps = json.loads((d / "plant.json").read_text())
+        bs = json.loads((d / "bridge.json").read_text())
+        rec = np.load(d / "rec.npz")
+        log = RunLog(rec["t"], rec["x"], rec["ref"], rec["tau"], np.zeros(0))
+    if int(rec["frames"]) < sc.n_control:
+        raise ConfigError(f"sitl: only {int(rec['frames'])} of {sc.n_control} frames ran")
+    sent = bs["cmds_sent"] + bs["cmd_resends"]
+    out = {"transport": opt.transport, "clock": opt.clock, "controller": opt.controller,
+           "scenario": sc.name, **metrics(log), "duration_s": sc.duration_s,
+           "wall_s": ps["wall_s"], "session_wall_s": wall,
+           "real_time_factor": ps["real_time_factor"], "state_msgs": ps["state_msgs_sent"],
+           "cmd_msgs": sent, "cmds_lost": max(0, sent - ps["cmds_received"]),
+           "cmds_lost_fraction": (max(0, sent - ps["cmds_received"]) / sent) if sent else 0.0,
+           "deadline_misses": bs["deadline_misses"], "latency_ms": ps["latency_ms"],
+           "services": {"plant": ps, "bridge": bs}}
+    if opt.plot:
+        from .compare import plot
+        plot({opt.controller: log}, f"sitl {opt.transport}/{opt.clock}: {sc.name}", opt.plot)
+    return out
+
+
+def print_table(results: list[dict]) -> None:
+    """Markdown table of SITL results."""
+    print("| controller | transport/clock | x / y / z RMSE mm | final pos. error mm | RTF | "
+          "states | cmds | lost | deadline misses | latency ms p50/p99 |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in results:
+        rm, fe, lat = r["rmse"], r["final_error"], r["latency_ms"]
+        fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
+        lat_s = "-" if lat["median"] is None else f"{lat['median']:.1f} / {lat['p99']:.1f}"
+        print(f"| {r['controller']} | {r['transport']}/{r['clock']} | {rm['x_mm']:.2f} / "
+              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {r['real_time_factor']:.1f} "
+              f"| {r['state_msgs']} | {r['cmd_msgs']} | {r['cmds_lost']} | "
+              f"{r['deadline_misses']} | {lat_s} |")

@@ -1,0 +1,69 @@
+"""Transport interface and the URL factory."""
+
+from __future__ import annotations
+
+import ipaddress
+from abc import ABC, abstractmethod
+from urllib.parse import urlsplit
+
+from ..errors import ConfigError
+
+SIDES = ("vehicle", "controller")
+
+
+class Transport(ABC):
+    """A bidirectional datagram link. ``vehicle`` side listens, ``controller`` side connects."""
+
+    url: str = ""
+
+    @abstractmethod
+    def send(self, data: bytes) -> bool:
+        """Send one datagram; False if it could not go out (no peer yet, link down)."""
+
+    @abstractmethod
+    def recv(self, timeout: float | None) -> bytes | None:
+        """Next datagram, or None after ``timeout`` seconds."""
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    @property
+    def has_peer(self) -> bool:
+        return True
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """(scheme, host, port) of ``udp://HOST:PORT`` or ``zenoh://HOST:PORT``."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("udp", "zenoh"):
+        raise ConfigError(f"transport URL {url!r}: scheme must be udp:// or zenoh://")
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise ConfigError(f"transport URL {url!r}: {exc}") from None
+    if not host or port is None or not (0 < port < 65536):
+        raise ConfigError(f"transport URL {url!r}: expected {parts.scheme}://HOST:PORT")
+    return parts.scheme, host, port
+
+
+def is_loopback(host: str) -> bool:
+    """True for 127.0.0.0/8, ::1 and 'localhost'."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def open_transport(url: str, side: str, sysid: int = 1,
+                   zenoh_connect: str | None = None) -> Transport:
+    """Open the transport named by ``url`` for the vehicle or the controller side."""
+    if side not in SIDES:
+        raise ValueError(f"side must be one of {SIDES}")
+    scheme, host, port = parse_url(url)
+    if scheme == "udp":
+        from .udp import UdpTransport
+        return UdpTransport(host, port, listen=(side == "vehicle"))
+    from .zenoh_link import ZenohTransport
+    return ZenohTransport(host, port, side, sysid, zenoh_connect)

@@ -1,0 +1,76 @@
+"""Eclipse Zenoh transport (peer mode): raw MAVLink 2 frames on ``auv/<sysid>/mavlink/state``
+(vehicle -> controller) and ``auv/<sysid>/mavlink/cmd`` (controller -> vehicle).
+
+The vehicle side listens on tcp/HOST:PORT, the controller side connects to it; multicast
+scouting is off, so nothing leaves loopback unless configured. ``zenoh_connect`` (e.g.
+``tcp/10.0.0.2:7447``) instead joins an existing Zenoh router, as a multi-host deployment does.
+Received samples land in a queue from Zenoh's callback thread; ``recv`` blocks on that queue.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+
+from ..errors import ConfigError
+from .base import Transport
+
+
+def key(sysid: int, stream: str) -> str:
+    """Key expression of one direction for one vehicle."""
+    return f"auv/{sysid}/mavlink/{stream}"
+
+
+def zenoh_config(mode: str, listen: list[str], connect: list[str]):
+    """A zenoh.Config with multicast scouting off and the given endpoints."""
+    import zenoh
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps(listen))
+    c.insert_json5("connect/endpoints", json.dumps(connect))
+    return c
+
+
+class ZenohTransport(Transport):
+    def __init__(self, host: str, port: int, side: str, sysid: int,
+                 zenoh_connect: str | None = None) -> None:
+        import zenoh
+
+        self.url = f"zenoh://{host}:{port}"
+        endpoint = f"tcp/{host}:{port}"
+        if zenoh_connect:
+            cfg = zenoh_config("client", [], [zenoh_connect])
+        elif side == "vehicle":
+            cfg = zenoh_config("peer", [endpoint], [])
+        else:
+            cfg = zenoh_config("peer", [], [endpoint])
+        try:
+            self.session = zenoh.open(cfg)
+        except Exception as exc:  # noqa: BLE001 -- zenoh raises its own ZError
+            raise ConfigError(f"{self.url}: cannot open Zenoh session: {exc}") from None
+        out, inn = ("state", "cmd") if side == "vehicle" else ("cmd", "state")
+        self._q: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self.pub = self.session.declare_publisher(
+            key(sysid, out), express=True, congestion_control=zenoh.CongestionControl.DROP)
+        self.sub = self.session.declare_subscriber(
+            key(sysid, inn), lambda s: self._q.put(s.payload.to_bytes()))
+
+    def send(self, data: bytes) -> bool:
+        try:
+            self.pub.put(data)
+            return True
+        except Exception:  # noqa: BLE001 -- a closed session drops the frame
+            return False
+
+    def recv(self, timeout: float | None) -> bytes | None:
+        try:
+            return self._q.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def close(self) -> None:
+        try:
+            self.session.close()
+        except Exception:  # noqa: BLE001
+            pass

@@ -1,0 +1,147 @@
+"""The plant's side of the link: framing out, validation in, counters, tlog, GCS stream."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from auv_hil.service import RateLimitedLog, Tlog
+from auv_hil.transport import open_transport
+from auv_hil.transport.udp import UdpSender
+from auv_hil.wire import dialect as d
+from auv_hil.wire import messages as msg
+from auv_hil.wire.codec import Codec
+
+from .config import PlantConfig
+
+
+@dataclass
+class PlantStats:
+    """Counters written to --stats-json."""
+
+    state_msgs_sent: int = 0
+    state_resends: int = 0
+    cmds_received: int = 0
+    cmds_accepted: int = 0
+    cmds_rejected_signature: int = 0
+    cmds_rejected_invalid: int = 0
+    cmds_wrong_target: int = 0
+    cmds_duplicate: int = 0
+    cmds_stale: int = 0
+    frames_malformed: int = 0
+    frames_gap: int = 0
+    failsafe_events: int = 0
+    failsafe_s: float = 0.0
+    timesync_replies: int = 0
+    gcs_msgs_sent: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Command:
+    """A validated wrench command."""
+
+    t_usec: int
+    frame: int
+    tau: np.ndarray
+    flags: int
+
+
+class PlantLink:
+    """Owns the peer transport, the optional GCS sender, the codec and the tlog."""
+
+    def __init__(self, cfg: PlantConfig, sigma: np.ndarray) -> None:
+        self.cfg = cfg
+        self.stats = PlantStats()
+        self.codec = Codec(cfg.sysid, cfg.compid)
+        self.sigma = sigma
+        t = open_transport(cfg.listen, "vehicle", cfg.sysid, cfg.zenoh_connect)
+        self.transport = cfg.impairment.wrap(t)
+        self.gcs = UdpSender(cfg.gcs) if cfg.gcs else None
+        self.tlog = Tlog(cfg.tlog)
+        self.warn = RateLimitedLog()
+        self.max_wrench = np.asarray(cfg.max_wrench, float)
+        self._t0_wall = time.monotonic()
+
+    # -- outgoing ---------------------------------------------------------------------------
+    def _out(self, m, gcs_too: bool = False) -> None:
+        frame = self.codec.pack(m)
+        self.tlog.write(frame)
+        self.transport.send(frame)
+        if gcs_too and self.gcs is not None:
+            self.gcs.send(frame)
+            self.stats.gcs_msgs_sent += 1
+
+    def send_state(self, t: float, meas: np.ndarray, resend: bool = False) -> None:
+        """ODOMETRY of the INS measurement at simulation time t (s)."""
+        self._out(msg.odometry(round(t * 1e6), meas[:6], meas[6:], self.sigma), gcs_too=True)
+        self.stats.state_msgs_sent += 1
+        self.stats.state_resends += resend
+
+    def send_heartbeat(self) -> None:
+        self._out(msg.heartbeat(d.MAV_TYPE_SUBMARINE), gcs_too=True)
+
+    def send_gcs(self, t: float, eta: np.ndarray, nu: np.ndarray, R: np.ndarray) -> None:
+        if self.gcs is None:
+            return
+        for m in msg.gcs_messages(round(t * 1e3), eta, nu, R):
+            frame = self.codec.pack(m)
+            self.tlog.write(frame)
+            self.gcs.send(frame)
+            self.stats.gcs_msgs_sent += 1
+
+    # -- incoming ---------------------------------------------------------------------------
+    def poll(self, timeout: float) -> list[Command]:
+        """Wait up to ``timeout`` s for one datagram; return the valid commands it carried."""
+        data = self.transport.recv(timeout)
+        cmds: list[Command] = []
+        if data is None:
+            return cmds
+        self.tlog.write(data)
+        before = self.codec.bad_frames
+        for m in self.codec.parse(data):
+            kind = m.get_type()
+            if kind == "AUV_WRENCH":
+                self.stats.cmds_received += 1
+                c = self._validate(m)
+                if c is not None:
+                    cmds.append(c)
+            elif kind == "TIMESYNC" and m.tc1 == 0:
+                self._out(d.MAVLink_timesync_message(time.time_ns(), m.ts1))
+                self.stats.timesync_replies += 1
+        bad = self.codec.bad_frames - before
+        if bad:
+            self.stats.frames_malformed += bad
+            self.warn.warn("malformed", f"plant: dropped {bad} malformed frame(s)")
+        return cmds
+
+    def _validate(self, m) -> Command | None:
+        if m.target_system not in (0, self.cfg.sysid) or m.target_component not in (
+                0, self.cfg.compid):
+            self.stats.cmds_wrong_target += 1
+            self.stats.cmds_rejected_invalid += 1
+            self.warn.warn("target", f"plant: wrench for {m.target_system}/{m.target_component}"
+                           f" refused (we are {self.cfg.sysid}/{self.cfg.compid})")
+            return None
+        tau = msg.read_wrench(m)
+        if not all(math.isfinite(v) for v in tau):
+            self.stats.cmds_rejected_invalid += 1
+            self.warn.warn("nonfinite", "plant: non-finite wrench refused")
+            return None
+        if np.any(np.abs(tau) > self.max_wrench):
+            self.stats.cmds_rejected_invalid += 1
+            self.warn.warn("range", f"plant: wrench {np.round(tau, 1).tolist()} beyond the "
+                           f"configured limits {self.max_wrench.tolist()} refused")
+            return None
+        return Command(int(m.time_usec), int(m.frame), tau, int(m.flags))
+
+    def close(self) -> None:
+        self.transport.close()
+        if self.gcs is not None:
+            self.gcs.close()
+        self.tlog.close()

@@ -1,0 +1,211 @@
+"""``auv-hil plant``: the plant, an INS and a MAVLink link, under a lockstep or real-time clock.
+
+Lockstep (deterministic): the plant publishes the INS state of frame k and advances one control
+period only when the wrench for frame k arrives. A wrench for an older frame is a duplicate
+(counted; the current state is re-sent, as ArduPilot's JSON SITL does); one for a later frame is
+a gap ("missed N frames", counted). With nothing for ``resend_timeout`` the last state is re-sent.
+The controller's compute delay is modelled in simulated time (``compute_delay_ms`` rounded to
+physics steps): tau_{k-1} is held that long into period k. The sequence of INS samples, the
+wire's float32 rounding and the hold are those of ``auv_hil.closed_loop``, so a lockstep run over
+any transport reproduces the in-process result exactly.
+
+Real time: wall-clock paced physics at its rate, INS at its rate, a zero-order hold of the newest
+valid wrench (older or repeated ones are stale and ignored), and the failsafe wrench when no
+valid command arrived for ``command_timeout`` -- said in the log, counted, and left as soon as
+commands return.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from auv_hil.closed_loop import hold_and_step
+from auv_hil.dynamics import Model
+from auv_hil.kinematics import Rzyx
+from auv_hil.plant import INS, Plant
+from auv_hil.scenario import load_scenario
+from auv_hil.service import StopFlag, percentiles_ms, write_stats
+from auv_hil.vehicle import load_vehicle
+
+from .config import PlantConfig
+from .link import PlantLink
+
+log = logging.getLogger("auv_hil.plant")
+
+
+class PlantService:
+    def __init__(self, cfg: PlantConfig, stop: StopFlag | None = None) -> None:
+        cfg.validate()
+        self.cfg = cfg
+        self.sc = load_scenario(cfg.scenario)
+        self.model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
+        self.plant = Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0)
+        self.ins = INS(self.sc.ins_sigma, self.sc.seed, self.sc.ins_noise)
+        self.link = PlantLink(cfg, self.sc.ins_sigma if self.sc.ins_noise else np.zeros(12))
+        self.stop = stop if stop is not None else StopFlag()
+        self.delay_steps = int(round(cfg.compute_delay_ms / 1e3 / self.sc.dt))
+        n = self.sc.n_control
+        self.rec_x = np.full((n + 1, 12), np.nan)
+        self.rec_ref = np.full((n + 1, 6), np.nan)
+        self.rec_tau = np.full((n, 6), np.nan)
+        self.latencies: list[float] = []
+        self.frames_done = 0
+        self.wall_s = 0.0
+        self._last_hb = -1e9
+
+    # -- helpers ------------------------------------------------------------------------------
+    def _record(self, k: int) -> None:
+        self.rec_x[k] = self.plant.x
+        self.rec_ref[k] = self.sc.eta_ref(k * self.sc.Ts)
+
+    def _heartbeat(self) -> None:
+        now = time.monotonic()
+        if now - self._last_hb >= 1.0:
+            self.link.send_heartbeat()
+            self._last_hb = now
+
+    def _gcs(self) -> None:
+        x = self.plant.x
+        self.link.send_gcs(self.plant.t, x[:6], x[6:], Rzyx(*x[3:6]))
+
+    # -- lockstep -----------------------------------------------------------------------------
+    def run_lockstep(self) -> None:
+        sc, link = self.sc, self.link
+        n, Ts = sc.n_control, sc.Ts
+        gcs_every = max(1, int(round(1.0 / (self.cfg.gcs_rate_hz * Ts))))
+        applied = np.zeros(6)
+        k = 0
+        self._record(0)
+        meas = self.ins.measure(self.plant.x)
+        sent_at = -1e9
+        while k < n and not self.stop:
+            self._heartbeat()
+            now = time.monotonic()
+            if now - sent_at >= self.cfg.resend_timeout:
+                if link.transport.has_peer:
+                    link.send_state(k * Ts, meas, resend=sent_at > -1e9)
+                    sent_at = now
+                else:  # UDP: no controller has written to us yet
+                    link.poll(0.1)
+                    continue
+            for c in link.poll(max(0.0, sent_at + self.cfg.resend_timeout - time.monotonic())):
+                if c.frame == k and c.t_usec == round(k * Ts * 1e6):
+                    hold_and_step(self.plant, applied, c.tau, sc.substeps, self.delay_steps)
+                    self.rec_tau[k] = applied = c.tau
+                    link.stats.cmds_accepted += 1
+                    self.latencies.append(self.delay_steps * sc.dt)
+                    k += 1
+                    self._record(k)
+                    if k % gcs_every == 0:
+                        self._gcs()
+                    if k < n:
+                        meas = self.ins.measure(self.plant.x)
+                        link.send_state(k * Ts, meas)
+                        sent_at = time.monotonic()
+                elif c.frame < k:
+                    link.stats.cmds_duplicate += 1
+                    link.warn.warn("dup", f"plant: duplicate wrench for frame {c.frame} "
+                                   f"(at frame {k}); re-sending state")
+                    link.send_state(k * Ts, meas, resend=True)
+                    sent_at = time.monotonic()
+                else:
+                    link.stats.frames_gap += c.frame - k
+                    link.warn.warn("gap", f"plant: missed {c.frame - k} input frame(s) "
+                                   f"(got {c.frame}, at {k})")
+        self.frames_done = k
+
+    # -- real time ----------------------------------------------------------------------------
+    def run_realtime(self) -> None:
+        sc, link, cfg = self.sc, self.link, self.cfg
+        dt = sc.dt
+        n_steps = sc.n_control * sc.substeps
+        ins_every = max(1, int(round(sc.physics_rate_hz / sc.ins_rate_hz)))
+        gcs_every = max(1, int(round(sc.physics_rate_hz / cfg.gcs_rate_hz)))
+        tau = np.array(cfg.failsafe_wrench, float)
+        last_cmd_t = -1
+        if cfg.wait_for_controller:  # hold at t = 0 until the controller answers
+            while not self.stop:
+                self._heartbeat()
+                if link.transport.has_peer:
+                    link.send_state(0.0, self.ins.measure(self.plant.x))
+                cmds = link.poll(0.05)
+                if cmds:
+                    tau, last_cmd_t = cmds[-1].tau, cmds[-1].t_usec
+                    link.stats.cmds_accepted += len(cmds)
+                    break
+        t0 = time.monotonic()
+        last_cmd_wall = t0
+        failsafe = False
+        s = 0
+        while s < n_steps and not self.stop:
+            due = t0 + s * dt
+            now = time.monotonic()
+            if now < due:
+                for c in link.poll(due - now):
+                    if c.t_usec > last_cmd_t:
+                        tau, last_cmd_t = c.tau, c.t_usec
+                        last_cmd_wall = time.monotonic()
+                        link.stats.cmds_accepted += 1
+                        # applied at the next physics step, at sim time s * dt
+                        self.latencies.append(max(0.0, s * dt - c.t_usec / 1e6))
+                    elif c.t_usec == last_cmd_t:
+                        link.stats.cmds_duplicate += 1
+                    else:
+                        link.stats.cmds_stale += 1
+                continue
+            self._heartbeat()
+            t = s * dt
+            if s % ins_every == 0 and link.transport.has_peer:
+                link.send_state(t, self.ins.measure(self.plant.x))
+            if s % gcs_every == 0:
+                self._gcs()
+            silent = time.monotonic() - last_cmd_wall > cfg.command_timeout
+            if silent and not failsafe:
+                failsafe = True
+                link.stats.failsafe_events += 1
+                log.warning("plant: no valid command for %.2f s at t = %.2f s: failsafe wrench",
+                            cfg.command_timeout, t)
+            elif not silent and failsafe:
+                failsafe = False
+                log.warning("plant: commands are back at t = %.2f s: leaving failsafe", t)
+            applied = np.array(cfg.failsafe_wrench, float) if failsafe else tau
+            link.stats.failsafe_s += dt if failsafe else 0.0
+            if s % sc.substeps == 0:
+                k = s // sc.substeps
+                self._record(k)
+                self.rec_tau[k] = applied
+            self.plant.step(applied)
+            s += 1
+        self.frames_done = s // sc.substeps
+        self._record(self.frames_done)
+
+    # -- run ----------------------------------------------------------------------------------
+    def run(self) -> dict:
+        t0 = time.monotonic()
+        try:
+            if self.cfg.clock == "lockstep":
+                self.run_lockstep()
+            else:
+                self.run_realtime()
+        finally:
+            self.wall_s = time.monotonic() - t0
+            stats = self.stats()
+            write_stats(self.cfg.stats_json, stats)
+            if self.cfg.record:
+                np.savez(self.cfg.record, t=np.arange(len(self.rec_x)) * self.sc.Ts,
+                         x=self.rec_x, ref=self.rec_ref, tau=self.rec_tau,
+                         frames=self.frames_done)
+            self.link.close()
+        return stats
+
+    def stats(self) -> dict:
+        sim = self.frames_done * self.sc.Ts
+        out = self.link.stats.as_dict()
+        out.update({"clock": self.cfg.clock, "frames": self.frames_done, "sim_s": sim,
+                    "wall_s": self.wall_s,
+                    "real_time_factor": sim / self.wall_s if self.wall_s > 0 else None,
+                    "latency_ms": percentiles_ms(self.latencies)})
+        return out
