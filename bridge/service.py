@@ -4,10 +4,14 @@ Lockstep: one controller step per new state; a repeated state (the plant re-sent
 wrench was lost) gets the cached wrench again, never a second controller step; a state whose time
 goes backwards is a plant restart: the controller is reset.
 
-Real time: the controller runs every Ts of wall-clock time on the newest state it has. A tick with
-no new state since the last one counts as stale; a state older than ``state_timeout`` is not used
-at all (nothing is sent, the vehicle's own failsafe takes over); a step that overruns Ts is a
-deadline miss.
+Real time: the controller runs once per control period Ts, on the first state at or after each
+control instant k Ts (the newest state it has; a lost sample is replaced by the next one). It
+keeps the vehicle's clock with TIMESYNC (offset from the minimum-RTT exchange) and, with
+``predict`` on (the default in real time), computes for the state predicted forward by the
+estimated delay -- state age + half the round trip + half a physics step -- under the wrench the
+vehicle is still holding (``auv_hil.predictor``). A state older than ``state_timeout`` is never
+used (nothing is sent; the vehicle's failsafe takes over); a step computed from a state older than
+Ts is counted as stale; a step that overruns Ts, or a control period skipped, is a deadline miss.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import numpy as np
 
 from auv_hil.controllers import make_controller
 from auv_hil.dynamics import Model
+from auv_hil.predictor import predict_state
 from auv_hil.transport.impair import Impairment
 from auv_hil.scenario import load_scenario
 from auv_hil.service import RateLimitedLog, StopFlag, Tlog, write_stats
@@ -46,6 +51,8 @@ class BridgeConfig:
     target_system: int = 1
     target_component: int = 1
     state_timeout: float = 0.5
+    restart_jump: float = 1.0
+    predict: str = "auto"
     zenoh_connect: str | None = None
     impairment: Impairment = field(default_factory=Impairment)
 
@@ -54,6 +61,7 @@ class BridgeConfig:
 class BridgeStats:
     states_received: int = 0
     states_duplicate: int = 0
+    states_stale: int = 0
     state_rejected_invalid: int = 0
     frames_malformed: int = 0
     plant_resets: int = 0
@@ -62,6 +70,7 @@ class BridgeStats:
     stale_ticks: int = 0
     state_timeouts: int = 0
     deadline_misses: int = 0
+    timesync_samples: int = 0
     qp_failures: int = 0
     fallbacks: int = 0
 
@@ -70,7 +79,7 @@ class BridgeService:
     def __init__(self, cfg: BridgeConfig, stop: StopFlag | None = None) -> None:
         self.cfg = cfg
         self.sc = load_scenario(cfg.scenario)
-        model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
+        self.model = model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
         self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp)
         t = open_transport(cfg.connect, "controller", cfg.target_system, cfg.zenoh_connect)
         self.transport = cfg.impairment.wrap(t)
@@ -83,6 +92,9 @@ class BridgeService:
         self._last_hb = -1e9
         self._last_t: int | None = None
         self._cached: bytes | None = None
+        self._ts_sent = -1e9
+        self._sync: list[tuple[float, float]] = []  # (rtt_s, offset_s) of recent exchanges
+        self.delays: list[float] = []
 
     def _send(self, frame: bytes) -> None:
         self.tlog.write(frame)
@@ -94,6 +106,42 @@ class BridgeService:
             self._send(self.codec.pack(msg.heartbeat(d.MAV_TYPE_ONBOARD_CONTROLLER)))
             self._last_hb = now
 
+    def _timesync(self) -> None:
+        now = time.monotonic()
+        if now - self._ts_sent >= 1.0:
+            self._send(self.codec.pack(d.MAVLink_timesync_message(0, time.monotonic_ns())))
+            self._ts_sent = now
+
+    def _on_timesync(self, m) -> None:
+        if m.tc1 == 0:
+            return
+        now = time.monotonic_ns()
+        rtt = (now - m.ts1) / 1e9
+        if not (0 <= rtt < 5.0):
+            return
+        self._sync = [*self._sync[-9:], (rtt, m.tc1 / 1e9 - (m.ts1 / 1e9 + rtt / 2))]
+        self.stats.timesync_samples += 1
+
+    def vehicle_time(self) -> float | None:
+        """The vehicle's clock now (s), from the minimum-RTT TIMESYNC exchange."""
+        if not self._sync:
+            return None
+        _rtt, off = min(self._sync)
+        return time.monotonic() + off
+
+    def _delay(self, st: msg.State) -> float:
+        """Expected time from the state's stamp until a wrench sent now is applied (s)."""
+        if self.cfg.predict == "off" or (self.cfg.predict == "auto"
+                                         and self.cfg.clock == "lockstep"):
+            return 0.0
+        if self.cfg.predict not in ("auto", "on"):
+            return float(self.cfg.predict) / 1e3
+        vt = self.vehicle_time()
+        if vt is None:
+            return 0.0
+        rtt = min(self._sync)[0]
+        return max(0.0, vt - st.t_usec / 1e6) + rtt / 2 + self.sc.dt / 2
+
     def _states(self, timeout: float) -> list[msg.State]:
         data = self.transport.recv(timeout)
         if data is None:
@@ -102,6 +150,9 @@ class BridgeService:
         before = self.codec.bad_frames
         out = []
         for m in self.codec.parse(data):
+            if m.get_type() == "TIMESYNC":
+                self._on_timesync(m)
+                continue
             if m.get_type() != "ODOMETRY":
                 continue
             if m.get_srcSystem() != self.cfg.target_system:
@@ -114,10 +165,14 @@ class BridgeService:
         self.stats.frames_malformed += self.codec.bad_frames - before
         return out
 
-    def _compute(self, st: msg.State) -> bytes:
+    def _compute(self, st: msg.State, delay: float = 0.0) -> bytes:
         t = st.t_usec / 1e6
         t0 = time.perf_counter()
-        tau = self.ctrl.step(t, st.eta, st.nu, self.sc.eta_ref(t))
+        eta, nu = st.eta, st.nu
+        if delay > 0:
+            eta, nu = predict_state(self.model, eta, nu, self.ctrl.tau_prev, delay)
+            self.delays.append(delay)
+        tau = self.ctrl.step(t + delay, eta, nu, self.sc.eta_ref(t + delay))
         self.step_us.append((time.perf_counter() - t0) * 1e6)
         flags = (msg.WRENCH_FALLBACK if self.ctrl.info.fallback else 0) | (
             msg.WRENCH_SATURATED if self.ctrl.info.saturated else 0)
@@ -128,12 +183,17 @@ class BridgeService:
                                           self.cfg.target_component))
 
     def _accept(self, st: msg.State) -> str:
-        """Classify a state against the last one: 'new', 'dup' or 'reset'."""
+        """Classify a state against the last one: 'new', 'dup', 'stale' (reordered: older by
+        less than ``restart_jump``) or 'reset' (time went back further: the plant restarted)."""
         self.stats.states_received += 1
         if self._last_t is not None and st.t_usec == self._last_t:
             self.stats.states_duplicate += 1
             return "dup"
         kind = "new"
+        if self._last_t is not None and 0 < self._last_t - st.t_usec <= (
+                self.cfg.restart_jump * 1e6):
+            self.stats.states_stale += 1
+            return "stale"
         if self._last_t is not None and st.t_usec < self._last_t:
             self.stats.plant_resets += 1
             log.warning("bridge: state time went back (%d -> %d us): plant restarted, "
@@ -147,7 +207,10 @@ class BridgeService:
         while not self.stop:
             self._heartbeat()
             for st in self._states(0.2):
-                if self._accept(st) == "dup":
+                kind = self._accept(st)
+                if kind == "stale":
+                    continue
+                if kind == "dup":
                     if self._cached is not None:
                         self._send(self._cached)
                         self.stats.cmd_resends += 1
@@ -157,42 +220,42 @@ class BridgeService:
                 self.stats.cmds_sent += 1
 
     def run_realtime(self) -> None:
-        Ts = self.sc.Ts
+        Ts_us = round(self.sc.Ts * 1e6)
         newest: msg.State | None = None
         newest_wall = 0.0
-        used_t: int | None = None
-        next_tick = time.monotonic()
+        next_us = 0            # the next control instant (vehicle time, us)
+        last_compute = None
         while not self.stop:
             self._heartbeat()
-            now = time.monotonic()
-            if now < next_tick:
-                for st in self._states(next_tick - now):
-                    if newest is None or st.t_usec != newest.t_usec:
-                        kind = self._accept(st)
-                        if kind != "dup" and (newest is None or kind == "reset"
-                                              or st.t_usec > newest.t_usec):
-                            newest, newest_wall = st, time.monotonic()
-                continue
-            late = now - next_tick
-            next_tick += Ts
-            if late > Ts:
-                self.stats.deadline_misses += 1
-                next_tick = now + Ts
-            if newest is None:
-                continue
-            if now - newest_wall > self.cfg.state_timeout:
+            self._timesync()
+            for st in self._states(0.05):
+                kind = self._accept(st)
+                if kind not in ("new", "reset"):
+                    continue
+                newest, newest_wall = st, time.monotonic()
+                if kind == "reset":
+                    next_us = 0
+                if st.t_usec < next_us:
+                    continue
+                now = time.monotonic()
+                if last_compute is not None and now - last_compute > 1.5 * self.sc.Ts:
+                    self.stats.deadline_misses += 1      # a control period went by unserved
+                last_compute = now
+                next_us = (st.t_usec // Ts_us + 1) * Ts_us
+                delay = self._delay(st)
+                vt = self.vehicle_time()
+                if vt is not None and vt - st.t_usec / 1e6 > self.sc.Ts:
+                    self.stats.stale_ticks += 1
+                self._send(self._compute(st, delay))
+                self.stats.cmds_sent += 1
+                if time.monotonic() - now > self.sc.Ts:
+                    self.stats.deadline_misses += 1
+            if newest is not None and time.monotonic() - newest_wall > self.cfg.state_timeout:
                 self.stats.state_timeouts += 1
-                self.warn.warn("timeout", "bridge: state older than "
-                               f"{self.cfg.state_timeout} s; not commanding")
-                continue
-            if used_t == newest.t_usec:
-                self.stats.stale_ticks += 1
-            used_t = newest.t_usec
-            c0 = time.monotonic()
-            self._send(self._compute(newest))
-            self.stats.cmds_sent += 1
-            if time.monotonic() - c0 > Ts:
-                self.stats.deadline_misses += 1
+                self.warn.warn("timeout", f"bridge: no state for {self.cfg.state_timeout} s; "
+                               "not commanding")
+                newest = None
+                last_compute = None
 
     def run(self) -> dict:
         try:
@@ -212,4 +275,9 @@ class BridgeService:
         a = np.asarray(self.step_us) if self.step_us else np.zeros(1)
         s["step_us"] = {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
         s["controller"] = self.cfg.controller
+        s["impair_dropped"] = getattr(self.transport, "dropped", 0)
+        s["impair_sent"] = getattr(self.transport, "sent", 0)
+        s["predicted_delay_ms"] = ({"median": float(np.median(self.delays)) * 1e3,
+                                    "p99": float(np.percentile(self.delays, 99)) * 1e3}
+                                   if self.delays else None)
         return s

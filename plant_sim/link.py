@@ -96,7 +96,7 @@ class PlantLink:
             self.stats.gcs_msgs_sent += 1
 
     # -- incoming ---------------------------------------------------------------------------
-    def poll(self, timeout: float) -> list[Command]:
+    def poll(self, timeout: float, sim_time: float = 0.0) -> list[Command]:
         """Wait up to ``timeout`` s for one datagram; return the valid commands it carried."""
         data = self.transport.recv(timeout)
         cmds: list[Command] = []
@@ -112,7 +112,8 @@ class PlantLink:
                 if c is not None:
                     cmds.append(c)
             elif kind == "TIMESYNC" and m.tc1 == 0:
-                self._out(d.MAVLink_timesync_message(time.time_ns(), m.ts1))
+                # tc1 on the simulation clock, so the controller can map state stamps
+                self._out(d.MAVLink_timesync_message(max(1, round(sim_time * 1e9)), m.ts1))
                 self.stats.timesync_replies += 1
         bad = self.codec.bad_frames - before
         if bad:

@@ -52,6 +52,7 @@ class PlantService:
         self.rec_ref = np.full((n + 1, 6), np.nan)
         self.rec_tau = np.full((n, 6), np.nan)
         self.latencies: list[float] = []
+        self.failsafe_periods: list[dict] = []
         self.frames_done = 0
         self.wall_s = 0.0
         self._last_hb = -1e9
@@ -91,7 +92,8 @@ class PlantService:
                 else:  # UDP: no controller has written to us yet
                     link.poll(0.1)
                     continue
-            for c in link.poll(max(0.0, sent_at + self.cfg.resend_timeout - time.monotonic())):
+            for c in link.poll(max(0.0, sent_at + self.cfg.resend_timeout - time.monotonic()),
+                               k * Ts):
                 if c.frame == k and c.t_usec == round(k * Ts * 1e6):
                     hold_and_step(self.plant, applied, c.tau, sc.substeps, self.delay_steps)
                     self.rec_tau[k] = applied = c.tau
@@ -138,16 +140,18 @@ class PlantService:
                     break
         t0 = time.monotonic()
         last_cmd_wall = t0
+        last_cmd_sim = 0.0
         failsafe = False
         s = 0
         while s < n_steps and not self.stop:
             due = t0 + s * dt
             now = time.monotonic()
             if now < due:
-                for c in link.poll(due - now):
+                for c in link.poll(due - now, time.monotonic() - t0):
                     if c.t_usec > last_cmd_t:
                         tau, last_cmd_t = c.tau, c.t_usec
                         last_cmd_wall = time.monotonic()
+                        last_cmd_sim = last_cmd_wall - t0
                         link.stats.cmds_accepted += 1
                         # applied at the next physics step, at sim time s * dt
                         self.latencies.append(max(0.0, s * dt - c.t_usec / 1e6))
@@ -158,7 +162,7 @@ class PlantService:
                 continue
             self._heartbeat()
             t = s * dt
-            if s % ins_every == 0 and link.transport.has_peer:
+            if s % ins_every == 0:
                 link.send_state(t, self.ins.measure(self.plant.x))
             if s % gcs_every == 0:
                 self._gcs()
@@ -166,10 +170,13 @@ class PlantService:
             if silent and not failsafe:
                 failsafe = True
                 link.stats.failsafe_events += 1
+                self.failsafe_periods.append({"enter_s": t, "last_cmd_s": last_cmd_sim,
+                                              "exit_s": None})
                 log.warning("plant: no valid command for %.2f s at t = %.2f s: failsafe wrench",
                             cfg.command_timeout, t)
             elif not silent and failsafe:
                 failsafe = False
+                self.failsafe_periods[-1]["exit_s"] = t
                 log.warning("plant: commands are back at t = %.2f s: leaving failsafe", t)
             applied = np.array(cfg.failsafe_wrench, float) if failsafe else tau
             link.stats.failsafe_s += dt if failsafe else 0.0
@@ -207,5 +214,6 @@ class PlantService:
         out.update({"clock": self.cfg.clock, "frames": self.frames_done, "sim_s": sim,
                     "wall_s": self.wall_s,
                     "real_time_factor": sim / self.wall_s if self.wall_s > 0 else None,
-                    "latency_ms": percentiles_ms(self.latencies)})
+                    "latency_ms": percentiles_ms(self.latencies),
+                    "failsafe_periods": self.failsafe_periods})
         return out

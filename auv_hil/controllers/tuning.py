@@ -59,8 +59,15 @@ MPC3_PAPER = MPCTuning(N=20, Nu=2, Q=1.0, R=20.0, P="dare")
 # MPC2: Table 1 lists Q as "(1, 1, 1)"; our reading is documented in mpc2.py.
 MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 
+# MPC1 for links with delay: the moments' move weights scaled up (roll 100x, pitch and yaw 10x)
+# to the vehicle's small rotational inertia (7.1 kg m^2 in roll). At the paper's R = 2e-3 I the
+# loop loses stability with one physics step (10 ms) of unmodelled delay; this tuning holds with
+# the bridge's delay predictor under a +-10 ms error in the delay, at the same no-current x RMSE.
+MPC1_RT = MPC1_PAPER.with_(R=(2e-3, 2e-3, 2e-3, 0.2, 0.02, 0.02))
+
 PRESETS: dict[str, tuple[str, MPCTuning]] = {
     "mpc1": ("mpc1", MPC1_PAPER),
+    "mpc1-rt": ("mpc1", MPC1_RT),
     "mpc2": ("mpc2", MPC2_PAPER),
     "mpc3": ("mpc3", MPC3_PAPER),
 }

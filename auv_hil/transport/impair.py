@@ -2,8 +2,10 @@
 
 Each datagram is dropped with probability ``loss``; otherwise it leaves after
 latency + jitter * N(0, 1) (clipped at 0) milliseconds, and with probability ``reorder`` it is held
-an extra 2 * (latency + jitter) + 5 ms so that later datagrams overtake it. A single timer thread
-with a heap sends at the due times; nothing spins.
+an extra 2 * (latency + jitter) + 5 ms so that later datagrams overtake it. Every MAVLink message
+id draws from its own random stream (seeded from ``seed`` and the id), so the fate of the n-th
+command does not depend on how many heartbeats happened to go out before it. A single timer
+thread with a heap sends at the due times; nothing spins.
 """
 
 from __future__ import annotations
@@ -51,7 +53,8 @@ class Impaired(Transport):
         self.inner, self.url = inner, inner.url
         self.latency, self.jitter = latency_ms / 1e3, jitter_ms / 1e3
         self.loss, self.reorder = loss, reorder
-        self.rng = np.random.default_rng(seed)
+        self.seed = seed
+        self._rngs: dict[int, np.random.Generator] = {}
         self.sent = self.dropped = self.reordered = 0
         self._heap: list = []
         self._seq = itertools.count()
@@ -64,13 +67,22 @@ class Impaired(Transport):
     def has_peer(self) -> bool:
         return self.inner.has_peer
 
+    def _rng(self, data: bytes) -> np.random.Generator:
+        msgid = (data[7] | data[8] << 8 | data[9] << 16) if len(data) > 9 and data[0] == 0xFD \
+            else -1
+        rng = self._rngs.get(msgid)
+        if rng is None:
+            rng = self._rngs[msgid] = np.random.default_rng([self.seed, msgid + 1])
+        return rng
+
     def send(self, data: bytes) -> bool:
         self.sent += 1
-        if self.rng.random() < self.loss:
+        rng = self._rng(data)
+        if rng.random() < self.loss:
             self.dropped += 1
             return True
-        delay = max(0.0, self.latency + self.jitter * self.rng.standard_normal())
-        if self.rng.random() < self.reorder:
+        delay = max(0.0, self.latency + self.jitter * rng.standard_normal())
+        if rng.random() < self.reorder:
             delay += 2 * (self.latency + self.jitter) + 0.005
             self.reordered += 1
         if delay <= 0.0:

@@ -37,20 +37,31 @@ class Codec:
         self.mav.send(msg)
         return self._sink.buf
 
+    def _reset_parser(self) -> None:
+        m = self.mav
+        m.buf = bytearray()
+        m.buf_index = 0
+        m.expected_length = dialect.HEADER_LEN_V1 + 2
+        m.have_prefix_error = False
+
     def parse(self, data: bytes) -> list[dialect.MAVLink_message]:
-        """Messages found in ``data``; frames with a bad CRC, length or id are counted in
-        ``bad_frames`` and dropped. Never raises on input."""
+        """Messages found in one datagram; frames with a bad CRC, length or id, and a truncated
+        frame at the end, are counted in ``bad_frames`` and dropped. Each datagram is parsed on
+        its own (a MAVLink frame never spans UDP datagrams or Zenoh samples), so a truncated
+        datagram cannot swallow the next one. Never raises on input."""
         out = []
+        self._reset_parser()
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 -- hostile input must never escape the parser
             self.bad_frames += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
+            self._reset_parser()
             return out
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 self.bad_frames += 1
             else:
                 out.append(m)
+        if self.mav.buf_len() > 0:  # an incomplete frame left over
+            self.bad_frames += 1
         return out
