@@ -76,19 +76,31 @@ def _run_compare(args: argparse.Namespace) -> int:
 
 def _demo(sub) -> None:
     p = sub.add_parser(
-        "demo", help="the docking demo: MPC1, MPC2 and MPC3 under no-current and max-current",
-        description="Run the paper's docking comparison in-process on both built-in scenarios "
-        "and print the tables. (The networked SITL loop is 'auv-hil sitl' once available.)")
+        "demo", help="the SITL docking demo (what 'make sitl' runs)",
+        description="Run the lockstep SITL over UDP on loopback -- plant and bridge as two "
+        "processes -- for MPC1 and MPC2 under the max-current scenario, and print their table "
+        "beside the in-process reference.")
+    p.add_argument("--scenario", default="max-current")
+    p.add_argument("--controllers", type=_controller_list, default=["mpc1", "mpc2"])
     p.set_defaults(func=_run_demo)
 
 
 def _run_demo(args: argparse.Namespace) -> int:
-    from .compare import compare, markdown_table
-    for sc in ("no-current", "max-current"):
-        report, _ = compare(sc, ["mpc1", "mpc2", "mpc3"])
-        print(markdown_table(report))
-        print()
-    return 0
+    from .compare import compare
+    from .sitl import SitlOptions, print_table, run_sitl
+    results = [run_sitl(SitlOptions(transport="udp", clock="lockstep", controller=c,
+                                    scenario=args.scenario)) for c in args.controllers]
+    print(f"Lockstep SITL over UDP, scenario {args.scenario}:\n")
+    print_table(results)
+    ref = compare(args.scenario, args.controllers)[0]["controllers"]
+    print("\nSame seed in-process (auv-hil compare): "
+          + "; ".join(f"{c} x/y/z RMSE {ref[c]['rmse']['x_mm']:.2f} / "
+                      f"{ref[c]['rmse']['y_mm']:.2f} / {ref[c]['rmse']['z_mm']:.2f} mm"
+                      for c in args.controllers))
+    same = all(abs(r["rmse"][k] - ref[r["controller"]]["rmse"][k])
+               <= 1e-6 * abs(ref[r["controller"]]["rmse"][k]) for r in results for k in r["rmse"])
+    print("lockstep reproduces the in-process run: " + ("yes" if same else "NO"))
+    return 0 if same else 1
 
 
 REGISTRY = [_simulate, _compare, _demo]

@@ -1,4 +1,4 @@
-"""Pieces both services share: stop-on-signal, the tlog recorder, stats output, rate-limited logs."""
+"""Pieces both services share: stop-on-signal, tlog recorder, stats output, rate-limited logs."""
 
 from __future__ import annotations
 

@@ -145,10 +145,10 @@ def vehicle_from_dict(data: dict, where: str) -> Vehicle:
 
 
 def check_physical(veh: Vehicle, where: str) -> None:
-    """Reject non-physical parameter sets: indefinite inertia, added mass or damping of wrong sign."""
+    """Reject non-physical parameters: indefinite inertia, added mass or damping of wrong sign."""
     if np.min(np.linalg.eigvalsh(veh.I0)) <= 0:
-        raise ConfigError(f"{where}: key 'rigid_body.Ix..Iyz': inertia tensor is not positive "
-                          "definite")
+        raise ConfigError(f"{where}: key 'rigid_body.Ix..Iyz': inertia tensor is not "
+                          "positive definite")
     for k in ("Xudot", "Yvdot", "Zwdot", "Kpdot", "Mqdot", "Nrdot"):
         if veh.added[k] > 0:
             raise ConfigError(f"{where}: key 'added_mass.{k}': diagonal added-mass derivative must "

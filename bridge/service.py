@@ -25,10 +25,10 @@ import numpy as np
 from auv_hil.controllers import make_controller
 from auv_hil.dynamics import Model
 from auv_hil.predictor import predict_state
-from auv_hil.transport.impair import Impairment
 from auv_hil.scenario import load_scenario
 from auv_hil.service import RateLimitedLog, StopFlag, Tlog, write_stats
 from auv_hil.transport import open_transport
+from auv_hil.transport.impair import Impairment
 from auv_hil.vehicle import load_vehicle
 from auv_hil.wire import dialect as d
 from auv_hil.wire import messages as msg

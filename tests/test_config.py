@@ -17,26 +17,31 @@ def _builtin(kind: str, name: str) -> str:
     return (resources.files("auv_hil") / "data" / kind / f"{name}.toml").read_text()
 
 
+def _sub(old: str, new: str):
+    return lambda s: s.replace(old, new)
+
+
 @pytest.mark.parametrize("edit, needle", [
-    (lambda s: s.replace('Ix  = { value = 5.8, unit = "kg*m^2"', 'Ix  = { value = -5.8, unit = "kg*m^2"'),
-     "rigid_body.Ix.value"),
-    (lambda s: s.replace("value = 197.95918367346938", 'value = "heavy"'), "rigid_body.m.value"),
-    (lambda s: s.replace("value = -230.0, unit = \"kg\", source = \"Uchihori 2021 App. B\" }\nZwdot",
-                         "value = nan, unit = \"kg\", source = \"x\" }\nZwdot"),
-     "added_mass.Yvdot.value"),
-    (lambda s: s.replace('Xuu = { value = -12.7, unit = "kg/m"', 'Xuu = { value = -12.7, unit = "N"'),
+    (_sub('Ix  = { value = 5.8,', 'Ix  = { value = -5.8,'), "rigid_body.Ix.value"),
+    (_sub("value = 197.95918367346938", 'value = "heavy"'), "rigid_body.m.value"),
+    (_sub('value = -230.0, unit = "kg", source = "Uchihori 2021 App. B" }\nZwdot',
+          'value = nan, unit = "kg", source = "x" }\nZwdot'), "added_mass.Yvdot.value"),
+    (_sub('Xuu = { value = -12.7, unit = "kg/m"', 'Xuu = { value = -12.7, unit = "N"'),
      "damping.Xuu.unit"),
-    (lambda s: s.replace("[damping]\n", "[damping]\nXvv = { value = 1.0, unit = \"kg/m\", source = \"?\" }\n"),
+    (_sub("[damping]\n", '[damping]\nXvv = { value = 1.0, unit = "kg/m", source = "?" }\n'),
      "damping.Xvv"),
     (lambda s: "\n".join(ln for ln in s.splitlines() if not ln.startswith("Nrr")), "damping.Nrr"),
-    (lambda s: s.replace("value = -6.0, unit", "value = 6.0, unit"), "added_mass.Xudot"),
+    (_sub("value = -6.0, unit", "value = 6.0, unit"), "added_mass.Xudot"),
     (lambda s: s.replace("Yrdot = { value = 28.3", "Yrdot = { value = 900.0")
-              .replace("Nvdot = { value = 28.3", "Nvdot = { value = 900.0"), "not positive definite"),
-    (lambda s: s.replace("[rigid_body]", "[rigid_body"), "not valid TOML"),
+              .replace("Nvdot = { value = 28.3", "Nvdot = { value = 900.0"),
+     "not positive definite"),
+    (_sub("[rigid_body]", "[rigid_body"), "not valid TOML"),
 ])
 def test_bad_vehicle_files(tmp_path, edit, needle):
     path = tmp_path / "bad.toml"
-    path.write_text(edit(_builtin("vehicles", "naminow-d")))
+    text = _builtin("vehicles", "naminow-d")
+    assert edit(text) != text, "the edit must change the file"
+    path.write_text(edit(text))
     with pytest.raises(ConfigError) as exc:
         load_vehicle(path)
     assert needle in str(exc.value)

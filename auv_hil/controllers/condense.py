@@ -15,7 +15,8 @@ import numpy as np
 
 
 def condensed_cost(Gamma: np.ndarray, e: np.ndarray, GammaT: np.ndarray, eT: np.ndarray,
-                   Q: np.ndarray, PT: np.ndarray, Rbar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                   Q: np.ndarray, PT: np.ndarray,
+                   Rbar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hessian H and gradient f of the condensed QP; Q is the 6x6 stage weight (applied to the
     first N-1 output blocks of Gamma/e; the N-th block is priced by the terminal term)."""
     n_stage = Gamma.shape[0] - 6
