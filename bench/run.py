@@ -25,6 +25,40 @@ from auv_hil.scenario import load_scenario  # noqa: E402
 from auv_hil.vehicle import load_vehicle  # noqa: E402
 
 
+def qp_bench(sc, model) -> dict:
+    """Time each backend alone on the QP sequence recorded from an MPC1 max-current run."""
+    from auv_hil.closed_loop import run_closed_loop
+    from auv_hil.controllers.mpc1 import MPC1
+    from auv_hil.controllers.qp import make_qp
+
+    ctrl = MPC1(model, sc.Ts)
+    seq = []
+    orig = ctrl._solve
+
+    def spy(qp, H, f, A, lo, hi):
+        seq.append((H.copy(), f.copy(), A.copy(), lo.copy(), hi.copy()))
+        return orig(qp, H, f, A, lo, hi)
+
+    ctrl._solve = spy
+    run_closed_loop(sc, model, ctrl)
+    out, exact = {}, None
+    for name in ("daqp", "osqp"):
+        qp = make_qp(name, 12, seq[0][2].shape[0])
+        times, zs = [], []
+        for H, f, A, lo, hi in seq:
+            t0 = time.perf_counter()
+            r = qp.solve(H, f, A, lo, hi)
+            times.append((time.perf_counter() - t0) * 1e6)
+            zs.append(r.z)
+        if exact is None:
+            exact = zs
+        err = max(np.linalg.norm(z - e) / max(np.linalg.norm(e), 1e-12)
+                  for z, e in zip(zs, exact, strict=True))
+        out[name] = {"median_us": float(np.median(times)),
+                     "p99_us": float(np.percentile(times, 99)), "max_rel_err": float(err)}
+    return out
+
+
 def main() -> int:
     out = sys.argv[1] if len(sys.argv) > 1 else "bench/results.json"
     sc = load_scenario("max-current")
@@ -39,6 +73,11 @@ def main() -> int:
                                                   "wall_s": entry["wall_s"]}
             print(f"| {name} | {qp} | {entry['step_us']['median']:.0f} | "
                   f"{entry['step_us']['p99']:.0f} | {entry['wall_s']:.2f} |")
+    res["qp"] = qp_bench(sc, model)
+    print("\n| QP backend | solve median us | p99 us | max rel. error vs DAQP |")
+    print("|---|---|---|---|")
+    for name, q in res["qp"].items():
+        print(f"| {name} | {q['median_us']:.0f} | {q['p99_us']:.0f} | {q['max_rel_err']:.1e} |")
     p = Plant(model, Current("paper", 0.2, 0.47, 0.2), 0.01, np.zeros(6), np.zeros(6))
     n = 3000
     t0 = time.perf_counter()
