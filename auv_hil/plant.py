@@ -26,14 +26,23 @@ def rk4_step(model: Model, x: np.ndarray, tau: np.ndarray, current: Current, t: 
 
 
 class Plant:
-    """The vehicle's true state advanced at the physics step ``dt`` under a current."""
+    """The vehicle's true state advanced at the physics step ``dt`` under a current.
+
+    ``compiled`` (default) integrates with the numba kernel of ``fastplant`` (same equations,
+    checked against :func:`rk4_step` in the tests); ``compiled=False`` uses the numpy reference.
+    """
 
     def __init__(self, model: Model, current: Current, dt: float, eta0: np.ndarray,
-                 nu0: np.ndarray) -> None:
+                 nu0: np.ndarray, compiled: bool = True) -> None:
         if not dt > 0:
             raise ValueError(f"physics step must be > 0, got {dt}")
         self.model, self.current, self.dt = model, current, dt
         self._x0 = np.concatenate((np.asarray(eta0, float), np.asarray(nu0, float)))
+        self.compiled = compiled
+        if compiled:
+            from .fastplant import pack_current, pack_model
+            self._p, self._c = pack_model(model), pack_current(current)
+            self._out = np.empty(12)
         self.reset()
 
     def reset(self) -> None:
@@ -55,6 +64,16 @@ class Plant:
         tau = np.asarray(tau, float)
         if tau.shape != (6,) or not np.all(np.isfinite(tau)):
             raise ModelError(f"wrench must be 6 finite numbers, got {tau!r}")
+        if self.compiled:
+            from .fastplant import rk4_steps
+            done = rk4_steps(self._p, self._c, self.x, tau, self.t, self.dt, n, self._out)
+            self.x = self._out.copy()
+            self.steps += done
+            self.t = self.steps * self.dt
+            if done < n:  # replay the failing step in the reference to raise its error
+                x = rk4_step(self.model, self.x, tau, self.current, self.t, self.dt)
+                raise ModelError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
+            return
         for _ in range(n):
             x = rk4_step(self.model, self.x, tau, self.current, self.t, self.dt)
             if not np.all(np.isfinite(x)):

@@ -66,3 +66,23 @@ def test_ins_noise_seeded_and_sized():
     assert samples.std() == pytest.approx(1e-4, rel=0.05)
     assert np.array_equal(INS(np.full(12, 1e-4), 1, enabled=False).measure(np.ones(12)),
                           np.ones(12))
+
+
+def test_compiled_plant_matches_reference(remus, naminow):
+    cur = Current("paper", 0.2, 0.47, 0.2)
+    tau = np.array([10.0, 3.0, 8.9, 0.1, 0.3, 0.8])
+    nu0 = np.array([0.5, 0.1, 0.05, 0.01, 0.01, 0.02])
+    for m in (remus, naminow):
+        a = Plant(m, cur, 0.01, np.zeros(6), nu0)
+        b = Plant(m, cur, 0.01, np.zeros(6), nu0, compiled=False)
+        a.step(tau, 500)
+        b.step(tau, 500)
+        assert np.allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
+
+
+def test_compiled_plant_refuses_pitch_singularity(naminow):
+    p = Plant(naminow, Current(), 0.01, np.array([0, 0, 0, 0, 1.55, 0]),
+              np.array([0, 0, 0, 0, 1.0, 0]))
+    with pytest.raises(ModelError):
+        p.step(np.zeros(6), 100)
+    assert np.all(np.isfinite(p.x)) and abs(p.x[4]) < math.pi / 2
