@@ -94,8 +94,10 @@ class MPC1(Controller):
 
     name = "mpc1"
 
-    def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC1_PAPER) -> None:
+    def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC1_PAPER,
+                 fast: bool = True) -> None:
         super().__init__(model, Ts)
+        self.fast = fast
         self.tuning = t = tuning
         if not (1 <= t.Nu <= t.N):
             raise ValueError(f"need 1 <= Nu <= N, got N = {t.N}, Nu = {t.Nu}")
@@ -110,6 +112,8 @@ class MPC1(Controller):
     def _reset(self) -> None:
         self.nu_prev: np.ndarray | None = None
         self.eta_prev: np.ndarray | None = None
+        self._P: np.ndarray | None = None   # last terminal weight (warm start of the DARE)
+        self.dare_fallbacks = 0
 
     def terminal_weight(self, A: np.ndarray, B: np.ndarray, H: np.ndarray) -> np.ndarray:
         """12x12 terminal weight on [dnu; y - ybar]: state-dependent DARE, or p * blkdiag(0, I)."""
@@ -143,8 +147,45 @@ class MPC1(Controller):
         hi = np.concatenate((th - free[4::6], hi_u))
         return Hq, fq, Ac, lo, hi
 
+    def qp_matrices_fast(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
+        """The same QP as :meth:`qp_matrices`, from the compiled path of ``fast_mpc1``."""
+        from . import fast_mpc1 as fm
+
+        t = self.tuning
+        if not hasattr(self, "_packed"):
+            self._packed = fm.pack(self.model)
+            self._B = self.model.Minv * self.Ts
+            self._qd = np.ascontiguousarray(np.diag(self.Q))
+            self._rd = np.ascontiguousarray(np.diag(self.R))
+            self._Qx = np.zeros((12, 12))
+            self._Qx[6:, 6:] = self.Q
+        A, Hk, ok = fm.lpv_AH(self._packed, eta, nu, self.Ts)
+        if not ok:  # let the reference raise its clear pitch-singularity error
+            return self.qp_matrices(eta, nu, eta_ref)
+        dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
+        dy = eta - (self.eta_prev if self.eta_prev is not None else eta)
+        if t.P == "dare":
+            At, Bt = fm.augmented(A, self._B, Hk)
+            P, conv = (fm.dare_newton(At, Bt, self._Qx, self.R, self._P)
+                       if self._P is not None else (None, False))
+            if not conv:
+                P = dare(At, Bt, self._Qx, self.R)
+                self.dare_fallbacks += 1
+            self._P = P
+        else:
+            P = self.terminal_weight(A, self._B, Hk)
+        Hq, fq, thr, lo_t, hi_t = fm.qp_build(A, self._B, Hk, np.concatenate((dnu, eta)), dy,
+                                              eta_ref, self._qd, P, self._rd, t.N, t.Nu,
+                                              t.theta_max)
+        lo_u, hi_u = self.limits.bounds(self.tau_prev)
+        if self.limits.rows:
+            return (Hq, fq, np.vstack((thr, self.limits.A)), np.concatenate((lo_t, lo_u)),
+                    np.concatenate((hi_t, hi_u)))
+        return Hq, fq, thr, lo_t, hi_t
+
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
-        Hq, fq, Ac, lo, hi = self.qp_matrices(eta, nu, eta_ref)
+        build = self.qp_matrices_fast if self.fast else self.qp_matrices
+        Hq, fq, Ac, lo, hi = build(eta, nu, eta_ref)
         z = self._solve(self.qp, Hq, fq, Ac, lo, hi)
         self.nu_prev, self.eta_prev = nu.copy(), eta.copy()
         dtau = np.zeros(6) if z is None else z[:6]

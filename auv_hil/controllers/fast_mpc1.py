@@ -1,0 +1,205 @@
+"""Compiled (numba) fast path of MPC1: the same QP as ``MPC1.qp_matrices``, built in one call.
+
+What the reference does with general matrices, this does with the structure of the model:
+
+* A_k from C(nu) + D(nu) written out (no 6x6 skew products), H_k = J(eta) Ts;
+* At^i = [[A^i, 0], [H S_i, I]] with S_i = sum_{j<i} A^j: N small products, no matrix powers;
+* the stage weight is diagonal, so the condensed Hessian is a sum of weighted block products;
+* the state-dependent DARE is solved by Newton-Kleinman (Hewer) iterations warm-started from the
+  previous step's P, each Lyapunov (Stein) equation by Smith's doubling. The iteration runs to
+  1e-13 relative, so P equals the exact solution to rounding; when it does not converge (first
+  step, after a reset, a closed loop that is not stable under the warm start) the caller falls
+  back to scipy's exact solver.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..dynamics import Model
+
+
+def pack(model: Model) -> np.ndarray:
+    """Flat parameters: M_RB + M_A (6x6), M^-1 (6x6), damping coefficients, pitch margin."""
+    d = model.dmp
+    damp = [d[k] for k in ("Xuu", "Yvv", "Zww", "Kpp", "Mqq", "Nrr", "Yrr", "Zqq", "Mww",
+                           "Nvv")]
+    return np.concatenate((model.M_RB.ravel(), model.M_A.ravel(), model.Minv.ravel(), damp,
+                           [math.sin(model.pitch_margin)]))
+
+
+@njit(cache=True)
+def _m2c_add(M, v, C):
+    """C += m2c(M, v) (Fossen eq. 3.46)."""
+    a = np.zeros(3)
+    b = np.zeros(3)
+    for i in range(3):
+        for j in range(6):
+            a[i] += 0.5 * (M[i, j] + M[j, i]) * v[j]
+            b[i] += 0.5 * (M[3 + i, j] + M[j, 3 + i]) * v[j]
+    # C[:3,3:] = -S(a), C[3:,:3] = -S(a), C[3:,3:] = -S(b); S(a) = [[0,-a2,a1],[a2,0,-a0],[-a1,a0,0]]
+    for (r0, c0, z) in ((0, 3, a), (3, 0, a), (3, 3, b)):
+        C[r0 + 0, c0 + 1] += z[2]
+        C[r0 + 0, c0 + 2] -= z[1]
+        C[r0 + 1, c0 + 0] -= z[2]
+        C[r0 + 1, c0 + 2] += z[0]
+        C[r0 + 2, c0 + 0] += z[1]
+        C[r0 + 2, c0 + 1] -= z[0]
+
+
+@njit(cache=True)
+def lpv_AH(p, eta, nu, Ts):
+    """A_k = I - M^-1 (C(nu) + D(nu)) Ts and H_k = J(eta) Ts (paper eqs. 13-14).
+    Returns (A, H, ok); ok is False near the pitch singularity."""
+    MRB = p[0:36].reshape(6, 6)
+    MA = p[36:72].reshape(6, 6)
+    Minv = p[72:108].reshape(6, 6)
+    Xuu, Yvv, Zww, Kpp, Mqq, Nrr, Yrr, Zqq, Mww, Nvv = p[108:118]
+    CD = np.zeros((6, 6))
+    _m2c_add(MRB, nu, CD)
+    _m2c_add(MA, nu, CD)
+    u, v, w, pp, q, r = abs(nu[0]), abs(nu[1]), abs(nu[2]), abs(nu[3]), abs(nu[4]), abs(nu[5])
+    CD[0, 0] -= Xuu * u
+    CD[1, 1] -= Yvv * v
+    CD[1, 5] -= Yrr * r
+    CD[2, 2] -= Zww * w
+    CD[2, 4] -= Zqq * q
+    CD[3, 3] -= Kpp * pp
+    CD[4, 2] -= Mww * w
+    CD[4, 4] -= Mqq * q
+    CD[5, 1] -= Nvv * v
+    CD[5, 5] -= Nrr * r
+    A = np.eye(6) - (Minv @ CD) * Ts
+    phi, th, psi = eta[3], eta[4], eta[5]
+    cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    H = np.zeros((6, 6))
+    if abs(cth) < p[118]:
+        return A, H, False
+    H[0, 0] = cpsi * cth
+    H[0, 1] = -spsi * cphi + cpsi * sth * sphi
+    H[0, 2] = spsi * sphi + cpsi * cphi * sth
+    H[1, 0] = spsi * cth
+    H[1, 1] = cpsi * cphi + sphi * sth * spsi
+    H[1, 2] = -cpsi * sphi + sth * spsi * cphi
+    H[2, 0] = -sth
+    H[2, 1] = cth * sphi
+    H[2, 2] = cth * cphi
+    H[3, 3] = 1.0
+    H[3, 4] = sphi * sth / cth
+    H[3, 5] = cphi * sth / cth
+    H[4, 4] = cphi
+    H[4, 5] = -sphi
+    H[5, 4] = sphi / cth
+    H[5, 5] = cphi / cth
+    return A, H * Ts, True
+
+
+@njit(cache=True)
+def _stein(F, W):
+    """X = F^T X F + W by Smith doubling; returns (X, converged)."""
+    X = W.copy()
+    Fk = F.copy()
+    for _ in range(40):
+        D = Fk.T @ X @ Fk
+        X = X + D
+        if np.max(np.abs(D)) <= 1e-15 * np.max(np.abs(X)):
+            return X, True
+        Fk = Fk @ Fk
+        if not np.isfinite(Fk).all():
+            return X, False
+    return X, False
+
+
+@njit(cache=True)
+def dare_newton(At, Bt, Qx, R, P0):
+    """DARE of (At, Bt, Qx, R) by Newton-Kleinman from P0; returns (P, converged)."""
+    P = P0.copy()
+    for _ in range(12):
+        BtP = Bt.T @ P
+        K = np.linalg.solve(R + BtP @ Bt, BtP @ At)
+        F = At - Bt @ K
+        Pn, ok = _stein(F, Qx + K.T @ R @ K)
+        if not ok:
+            return P, False
+        Pn = 0.5 * (Pn + Pn.T)
+        if np.max(np.abs(Pn - P)) <= 1e-13 * np.max(np.abs(Pn)):
+            return Pn, True
+        P = Pn
+    return P, False
+
+
+@njit(cache=True)
+def augmented(A, B, H):
+    """At, Bt of eq. (18)."""
+    At = np.zeros((12, 12))
+    At[:6, :6] = A
+    At[6:, :6] = H
+    for i in range(6, 12):
+        At[i, i] = 1.0
+    Bt = np.zeros((12, 6))
+    Bt[:6] = B
+    return At, Bt
+
+
+@njit(cache=True)
+def qp_build(A, B, H, x, dy, yref, qdiag, Pt, Rdiag, N, Nu, theta_max):
+    """Hessian, gradient, pitch rows and their bounds of eq. (22) (see ``MPC1.qp_matrices``)."""
+    nz = 6 * Nu
+    pows = np.empty((N + 1, 6, 6))
+    pows[0] = np.eye(6)
+    for i in range(N):
+        pows[i + 1] = A @ pows[i]
+    HS = np.empty((N + 1, 6, 6))     # H S_i
+    S = np.zeros((6, 6))
+    HS[0] = S
+    for i in range(N):
+        S = S + pows[i]
+        HS[i + 1] = H @ S
+    HSB = np.empty((N, 6, 6))
+    for i in range(N):
+        HSB[i] = HS[i] @ B
+    dnu = x[:6]
+    y = x[6:]
+    Hq = np.zeros((nz, nz))
+    fq = np.zeros(nz)
+    thr = np.zeros((N, nz))
+    thfree = np.zeros(N)
+    G = np.zeros((6, nz))
+    e = np.zeros(6)
+    for i in range(1, N + 1):
+        G[:, :] = 0.0
+        for j in range(min(i, Nu)):
+            G[:, 6 * j:6 * j + 6] = HSB[i - 1 - j]
+        free = y + HS[i] @ dnu + i * dy
+        e = free - yref
+        thr[i - 1] = G[4]
+        thfree[i - 1] = free[4]
+        if i < N:
+            for a in range(6):
+                qa = qdiag[a]
+                for r in range(nz):
+                    ga = G[a, r] * qa
+                    fq[r] += ga * e[a]
+                    for c in range(nz):
+                        Hq[r, c] += ga * G[a, c]
+    # terminal [dnu_{k+N}; y_{k+N} - ybar] with weight Pt
+    GT = np.zeros((12, nz))
+    for j in range(Nu):
+        GT[:6, 6 * j:6 * j + 6] = pows[N - 1 - j] @ B
+    GT[6:] = G
+    eT = np.empty(12)
+    eT[:6] = pows[N] @ dnu
+    eT[6:] = e
+    PG = Pt @ GT
+    Hq += GT.T @ PG
+    fq += PG.T @ eT
+    for j in range(Nu):
+        for a in range(6):
+            Hq[6 * j + a, 6 * j + a] += Rdiag[a]
+    Hq = Hq + Hq.T   # 2 (.) symmetrised: the sums above are each half of 2 (.)
+    fq = 2.0 * fq
+    return Hq, fq, thr, -theta_max - thfree, theta_max - thfree
