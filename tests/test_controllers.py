@@ -158,3 +158,15 @@ def test_wrench_limits_respected(naminow):
     log = run_closed_loop(sc, naminow, ctrl)
     assert np.all(np.abs(log.tau) <= np.array(lim) + 1e-6)
     assert log.saturated_steps > 0 and log.qp_failures == 0
+
+
+@pytest.mark.parametrize("name", ["mpc1", "mpc2", "mpc3"])
+def test_compiled_path_equals_reference(naminow, name):
+    """The compiled QP builders (and the warm-started DARE) give the reference's wrench:
+    tau within 1e-6 relative over the whole max-current run."""
+    from auv_hil.controllers import ALGORITHMS, PRESETS
+    algo, tuning = PRESETS[name]
+    sc = load_scenario("max-current")
+    fast = run_closed_loop(sc, naminow, ALGORITHMS[algo](naminow, sc.Ts, tuning, fast=True))
+    ref = run_closed_loop(sc, naminow, ALGORITHMS[algo](naminow, sc.Ts, tuning, fast=False))
+    assert np.abs(fast.tau - ref.tau).max() <= 1e-6 * np.abs(ref.tau).max()

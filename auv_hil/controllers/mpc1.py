@@ -148,8 +148,8 @@ class MPC1(Controller):
         return Hq, fq, Ac, lo, hi
 
     def qp_matrices_fast(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
-        """The same QP as :meth:`qp_matrices`, from the compiled path of ``fast_mpc1``."""
-        from . import fast_mpc1 as fm
+        """The same QP as :meth:`qp_matrices`, from the compiled path of ``compiled``."""
+        from . import compiled as fm
 
         t = self.tuning
         if not hasattr(self, "_packed"):

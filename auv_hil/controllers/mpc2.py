@@ -34,9 +34,19 @@ from .qp import make_qp
 from .tuning import MPC2_PAPER, MPCTuning, diag6
 
 
-def kf_model(model: Model, eta: np.ndarray, nu: np.ndarray, Ts: float):
-    """E_k (12x12), F (12x6) and d^n_k (12,) of eqs. (7), (8), (10)."""
-    A, B, w, H = lpv_matrices(model, eta, nu, Ts)
+def kf_model(model: Model, eta: np.ndarray, nu: np.ndarray, Ts: float,
+             packed: np.ndarray | None = None):
+    """E_k (12x12), F (12x6) and d^n_k (12,) of eqs. (7), (8), (10). With ``packed``
+    (``compiled.pack(model)``) A_k and H_k come from the compiled path."""
+    if packed is not None:
+        from .compiled import lpv_AH
+        A, H, ok = lpv_AH(packed, eta, nu, Ts)
+        if not ok:
+            return kf_model(model, eta, nu, Ts)
+        B = model.Minv * Ts
+        w = -model.Minv @ restoring(model, eta) * Ts
+    else:
+        A, B, w, H = lpv_matrices(model, eta, nu, Ts)
     E = np.eye(12)
     E[:6, 6:] = H
     E[6:, 6:] = A
@@ -73,8 +83,10 @@ class MPC2(Controller):
 
     name = "mpc2"
 
-    def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC2_PAPER) -> None:
+    def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC2_PAPER,
+                 fast: bool = True) -> None:
         super().__init__(model, Ts)
+        self.fast = fast
         self.tuning = t = tuning
         self.pose_only = t.kf_measure == "pose"
         if t.P == "dare":
@@ -85,6 +97,10 @@ class MPC2(Controller):
         self.nz = 6 * t.Nu
         self.limits = InputConstraints(t.Nu, t.limits.tau_max, t.limits.dtau_max)
         self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
+        from .compiled import pack
+        self._packed = pack(model)
+        self._qd = np.ascontiguousarray(np.diag(self.Q))
+        self._rd = np.ascontiguousarray(np.diag(self.R))
         self._reset()
 
     def _reset(self) -> None:
@@ -108,7 +124,7 @@ class MPC2(Controller):
             self.d_u = np.zeros(12)
             self.started = True
             return kf.x.copy()
-        E, F, _ = kf_model(self.model, kf.x[:6], kf.x[6:], self.Ts)
+        E, F, _ = kf_model(self.model, kf.x[:6], kf.x[6:], self.Ts, self._packed)
         kf.F, kf.B = E, F
         # F (tau - g) Ts-scaled = F tau + d^n: the known restoring term enters through u
         kf.predict(u=self.tau_prev - restoring(self.model, kf.x[:6]))
@@ -120,16 +136,23 @@ class MPC2(Controller):
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
         tn = self.tuning
         xi = self.estimate(eta, nu)
-        E, F, dn = kf_model(self.model, xi[:6], xi[6:], self.Ts)
-        Phi, Theta, G = xi_prediction(E, F, tn.N, tn.Nu)
-        free = Phi @ xi + Theta @ (F @ self.tau_prev + dn + self.d_u)
-        e = free - np.tile(eta_ref, tn.N)
-        Hq, fq = condensed_cost(G, e, G[-6:], e[-6:], self.Q, self.PT, self.Rbar)
+        E, F, dn = kf_model(self.model, xi[:6], xi[6:], self.Ts, self._packed)
+        c = F @ self.tau_prev + dn + self.d_u
         lo_u, hi_u = self.limits.bounds(self.tau_prev)
-        th = tn.theta_max
-        Ac = np.vstack((G[4::6], self.limits.A))
-        lo = np.concatenate((-th - free[4::6], lo_u))
-        hi = np.concatenate((th - free[4::6], hi_u))
+        if self.fast:
+            from .compiled import xi_build
+            Hq, fq, thr, lo_t, hi_t = xi_build(E, F, xi, c, eta_ref, self._qd, float(tn.P),
+                                               self._rd, tn.N, tn.Nu, tn.theta_max)
+        else:
+            Phi, Theta, G = xi_prediction(E, F, tn.N, tn.Nu)
+            free = Phi @ xi + Theta @ c
+            e = free - np.tile(eta_ref, tn.N)
+            Hq, fq = condensed_cost(G, e, G[-6:], e[-6:], self.Q, self.PT, self.Rbar)
+            th = tn.theta_max
+            thr, lo_t, hi_t = G[4::6], -th - free[4::6], th - free[4::6]
+        Ac = np.vstack((thr, self.limits.A))
+        lo = np.concatenate((lo_t, lo_u))
+        hi = np.concatenate((hi_t, hi_u))
         z = self._solve(self.qp, Hq, fq, Ac, lo, hi)
         tau = self.tau_prev + (np.zeros(6) if z is None else z[:6])
         self.info.saturated = self.limits.saturated(tau)

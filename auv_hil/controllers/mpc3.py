@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..dynamics import Model, coriolis_a, coriolis_rb, damping, restoring
+from ..dynamics import Model, restoring
 from ..kinematics import J
 from .base import Controller
 from .condense import condensed_cost
@@ -34,13 +34,9 @@ def partial_prediction(Hk: np.ndarray, N: int, Nu: int):
 
     Returns (Gamma 6N x 6Nu, V 6N x 6 = [i Hk]) and the terminal-velocity rows GammaV (6 x 6Nu).
     """
-    Gamma = np.zeros((6 * N, 6 * Nu))
-    V = np.zeros((6 * N, 6))
-    for i in range(1, N + 1):
-        r = slice(6 * (i - 1), 6 * i)
-        V[r] = i * Hk
-        for j in range(min(i, Nu)):
-            Gamma[r, 6 * j:6 * j + 6] = (i - j) * Hk
+    i = np.arange(1, N + 1)[:, None]
+    Gamma = np.kron(np.maximum(i - np.arange(Nu)[None, :], 0), Hk)
+    V = np.kron(i, Hk)
     GammaV = np.tile(np.eye(6), (1, Nu))
     return Gamma, V, GammaV
 
@@ -50,17 +46,24 @@ class MPC3(Controller):
 
     name = "mpc3"
 
-    def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC3_PAPER) -> None:
+    def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC3_PAPER,
+                 fast: bool = True) -> None:
         super().__init__(model, Ts)
+        self.fast = fast
         self.tuning = t = tuning
         self.Q, self.R = diag6(t.Q), diag6(t.R)
         self.Rbar = np.kron(np.eye(t.Nu), self.R)
         self.nz = 6 * t.Nu
         self.qp = make_qp(t.qp, self.nz, t.N)
+        from .compiled import pack
+        self._packed = pack(model)
+        self._qd = np.ascontiguousarray(np.diag(self.Q))
+        self._rd = np.ascontiguousarray(np.diag(self.R))
         self._reset()
 
     def _reset(self) -> None:
         self.nu_cmd = np.zeros(6)
+        self._P: np.ndarray | None = None
 
     def terminal_weight(self, Hk: np.ndarray) -> np.ndarray:
         """12x12 weight on [eta - ybar; nu]: DARE of (A_s, B_s), or p * blkdiag(I, 0)."""
@@ -69,26 +72,43 @@ class MPC3(Controller):
             Bs = np.vstack((Hk, np.eye(6)))
             Qs = np.zeros((12, 12))
             Qs[:6, :6] = self.Q
-            return dare(As, Bs, Qs, self.R)
+            if self._P is not None:  # warm-started Newton-Kleinman, exact to rounding
+                from .compiled import dare_newton
+                P, ok = dare_newton(As, Bs, Qs, self.R, self._P)
+                if ok:
+                    self._P = P
+                    return P
+            self._P = dare(As, Bs, Qs, self.R)
+            return self._P
         P = np.zeros((12, 12))
         P[:6, :6] = float(self.tuning.P) * np.eye(6)
         return P
 
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
         tn = self.tuning
-        Hk = J(eta, self.model.pitch_margin) * self.Ts
-        G, V, GV = partial_prediction(Hk, tn.N, tn.Nu)
-        free = np.tile(eta, tn.N) + V @ self.nu_cmd
-        e = free - np.tile(eta_ref, tn.N)
-        GT = np.vstack((G[-6:], GV))
-        eT = np.concatenate((e[-6:], self.nu_cmd))
-        Hq, fq = condensed_cost(G, e, GT, eT, self.Q, self.terminal_weight(Hk), self.Rbar)
-        th = tn.theta_max
-        z = self._solve(self.qp, Hq, fq, G[4::6], -th - free[4::6], th - free[4::6])
+        from .compiled import cd_matrix, lpv_AH
+        _A, Hk, ok = lpv_AH(self._packed, eta, self.nu_cmd, self.Ts)
+        if not ok:
+            Hk = J(eta, self.model.pitch_margin) * self.Ts  # raises the clear pitch error
+        if self.fast:
+            from .compiled import partial_build
+            Hq, fq, Ac, lo, hi = partial_build(
+                Hk, eta, self.nu_cmd, eta_ref, self._qd, self.terminal_weight(Hk), self._rd,
+                tn.N, tn.Nu, tn.theta_max)
+        else:
+            G, V, GV = partial_prediction(Hk, tn.N, tn.Nu)
+            free = np.tile(eta, tn.N) + V @ self.nu_cmd
+            e = free - np.tile(eta_ref, tn.N)
+            GT = np.vstack((G[-6:], GV))
+            eT = np.concatenate((e[-6:], self.nu_cmd))
+            Hq, fq = condensed_cost(G, e, GT, eT, self.Q, self.terminal_weight(Hk), self.Rbar)
+            th = tn.theta_max
+            Ac, lo, hi = G[4::6], -th - free[4::6], th - free[4::6]
+        z = self._solve(self.qp, Hq, fq, Ac, lo, hi)
         dnu = np.zeros(6) if z is None else z[:6]
         nu_cmd = self.nu_cmd + dnu
         m = self.model
-        CD = coriolis_rb(m, nu_cmd) + coriolis_a(m, nu_cmd) + damping(m, nu_cmd)
+        CD = cd_matrix(self._packed, nu_cmd)  # C_RB + C_A + D at nu_cmd
         tau = m.M @ dnu / self.Ts + CD @ nu_cmd + restoring(m, eta)
         self.nu_cmd = nu_cmd
         return tau

@@ -1,4 +1,4 @@
-"""Compiled (numba) fast path of MPC1: the same QP as ``MPC1.qp_matrices``, built in one call.
+"""Compiled (numba) fast paths of the three controllers: the same QPs as the reference code.
 
 What the reference does with general matrices, this does with the structure of the model:
 
@@ -51,12 +51,10 @@ def _m2c_add(M, v, C):
 
 
 @njit(cache=True)
-def lpv_AH(p, eta, nu, Ts):
-    """A_k = I - M^-1 (C(nu) + D(nu)) Ts and H_k = J(eta) Ts (paper eqs. 13-14).
-    Returns (A, H, ok); ok is False near the pitch singularity."""
+def cd_matrix(p, nu):
+    """C_RB(nu) + C_A(nu) + D(nu), the controller's model matrices at nu (6x6)."""
     MRB = p[0:36].reshape(6, 6)
     MA = p[36:72].reshape(6, 6)
-    Minv = p[72:108].reshape(6, 6)
     Xuu, Yvv, Zww, Kpp, Mqq, Nrr, Yrr, Zqq, Mww, Nvv = p[108:118]
     CD = np.zeros((6, 6))
     _m2c_add(MRB, nu, CD)
@@ -72,7 +70,15 @@ def lpv_AH(p, eta, nu, Ts):
     CD[4, 4] -= Mqq * q
     CD[5, 1] -= Nvv * v
     CD[5, 5] -= Nrr * r
-    A = np.eye(6) - (Minv @ CD) * Ts
+    return CD
+
+
+@njit(cache=True)
+def lpv_AH(p, eta, nu, Ts):
+    """A_k = I - M^-1 (C(nu) + D(nu)) Ts and H_k = J(eta) Ts (paper eqs. 13-14).
+    Returns (A, H, ok); ok is False near the pitch singularity."""
+    Minv = p[72:108].reshape(6, 6)
+    A = np.eye(6) - (Minv @ cd_matrix(p, nu)) * Ts
     phi, th, psi = eta[3], eta[4], eta[5]
     cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
     cpsi, spsi = math.cos(psi), math.sin(psi)
@@ -203,3 +209,93 @@ def qp_build(A, B, H, x, dy, yref, qdiag, Pt, Rdiag, N, Nu, theta_max):
     Hq = Hq + Hq.T   # 2 (.) symmetrised: the sums above are each half of 2 (.)
     fq = 2.0 * fq
     return Hq, fq, thr, -theta_max - thfree, theta_max - thfree
+
+
+@njit(cache=True)
+def _accumulate(G, e, qdiag, Hq, fq):
+    """Hq += G^T diag(q) G, fq += G^T diag(q) e (one stage)."""
+    nz = G.shape[1]
+    for a in range(6):
+        qa = qdiag[a]
+        if qa == 0.0:
+            continue
+        for r in range(nz):
+            ga = G[a, r] * qa
+            fq[r] += ga * e[a]
+            for c in range(nz):
+                Hq[r, c] += ga * G[a, c]
+
+
+@njit(cache=True)
+def partial_build(Hk, eta, nu_cmd, yref, qdiag, Pt, rdiag, N, Nu, theta_max):
+    """MPC3's QP (see ``mpc3.partial_prediction``): stages eta_{k+i} = eta_k + i Hk nu_{k-1}
+    + sum_{l<min(i,Nu)} (i-l) Hk dnu_l, terminal [eta_{k+N} - ybar; nu_{k+N-1}] weighted Pt."""
+    nz = 6 * Nu
+    Hq = np.zeros((nz, nz))
+    fq = np.zeros(nz)
+    thr = np.zeros((N, nz))
+    thfree = np.zeros(N)
+    G = np.zeros((6, nz))
+    Hv = Hk @ nu_cmd
+    e = np.zeros(6)
+    for i in range(1, N + 1):
+        G[:, :] = 0.0
+        for j in range(min(i, Nu)):
+            G[:, 6 * j:6 * j + 6] = (i - j) * Hk
+        free = eta + i * Hv
+        e = free - yref
+        thr[i - 1] = G[4]
+        thfree[i - 1] = free[4]
+        if i < N:
+            _accumulate(G, e, qdiag, Hq, fq)
+    GT = np.zeros((12, nz))
+    GT[:6] = G
+    for j in range(Nu):
+        for a in range(6):
+            GT[6 + a, 6 * j + a] = 1.0
+    eT = np.empty(12)
+    eT[:6] = e
+    eT[6:] = nu_cmd
+    PG = Pt @ GT
+    Hq += GT.T @ PG
+    fq += PG.T @ eT
+    for j in range(Nu):
+        for a in range(6):
+            Hq[6 * j + a, 6 * j + a] += rdiag[a]
+    return Hq + Hq.T, 2.0 * fq, thr, -theta_max - thfree, theta_max - thfree
+
+
+@njit(cache=True)
+def xi_build(E, F, xi, c, yref, qdiag, pT, rdiag, N, Nu, theta_max):
+    """MPC2's QP (see ``mpc2.xi_prediction``): xi_{k+i+1} = E xi + F tau_{k+i} + c-part, with
+    c = F tau_{k-1} + d the constant input term; stage weight diag(q), terminal pT I on eta."""
+    nz = 6 * Nu
+    pows = np.empty((N + 1, 12, 12))
+    pows[0] = np.eye(12)
+    for i in range(N):
+        pows[i + 1] = E @ pows[i]
+    T = np.zeros((N + 1, 12, 12))
+    for i in range(N):
+        T[i + 1] = T[i] + pows[i]
+    TF = np.empty((N + 1, 6, 6))
+    for m in range(N + 1):
+        TF[m] = T[m][:6] @ F
+    Hq = np.zeros((nz, nz))
+    fq = np.zeros(nz)
+    thr = np.zeros((N, nz))
+    thfree = np.zeros(N)
+    G = np.zeros((6, nz))
+    pq = np.full(6, pT)
+    for i in range(1, N + 1):
+        G[:, :] = 0.0
+        for j in range(min(i, Nu)):
+            G[:, 6 * j:6 * j + 6] = TF[i - j]
+        free = pows[i][:6] @ xi + T[i][:6] @ c
+        e = free - yref
+        thr[i - 1] = G[4]
+        thfree[i - 1] = free[4]
+        _accumulate(G, e, qdiag if i < N else pq, Hq, fq)
+    for j in range(Nu):
+        for a in range(6):
+            Hq[6 * j + a, 6 * j + a] += rdiag[a]
+    return Hq + Hq.T, 2.0 * fq, thr, -theta_max - thfree, theta_max - thfree
