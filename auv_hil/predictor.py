@@ -20,14 +20,30 @@ from .plant import rk4_step
 _NO_CURRENT = Current()
 
 
-def predict_state(model: Model, eta: np.ndarray, nu: np.ndarray, tau: np.ndarray,
-                  delta: float, max_step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
-    """(eta, nu) after ``delta`` seconds (>= 0) of the nominal model under the wrench tau."""
-    if delta <= 0:
-        return eta, nu
-    n = max(1, int(np.ceil(delta / max_step)))
-    h = delta / n
-    x = np.concatenate((eta, nu))
-    for i in range(n):
-        x = rk4_step(model, x, tau, _NO_CURRENT, i * h, h)
-    return x[:6], x[6:]
+class Predictor:
+    """Predicts (eta, nu) forward with the nominal model (no current) of one vehicle."""
+
+    def __init__(self, model: Model, max_step: float = 0.01, compiled: bool = True) -> None:
+        self.model, self.max_step, self.compiled = model, max_step, compiled
+        if compiled:
+            from .fastplant import pack_current, pack_model
+            self._p, self._c = pack_model(model), pack_current(_NO_CURRENT)
+            self._out = np.empty(12)
+
+    def __call__(self, eta: np.ndarray, nu: np.ndarray, tau: np.ndarray,
+                 delta: float) -> tuple[np.ndarray, np.ndarray]:
+        """(eta, nu) after ``delta`` seconds (>= 0) under the wrench tau; unchanged if the
+        prediction fails (pitch singularity, non-finite)."""
+        if delta <= 0:
+            return eta, nu
+        n = max(1, int(np.ceil(delta / self.max_step)))
+        h = delta / n
+        x = np.concatenate((eta, nu))
+        if self.compiled:
+            from .fastplant import rk4_steps
+            if rk4_steps(self._p, self._c, x, np.asarray(tau, float), 0.0, h, n, self._out) < n:
+                return eta, nu
+            return self._out[:6].copy(), self._out[6:].copy()
+        for i in range(n):
+            x = rk4_step(self.model, x, tau, _NO_CURRENT, i * h, h)
+        return x[:6], x[6:]

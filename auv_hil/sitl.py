@@ -108,7 +108,7 @@ def run_sitl(opt: SitlOptions) -> dict:
     sent = bs["cmds_sent"] + bs["cmd_resends"]
     out = {"transport": opt.transport, "clock": opt.clock, "controller": opt.controller,
            "scenario": sc.name, **metrics(log), "duration_s": sc.duration_s,
-           "wall_s": ps["wall_s"], "session_wall_s": wall,
+           "wall_s": ps["loop_wall_s"], "session_wall_s": wall,
            "real_time_factor": ps["real_time_factor"], "state_msgs": ps["state_msgs_sent"],
            "cmd_msgs": sent, "cmds_lost": max(0, sent - ps["cmds_received"]),
            "cmds_lost_fraction": (max(0, sent - ps["cmds_received"]) / sent) if sent else 0.0,

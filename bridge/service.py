@@ -24,7 +24,7 @@ import numpy as np
 
 from auv_hil.controllers import make_controller
 from auv_hil.dynamics import Model
-from auv_hil.predictor import predict_state
+from auv_hil.predictor import Predictor
 from auv_hil.scenario import load_scenario
 from auv_hil.service import RateLimitedLog, StopFlag, Tlog, write_stats
 from auv_hil.transport import open_transport
@@ -81,6 +81,11 @@ class BridgeService:
         self.sc = load_scenario(cfg.scenario)
         self.model = model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
         self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp)
+        # one throw-away step loads the compiled kernels before the link comes up
+        self.ctrl.step(0.0, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
+        self.ctrl.reset()
+        self.predict = Predictor(model)
+        self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
         t = open_transport(cfg.connect, "controller", cfg.target_system, cfg.zenoh_connect)
         self.transport = cfg.impairment.wrap(t)
         self.codec = Codec(cfg.sysid, cfg.compid)
@@ -170,7 +175,7 @@ class BridgeService:
         t0 = time.perf_counter()
         eta, nu = st.eta, st.nu
         if delay > 0:
-            eta, nu = predict_state(self.model, eta, nu, self.ctrl.tau_prev, delay)
+            eta, nu = self.predict(eta, nu, self.ctrl.tau_prev, delay)
             self.delays.append(delay)
         tau = self.ctrl.step(t + delay, eta, nu, self.sc.eta_ref(t + delay))
         self.step_us.append((time.perf_counter() - t0) * 1e6)
@@ -199,6 +204,8 @@ class BridgeService:
             log.warning("bridge: state time went back (%d -> %d us): plant restarted, "
                         "controller reset", self._last_t, st.t_usec)
             self.ctrl.reset()
+        self.predict = Predictor(model)
+        self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
             kind = "reset"
         self._last_t = st.t_usec
         return kind

@@ -55,6 +55,10 @@ class PlantService:
         self.failsafe_periods: list[dict] = []
         self.frames_done = 0
         self.wall_s = 0.0
+        self._t_first: float | None = None   # wall time the controller first answered
+        self._t_last: float | None = None
+        Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0).step(
+            np.zeros(6), 1)  # load the compiled kernel before the clock starts
         self._last_hb = -1e9
 
     # -- helpers ------------------------------------------------------------------------------
@@ -95,6 +99,8 @@ class PlantService:
             for c in link.poll(max(0.0, sent_at + self.cfg.resend_timeout - time.monotonic()),
                                k * Ts):
                 if c.frame == k and c.t_usec == round(k * Ts * 1e6):
+                    if self._t_first is None:
+                        self._t_first = time.monotonic()
                     hold_and_step(self.plant, applied, c.tau, sc.substeps, self.delay_steps)
                     self.rec_tau[k] = applied = c.tau
                     link.stats.cmds_accepted += 1
@@ -118,6 +124,7 @@ class PlantService:
                     link.warn.warn("gap", f"plant: missed {c.frame - k} input frame(s) "
                                    f"(got {c.frame}, at {k})")
         self.frames_done = k
+        self._t_last = time.monotonic()
 
     # -- real time ----------------------------------------------------------------------------
     def run_realtime(self) -> None:
@@ -209,11 +216,18 @@ class PlantService:
         return stats
 
     def stats(self) -> dict:
+        """Counters and timing. ``wall_s`` is the whole run; in lockstep ``loop_wall_s`` runs from
+        the controller's first answer (peer start-up excluded) to the last frame, and the
+        real-time factor is simulated time over it."""
         sim = self.frames_done * self.sc.Ts
         out = self.link.stats.as_dict()
+        loop = self.wall_s
+        if self.cfg.clock == "lockstep" and self._t_first is not None and self._t_last:
+            loop = self._t_last - self._t_first
+            sim = max(self.frames_done - 1, 0) * self.sc.Ts
         out.update({"clock": self.cfg.clock, "frames": self.frames_done, "sim_s": sim,
-                    "wall_s": self.wall_s,
-                    "real_time_factor": sim / self.wall_s if self.wall_s > 0 else None,
+                    "wall_s": self.wall_s, "loop_wall_s": loop,
+                    "real_time_factor": sim / loop if loop > 0 else None,
                     "latency_ms": percentiles_ms(self.latencies),
                     "failsafe_periods": self.failsafe_periods})
         return out
