@@ -157,4 +157,25 @@ def _run_sitl(args) -> int:
     return 0
 
 
-REGISTRY = [_plant, _bridge, _sitl]
+def _bench(sub) -> None:
+    p = sub.add_parser(
+        "bench", help="measure controller, QP, plant and SITL timing on this machine",
+        description="Benchmarks with BLAS pinned to one thread: controller step times over "
+        "max-current (MPC1 broken down), QP backends with accuracy, plant physics step, "
+        "lockstep SITL real-time factor over UDP and Zenoh, real-time loopback latency.")
+    p.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    p.add_argument("--no-sitl", action="store_true", help="skip the networked runs")
+    p.set_defaults(func=_run_bench)
+
+
+def _run_bench(args) -> int:
+    from .bench import print_report, run_bench
+    from .compare import write_json
+    res = run_bench(with_sitl=not args.no_sitl)
+    print_report(res)
+    if args.json:
+        write_json(args.json, res)
+    return 0
+
+
+REGISTRY = [_plant, _bridge, _sitl, _bench]

@@ -81,11 +81,17 @@ def run_sitl(opt: SitlOptions) -> dict:
         bridge = subprocess.Popen(bridge_cmd, env=env, stderr=subprocess.PIPE, text=True)
         limit = 600.0 if opt.clock == "lockstep" else sc.duration_s + 60.0
         try:
-            _, plant_err = plant.communicate(timeout=limit)
-        except subprocess.TimeoutExpired:
-            plant.kill()
-            bridge.kill()
-            raise ConfigError(f"sitl: the plant did not finish within {limit:.0f} s") from None
+            while plant.poll() is None:  # a bridge that dies early ends the session at once
+                if bridge.poll() is not None:
+                    plant.kill()
+                    raise ConfigError("sitl: the bridge exited early "
+                                      f"({bridge.returncode}): {bridge.stderr.read().strip()}")
+                if time.monotonic() - t0 > limit:
+                    plant.kill()
+                    bridge.kill()
+                    raise ConfigError(f"sitl: the plant did not finish within {limit:.0f} s")
+                time.sleep(0.05)
+            _, plant_err = plant.communicate()
         finally:
             if bridge.poll() is None:
                 bridge.send_signal(signal.SIGTERM)

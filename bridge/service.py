@@ -204,8 +204,6 @@ class BridgeService:
             log.warning("bridge: state time went back (%d -> %d us): plant restarted, "
                         "controller reset", self._last_t, st.t_usec)
             self.ctrl.reset()
-        self.predict = Predictor(model)
-        self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
             kind = "reset"
         self._last_t = st.t_usec
         return kind

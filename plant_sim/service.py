@@ -52,6 +52,7 @@ class PlantService:
         self.rec_ref = np.full((n + 1, 6), np.nan)
         self.rec_tau = np.full((n, 6), np.nan)
         self.latencies: list[float] = []
+        self.rx_latencies: list[float] = []
         self.failsafe_periods: list[dict] = []
         self.frames_done = 0
         self.wall_s = 0.0
@@ -155,6 +156,7 @@ class PlantService:
             now = time.monotonic()
             if now < due:
                 for c in link.poll(due - now, time.monotonic() - t0):
+                    self.rx_latencies.append(time.monotonic() - t0 - c.t_usec / 1e6)
                     if c.t_usec > last_cmd_t:
                         tau, last_cmd_t = c.tau, c.t_usec
                         last_cmd_wall = time.monotonic()
@@ -229,5 +231,6 @@ class PlantService:
                     "wall_s": self.wall_s, "loop_wall_s": loop,
                     "real_time_factor": sim / loop if loop > 0 else None,
                     "latency_ms": percentiles_ms(self.latencies),
+                    "rx_latency_ms": percentiles_ms(self.rx_latencies),
                     "failsafe_periods": self.failsafe_periods})
         return out

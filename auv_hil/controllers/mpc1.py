@@ -25,6 +25,7 @@ tau_{k-1} (dtau = 0), flag it, count it.
 
 from __future__ import annotations
 
+import time
 from typing import NamedTuple
 
 import numpy as np
@@ -98,6 +99,7 @@ class MPC1(Controller):
                  fast: bool = True) -> None:
         super().__init__(model, Ts)
         self.fast = fast
+        self.profile: dict[str, list[float]] | None = None  # set to collect a time breakdown
         self.tuning = t = tuning
         if not (1 <= t.Nu <= t.N):
             raise ValueError(f"need 1 <= Nu <= N, got N = {t.N}, Nu = {t.Nu}")
@@ -159,7 +161,12 @@ class MPC1(Controller):
             self._rd = np.ascontiguousarray(np.diag(self.R))
             self._Qx = np.zeros((12, 12))
             self._Qx[6:, 6:] = self.Q
+        prof = self.profile
+        t0 = time.perf_counter() if prof is not None else 0.0
         A, Hk, ok = fm.lpv_AH(self._packed, eta, nu, self.Ts)
+        if prof is not None:
+            t1 = time.perf_counter()
+            prof["model_us"].append((t1 - t0) * 1e6)
         if not ok:  # let the reference raise its clear pitch-singularity error
             return self.qp_matrices(eta, nu, eta_ref)
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
@@ -174,9 +181,14 @@ class MPC1(Controller):
             self._P = P
         else:
             P = self.terminal_weight(A, self._B, Hk)
+        if prof is not None:
+            t2 = time.perf_counter()
+            prof["terminal_us"].append((t2 - t1) * 1e6)
         Hq, fq, thr, lo_t, hi_t = fm.qp_build(A, self._B, Hk, np.concatenate((dnu, eta)), dy,
                                               eta_ref, self._qd, P, self._rd, t.N, t.Nu,
                                               t.theta_max)
+        if prof is not None:
+            prof["prediction_us"].append((time.perf_counter() - t2) * 1e6)
         lo_u, hi_u = self.limits.bounds(self.tau_prev)
         if self.limits.rows:
             return (Hq, fq, np.vstack((thr, self.limits.A)), np.concatenate((lo_t, lo_u)),
@@ -187,6 +199,8 @@ class MPC1(Controller):
         build = self.qp_matrices_fast if self.fast else self.qp_matrices
         Hq, fq, Ac, lo, hi = build(eta, nu, eta_ref)
         z = self._solve(self.qp, Hq, fq, Ac, lo, hi)
+        if self.profile is not None:
+            self.profile["qp_us"].append(self.info.solve_us)
         self.nu_prev, self.eta_prev = nu.copy(), eta.copy()
         dtau = np.zeros(6) if z is None else z[:6]
         tau = self.tau_prev + dtau
