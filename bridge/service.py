@@ -53,6 +53,7 @@ class BridgeConfig:
     state_timeout: float = 0.5
     restart_jump: float = 1.0
     predict: str = "auto"
+    max_predict: float = 0.25
     zenoh_connect: str | None = None
     impairment: Impairment = field(default_factory=Impairment)
 
@@ -71,6 +72,7 @@ class BridgeStats:
     state_timeouts: int = 0
     deadline_misses: int = 0
     timesync_samples: int = 0
+    delay_estimates_rejected: int = 0
     qp_failures: int = 0
     fallbacks: int = 0
 
@@ -145,7 +147,13 @@ class BridgeService:
         if vt is None:
             return 0.0
         rtt = min(self._sync)[0]
-        return max(0.0, vt - st.t_usec / 1e6) + rtt / 2 + self.sc.dt / 2
+        delay = vt - st.t_usec / 1e6 + rtt / 2 + self.sc.dt / 2
+        if not (0.0 <= delay <= self.cfg.max_predict):  # the clock estimate is not credible
+            self.stats.delay_estimates_rejected += 1
+            self.warn.warn("delay", f"bridge: delay estimate {delay * 1e3:.1f} ms outside "
+                           f"[0, {self.cfg.max_predict * 1e3:.0f}] ms; not predicting")
+            return 0.0
+        return delay
 
     def _states(self, timeout: float) -> list[msg.State]:
         data = self.transport.recv(timeout)

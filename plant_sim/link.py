@@ -96,8 +96,10 @@ class PlantLink:
             self.stats.gcs_msgs_sent += 1
 
     # -- incoming ---------------------------------------------------------------------------
-    def poll(self, timeout: float, sim_time: float = 0.0) -> list[Command]:
-        """Wait up to ``timeout`` s for one datagram; return the valid commands it carried."""
+    def poll(self, timeout: float, sim_time: float | None = None) -> list[Command]:
+        """Wait up to ``timeout`` s for one datagram; return the valid commands it carried.
+        TIMESYNC is answered with ``sim_time`` (s); while the clock is not running (None) it is
+        not answered, so a controller never maps our stamps onto a clock that is not there."""
         data = self.transport.recv(timeout)
         cmds: list[Command] = []
         if data is None:
@@ -111,7 +113,7 @@ class PlantLink:
                 c = self._validate(m)
                 if c is not None:
                     cmds.append(c)
-            elif kind == "TIMESYNC" and m.tc1 == 0:
+            elif kind == "TIMESYNC" and m.tc1 == 0 and sim_time is not None:
                 # tc1 on the simulation clock, so the controller can map state stamps
                 self._out(d.MAVLink_timesync_message(max(1, round(sim_time * 1e9)), m.ts1))
                 self.stats.timesync_replies += 1

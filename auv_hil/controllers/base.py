@@ -64,8 +64,15 @@ class Controller(ABC):
         ref = np.asarray(eta_ref, float)
         if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(nu)) and np.all(np.isfinite(ref))):
             raise ValueError("controller input must be finite (eta, nu, eta_ref)")
-        tau = self._step(float(t), eta, nu, ref)
-        if not np.all(np.isfinite(tau)):  # defensive: never hand out a NaN wrench
+        try:
+            tau = self._step(float(t), eta, nu, ref)
+        except (ArithmeticError, ValueError) as exc:  # LinAlgError is a ValueError
+            # a numerical failure (singular kinematics, a Riccati equation without a
+            # stabilising solution, ...) is handled like a failed QP: hold tau_{k-1}, count it
+            tau = np.full(6, np.nan)
+            self.info.status = f"numerical failure: {exc}"
+            self.qp_failures += 1
+        if not np.all(np.isfinite(tau)):  # never hand out a NaN wrench
             tau = self.tau_prev.copy()
             self.info.fallback = True
         self.tau_prev = tau

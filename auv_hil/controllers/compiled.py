@@ -40,7 +40,8 @@ def _m2c_add(M, v, C):
         for j in range(6):
             a[i] += 0.5 * (M[i, j] + M[j, i]) * v[j]
             b[i] += 0.5 * (M[3 + i, j] + M[j, 3 + i]) * v[j]
-    # C[:3,3:] = -S(a), C[3:,:3] = -S(a), C[3:,3:] = -S(b); S(a) = [[0,-a2,a1],[a2,0,-a0],[-a1,a0,0]]
+    # C[:3,3:] = C[3:,:3] = -S(a), C[3:,3:] = -S(b)
+    # with S(a) = [[0, -a2, a1], [a2, 0, -a0], [-a1, a0, 0]]
     for (r0, c0, z) in ((0, 3, a), (3, 0, a), (3, 3, b)):
         C[r0 + 0, c0 + 1] += z[2]
         C[r0 + 0, c0 + 2] -= z[1]
@@ -112,6 +113,8 @@ def _stein(F, W):
     for _ in range(40):
         D = Fk.T @ X @ Fk
         X = X + D
+        if not np.isfinite(X).all():
+            return X, False
         if np.max(np.abs(D)) <= 1e-15 * np.max(np.abs(X)):
             return X, True
         Fk = Fk @ Fk
@@ -124,6 +127,8 @@ def _stein(F, W):
 def dare_newton(At, Bt, Qx, R, P0):
     """DARE of (At, Bt, Qx, R) by Newton-Kleinman from P0; returns (P, converged)."""
     P = P0.copy()
+    if not np.isfinite(P).all():
+        return P0, False
     for _ in range(12):
         BtP = Bt.T @ P
         K = np.linalg.solve(R + BtP @ Bt, BtP @ At)

@@ -4,6 +4,7 @@ accepts datagrams only from there (like ``udpout:``)."""
 
 from __future__ import annotations
 
+import select
 import socket
 
 from ..errors import ConfigError
@@ -53,8 +54,17 @@ class UdpTransport(Transport):
             return False
 
     def recv(self, timeout: float | None) -> bytes | None:
-        self.sock.settimeout(None if timeout is None else max(timeout, 0.0))
+        # select() takes the timeout to the microsecond (a socket timeout rounds to whole ms,
+        # which would make a paced loop late by up to 1 ms per wait)
+        self.sock.setblocking(False)
         while True:
+            try:
+                ready, _, _ = select.select([self.sock], [], [],
+                                            None if timeout is None else max(timeout, 0.0))
+            except (OSError, ValueError):
+                return None
+            if not ready:
+                return None
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
             except (TimeoutError, BlockingIOError):
