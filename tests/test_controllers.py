@@ -170,3 +170,16 @@ def test_compiled_path_equals_reference(naminow, name):
     fast = run_closed_loop(sc, naminow, ALGORITHMS[algo](naminow, sc.Ts, tuning, fast=True))
     ref = run_closed_loop(sc, naminow, ALGORITHMS[algo](naminow, sc.Ts, tuning, fast=False))
     assert np.abs(fast.tau - ref.tau).max() <= 1e-6 * np.abs(ref.tau).max()
+
+
+@pytest.mark.parametrize("name", ["mpc1", "mpc2", "mpc3"])
+def test_numerical_failure_holds_previous_wrench(naminow, name):
+    """A state at the pitch singularity cannot be linearised: the step holds tau_{k-1},
+    flags the fallback and counts it, and the service keeps running."""
+    ctrl = make_controller(name, naminow, 0.1)
+    ctrl.tau_prev = np.array([1.0, 2, 3, 4, 5, 6])
+    eta = np.array([0, 0, 0, 0, np.pi / 2 - 0.001, 0])
+    tau = ctrl.step(0.0, eta, np.zeros(6), np.zeros(6))
+    assert np.array_equal(tau, [1.0, 2, 3, 4, 5, 6])
+    assert ctrl.info.fallback and ctrl.qp_failures == 1
+    assert "numerical failure" in ctrl.info.status

@@ -63,7 +63,11 @@ MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 # to the vehicle's small rotational inertia (7.1 kg m^2 in roll). At the paper's R = 2e-3 I the
 # loop loses stability with one physics step (10 ms) of unmodelled delay; this tuning holds with
 # the bridge's delay predictor under a +-10 ms error in the delay, at the same no-current x RMSE.
-MPC1_RT = MPC1_PAPER.with_(R=(2e-3, 2e-3, 2e-3, 0.2, 0.02, 0.02))
+# It also keeps its wrench inside +-800 N / +-300 N m as QP constraints, well inside the plant's
+# absurd-wrench guard (2000 N / 1000 N m), so that a large error (a restart after failsafe, a
+# fresh start away from the target) saturates the command instead of having it refused.
+MPC1_RT = MPC1_PAPER.with_(R=(2e-3, 2e-3, 2e-3, 0.2, 0.02, 0.02),
+                           limits=Limits(tau_max=(800.0, 800.0, 800.0, 300.0, 300.0, 300.0)))
 
 PRESETS: dict[str, tuple[str, MPCTuning]] = {
     "mpc1": ("mpc1", MPC1_PAPER),
