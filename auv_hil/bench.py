@@ -45,7 +45,8 @@ def controllers(sc, model) -> dict:
     return out
 
 
-def qp_backends(sc, model) -> dict:
+def record_qps(sc, model) -> list[tuple[np.ndarray, ...]]:
+    """(H, f, A, lo, hi) of every QP MPC1 solves in a run of scenario ``sc``."""
     ctrl = MPC1(model, sc.Ts)
     seq = []
     orig = ctrl._solve
@@ -56,6 +57,11 @@ def qp_backends(sc, model) -> dict:
 
     ctrl._solve = spy
     run_closed_loop(sc, model, ctrl)
+    return seq
+
+
+def qp_backends(sc, model) -> dict:
+    seq = record_qps(sc, model)
     out, exact = {}, None
     for name in ("daqp", "osqp"):
         qp = make_qp(name, 12, seq[0][2].shape[0])

@@ -83,18 +83,8 @@ def test_mpc1_prediction_first_order_accurate(naminow):
 
 
 def _recorded_qps(model, n=80):
-    sc = load_scenario("max-current").with_(duration_s=n * 0.1)
-    ctrl = MPC1(model, sc.Ts)
-    seq = []
-    orig = ctrl._solve
-
-    def spy(qp, H, f, A, lo, hi):
-        seq.append((H.copy(), f.copy(), A.copy(), lo.copy(), hi.copy()))
-        return orig(qp, H, f, A, lo, hi)
-
-    ctrl._solve = spy
-    run_closed_loop(sc, model, ctrl)
-    return seq
+    from auv_hil.bench import record_qps
+    return record_qps(load_scenario("max-current").with_(duration_s=n * 0.1), model)
 
 
 def test_osqp_matches_daqp_on_recorded_sequence(naminow):

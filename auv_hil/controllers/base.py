@@ -89,3 +89,31 @@ class Controller(ABC):
         if not res.ok:
             self.qp_failures += 1
         return res.z
+
+
+class PredictiveController(Controller):
+    """Shared set-up of the three MPCs: weights, horizons, input limits, the QP backend (N pitch
+    rows plus the limit rows) and the packed model for the compiled paths."""
+
+    def __init__(self, model: Model, Ts: float, tuning, fast: bool = True,
+                 input_limits: bool = True) -> None:
+        from .compiled import pack
+        from .condense import InputConstraints
+        from .qp import make_qp
+        from .tuning import diag6
+
+        super().__init__(model, Ts)
+        self.fast = fast
+        self.tuning = t = tuning
+        if not (1 <= t.Nu <= t.N):
+            raise ValueError(f"need 1 <= Nu <= N, got N = {t.N}, Nu = {t.Nu}")
+        self.Q, self.R = diag6(t.Q), diag6(t.R)
+        self.Rbar = np.kron(np.eye(t.Nu), self.R)
+        self.nz = 6 * t.Nu
+        lim = t.limits if input_limits else None
+        self.limits = InputConstraints(t.Nu, lim.tau_max if lim else None,
+                                       lim.dtau_max if lim else None)
+        self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
+        self._packed = pack(model)
+        self._qd = np.ascontiguousarray(np.diag(self.Q))
+        self._rd = np.ascontiguousarray(np.diag(self.R))

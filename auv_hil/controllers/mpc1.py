@@ -32,11 +32,10 @@ import numpy as np
 
 from ..dynamics import Model
 from ..lpv import lpv_matrices
-from .base import Controller
-from .condense import InputConstraints, condensed_cost
-from .qp import make_qp
+from .base import PredictiveController
+from .condense import condensed_cost
 from .riccati import dare
-from .tuning import MPC1_PAPER, MPCTuning, diag6
+from .tuning import MPC1_PAPER, MPCTuning
 
 
 class Prediction(NamedTuple):
@@ -90,25 +89,18 @@ def augmented(A: np.ndarray, B: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, 
     return At, Bt, Dt, Gt
 
 
-class MPC1(Controller):
+class MPC1(PredictiveController):
     """Complete velocity-form LPV-MPC (Algorithm 1). No estimator."""
 
     name = "mpc1"
 
     def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC1_PAPER,
                  fast: bool = True) -> None:
-        super().__init__(model, Ts)
-        self.fast = fast
+        super().__init__(model, Ts, tuning, fast)
         self.profile: dict[str, list[float]] | None = None  # set to collect a time breakdown
-        self.tuning = t = tuning
-        if not (1 <= t.Nu <= t.N):
-            raise ValueError(f"need 1 <= Nu <= N, got N = {t.N}, Nu = {t.Nu}")
-        self.Q = diag6(t.Q)
-        self.R = diag6(t.R)
-        self.Rbar = np.kron(np.eye(t.Nu), self.R)
-        self.nz = 6 * t.Nu
-        self.limits = InputConstraints(t.Nu, t.limits.tau_max, t.limits.dtau_max)
-        self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
+        self._B = model.Minv * Ts
+        self._Qx = np.zeros((12, 12))
+        self._Qx[6:, 6:] = self.Q
         self._reset()
 
     def _reset(self) -> None:
@@ -154,13 +146,6 @@ class MPC1(Controller):
         from . import compiled as fm
 
         t = self.tuning
-        if not hasattr(self, "_packed"):
-            self._packed = fm.pack(self.model)
-            self._B = self.model.Minv * self.Ts
-            self._qd = np.ascontiguousarray(np.diag(self.Q))
-            self._rd = np.ascontiguousarray(np.diag(self.R))
-            self._Qx = np.zeros((12, 12))
-            self._Qx[6:, 6:] = self.Q
         prof = self.profile
         t0 = time.perf_counter() if prof is not None else 0.0
         A, Hk, ok = fm.lpv_AH(self._packed, eta, nu, self.Ts)

@@ -28,10 +28,9 @@ from filterpy.kalman import KalmanFilter
 
 from ..dynamics import Model, restoring
 from ..lpv import lpv_matrices
-from .base import Controller
-from .condense import InputConstraints, condensed_cost
-from .qp import make_qp
-from .tuning import MPC2_PAPER, MPCTuning, diag6
+from .base import PredictiveController
+from .condense import condensed_cost
+from .tuning import MPC2_PAPER, MPCTuning
 
 
 def kf_model(model: Model, eta: np.ndarray, nu: np.ndarray, Ts: float,
@@ -78,29 +77,18 @@ def xi_prediction(E: np.ndarray, F: np.ndarray, N: int, Nu: int):
     return Phi, Theta, Gamma
 
 
-class MPC2(Controller):
+class MPC2(PredictiveController):
     """Uchihori et al. LPV-MPC with a time-varying Kalman filter and the eq. (12) disturbance."""
 
     name = "mpc2"
 
     def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC2_PAPER,
                  fast: bool = True) -> None:
-        super().__init__(model, Ts)
-        self.fast = fast
-        self.tuning = t = tuning
-        self.pose_only = t.kf_measure == "pose"
-        if t.P == "dare":
+        if tuning.P == "dare":
             raise ValueError("MPC2 uses a fixed terminal weight P = p I (Table 1: 1e5 I)")
-        self.Q, self.R = diag6(t.Q), diag6(t.R)
-        self.PT = float(t.P) * np.eye(6)
-        self.Rbar = np.kron(np.eye(t.Nu), self.R)
-        self.nz = 6 * t.Nu
-        self.limits = InputConstraints(t.Nu, t.limits.tau_max, t.limits.dtau_max)
-        self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
-        from .compiled import pack
-        self._packed = pack(model)
-        self._qd = np.ascontiguousarray(np.diag(self.Q))
-        self._rd = np.ascontiguousarray(np.diag(self.R))
+        super().__init__(model, Ts, tuning, fast)
+        self.pose_only = tuning.kf_measure == "pose"
+        self.PT = float(tuning.P) * np.eye(6)
         self._reset()
 
     def _reset(self) -> None:

@@ -22,11 +22,10 @@ import numpy as np
 
 from ..dynamics import Model, restoring
 from ..kinematics import J
-from .base import Controller
+from .base import PredictiveController
 from .condense import condensed_cost
-from .qp import make_qp
 from .riccati import dare
-from .tuning import MPC3_PAPER, MPCTuning, diag6
+from .tuning import MPC3_PAPER, MPCTuning
 
 
 def partial_prediction(Hk: np.ndarray, N: int, Nu: int):
@@ -41,24 +40,15 @@ def partial_prediction(Hk: np.ndarray, N: int, Nu: int):
     return Gamma, V, GammaV
 
 
-class MPC3(Controller):
+class MPC3(PredictiveController):
     """Zhang et al. partial velocity form with the intermediate force law."""
 
     name = "mpc3"
 
     def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC3_PAPER,
                  fast: bool = True) -> None:
-        super().__init__(model, Ts)
-        self.fast = fast
-        self.tuning = t = tuning
-        self.Q, self.R = diag6(t.Q), diag6(t.R)
-        self.Rbar = np.kron(np.eye(t.Nu), self.R)
-        self.nz = 6 * t.Nu
-        self.qp = make_qp(t.qp, self.nz, t.N)
-        from .compiled import pack
-        self._packed = pack(model)
-        self._qd = np.ascontiguousarray(np.diag(self.Q))
-        self._rd = np.ascontiguousarray(np.diag(self.R))
+        # the decision variable is a velocity move: wrench limits do not apply to it
+        super().__init__(model, Ts, tuning, fast, input_limits=False)
         self._reset()
 
     def _reset(self) -> None:
