@@ -34,6 +34,7 @@ def controllers(sc, model) -> dict:
     for name in ("mpc1", "mpc2", "mpc3"):
         ctrl = make_controller(name, model, sc.Ts)
         ctrl.step(0.0, sc.eta0, sc.nu0, sc.eta_ref(0.0))  # load compiled kernels
+        Plant(model, sc.current, sc.dt, sc.eta0, sc.nu0).step(np.zeros(6))
         if isinstance(ctrl, MPC1):
             ctrl.profile = {k: [] for k in ("model_us", "terminal_us", "prediction_us",
                                             "qp_us")}

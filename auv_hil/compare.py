@@ -12,6 +12,7 @@ from .controllers import make_controller
 from .dynamics import Model
 from .errors import ConfigError
 from .paper import paper_rmse
+from .plant import Plant
 from .scenario import Scenario, load_scenario
 from .vehicle import load_vehicle
 
@@ -20,7 +21,10 @@ def run_one(sc: Scenario, model: Model, name: str, qp: str | None = None,
             seed: int | None = None) -> tuple[dict, RunLog]:
     """One controller on one scenario: the JSON entry of ``compare`` and the log."""
     ctrl = make_controller(name, model, sc.Ts, qp=qp)
-    log = run_closed_loop(sc, model, ctrl, seed)
+    # load the compiled kernels first, so wall_s is the run itself (as the services do)
+    ctrl.step(0.0, sc.eta0, sc.nu0, sc.eta_ref(0.0))
+    Plant(model, sc.current, sc.dt, sc.eta0, sc.nu0).step(np.zeros(6))
+    log = run_closed_loop(sc, model, ctrl, seed)   # resets the controller
     entry = metrics(log)
     entry["step_us"] = {"median": float(np.median(log.step_us)),
                         "p99": float(np.percentile(log.step_us, 99))}
