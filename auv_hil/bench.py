@@ -100,7 +100,7 @@ def sitl(inproc_wall: float) -> dict:
         r = run_sitl(SitlOptions(transport=tr, clock="lockstep", controller="mpc1"))
         out[tr] = {"real_time_factor": r["real_time_factor"], "wall_s": r["wall_s"],
                    "ratio_to_inprocess": r["wall_s"] / inproc_wall}
-    r = run_sitl(SitlOptions(transport="udp", clock="realtime", controller="mpc1-rt"))
+    r = run_sitl(SitlOptions(transport="udp", clock="realtime", controller="mpc1-robust"))
     out["realtime_latency_ms"] = r["services"]["plant"]["rx_latency_ms"]
     out["realtime_applied_latency_ms"] = r["latency_ms"]
     return out

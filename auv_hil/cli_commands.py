@@ -103,4 +103,45 @@ def _run_demo(args: argparse.Namespace) -> int:
     return 0 if same else 1
 
 
-REGISTRY = [_simulate, _compare, _demo]
+def _campaign(sub) -> None:
+    p = sub.add_parser(
+        "campaign", help="grids / Monte Carlo sets of offline runs, in parallel",
+        description="Run every controller over seeds and a grid of varied quantities "
+        "(noise, V_c, beta_c, d_c, added_mass, damping, mismatch, ref_x, ref_y, ref_psi), on "
+        "the local cores or an existing Dask cluster, and write per-run results, summary "
+        "statistics (median and p95 of RMSE and final error, divergence rate) and, when noise "
+        "is varied, each controller's noise margin.")
+    p.add_argument("--scenario", required=True)
+    p.add_argument("--controllers", type=_controller_list, default=["mpc1"])
+    p.add_argument("--seeds", type=int, default=5, help="runs per grid point (seeds)")
+    p.add_argument("--vary", action="append", default=[], metavar="KEY=a:b:n",
+                   help="vary KEY over n values from a to b (repeatable: a grid)")
+    p.add_argument("--workers", type=int, help="local processes (default: all cores)")
+    p.add_argument("--dask-scheduler", metavar="tcp://HOST:PORT",
+                   help="run on an existing Dask distributed cluster instead")
+    p.add_argument("--json", metavar="FILE", required=True)
+    p.add_argument("--plot", metavar="PNG")
+    p.set_defaults(func=_run_campaign)
+
+
+def _run_campaign(args: argparse.Namespace) -> int:
+    from .campaign import campaign, parse_vary, plot
+    from .compare import write_json
+    vary = [parse_vary(v) for v in args.vary]
+    rep = campaign(args.scenario, args.controllers, args.seeds, vary, args.workers,
+                   args.dask_scheduler)
+    write_json(args.json, rep)
+    for s in rep["summary"]:
+        fe = s["final_error"]
+        worst = max((fe[a]["median"] or 0.0) for a in ("x_mm", "y_mm", "z_mm")) if fe else 0.0
+        print(f"{s['controller']:>12} {s['params']}: diverged {s['divergence_rate']:.0%}, "
+              f"median final position error {worst:.2f} mm")
+    if "noise_margin" in rep:
+        print("noise margin (largest factor with >= 95 % of seeds stable):",
+              rep["noise_margin"])
+    if args.plot:
+        plot(rep, args.plot)
+    return 0
+
+
+REGISTRY = [_simulate, _compare, _demo, _campaign]

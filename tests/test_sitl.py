@@ -40,7 +40,7 @@ def test_lockstep_reproduces_offline(offline, transport, controller):
 
 def test_realtime_impaired_link_still_docks():
     im = Impairment(latency_ms=20, jitter_ms=5, loss=0.05, seed=0)
-    r = run_sitl(SitlOptions(transport="udp", clock="realtime", controller="mpc1-rt",
+    r = run_sitl(SitlOptions(transport="udp", clock="realtime", controller="mpc1-robust",
                              impairment=im))
     fe = r["final_error"]
     assert max(fe["x_mm"], fe["y_mm"], fe["z_mm"]) < 20.0, fe
@@ -62,7 +62,7 @@ def test_killed_bridge_sends_plant_to_failsafe_and_restart_resumes(tmp_path):
     stats = tmp_path / "plant.json"
     plant = _spawn("plant", "--scenario", "max-current", "--clock", "realtime", "--listen", url,
                    "--stats-json", str(stats), "--record", str(tmp_path / "rec.npz"))
-    bridge_args = ("bridge", "--controller", "mpc1-rt", "--connect", url, "--scenario",
+    bridge_args = ("bridge", "--controller", "mpc1-robust", "--connect", url, "--scenario",
                    "max-current", "--clock", "realtime")
     b1 = _spawn(*bridge_args)
     time.sleep(9.0)

@@ -66,12 +66,12 @@ MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 # It also keeps its wrench inside +-800 N / +-300 N m as QP constraints, well inside the plant's
 # absurd-wrench guard (2000 N / 1000 N m), so that a large error (a restart after failsafe, a
 # fresh start away from the target) saturates the command instead of having it refused.
-MPC1_RT = MPC1_PAPER.with_(R=(2e-3, 2e-3, 2e-3, 0.2, 0.02, 0.02),
+MPC1_ROBUST = MPC1_PAPER.with_(R=(2e-3, 2e-3, 2e-3, 0.2, 0.02, 0.02),
                            limits=Limits(tau_max=(800.0, 800.0, 800.0, 300.0, 300.0, 300.0)))
 
 PRESETS: dict[str, tuple[str, MPCTuning]] = {
     "mpc1": ("mpc1", MPC1_PAPER),
-    "mpc1-rt": ("mpc1", MPC1_RT),
+    "mpc1-robust": ("mpc1", MPC1_ROBUST),
     "mpc2": ("mpc2", MPC2_PAPER),
     "mpc3": ("mpc3", MPC3_PAPER),
 }
