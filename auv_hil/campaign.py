@@ -1,7 +1,8 @@
 """Campaigns (``auv-hil campaign``): grids of offline closed-loop runs over seeds and varied
 quantities, in parallel over local cores or on a Dask distributed cluster.
 
-Varied keys (``--vary KEY=a:b:n``, n values from a to b):
+Varied keys (``--vary KEY=a:b:n``, n values from a to b; ``KEY=a:b:n:log`` spaces them
+geometrically):
 
 * ``noise``      factor on the scenario's INS sigma (all 12 channels)
 * ``V_c``, ``beta_c``, ``d_c``   current speed (m/s), direction rate (rad/s), offset (m/s)
@@ -10,9 +11,10 @@ Varied keys (``--vary KEY=a:b:n``, n values from a to b):
   factor in [1 - m, 1 + m] (seeded per run)
 * ``ref_x``, ``ref_y``, ``ref_psi``  the final reference (m, m, rad)
 
-A run *diverges* when it fails numerically (non-finite state, pitch singularity) or ends with a
-mean position error above ``DIVERGED_POS_MM`` or attitude error above ``DIVERGED_ATT_MRAD`` over
-the last 5 s. Every random source is seeded: run i of a grid point uses INS seed ``seed0 + i``.
+A run *diverges* when it fails numerically (non-finite state, pitch singularity) or its error
+ever exceeds ``DIVERGED_POS_M`` in position or ``DIVERGED_ATT_RAD`` in attitude (the vehicle ran
+away or rolled over). A steady offset (MPC3 under current) is not divergence: the final error
+shows it. Every random source is seeded: run i of a grid point uses INS seed ``seed0 + i``.
 """
 
 from __future__ import annotations
@@ -29,23 +31,30 @@ from .errors import ConfigError
 
 KEYS = ("noise", "V_c", "beta_c", "d_c", "added_mass", "damping", "mismatch", "ref_x", "ref_y",
         "ref_psi")
-DIVERGED_POS_MM = 100.0
-DIVERGED_ATT_MRAD = 100.0
+DIVERGED_POS_M = 2.0
+DIVERGED_ATT_RAD = 1.0
 
 
 def parse_vary(text: str) -> tuple[str, list[float]]:
-    """``KEY=a:b:n`` -> (KEY, n values from a to b)."""
+    """``KEY=a:b:n[:log]`` -> (KEY, n values from a to b, evenly or geometrically spaced)."""
     try:
         key, rng = text.split("=", 1)
-        a, b, n = rng.split(":")
-        a, b, n = float(a), float(b), int(n)
+        parts = rng.split(":")
+        if len(parts) not in (3, 4) or (len(parts) == 4 and parts[3] != "log"):
+            raise ValueError
+        a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
+        geometric = len(parts) == 4
     except ValueError:
-        raise ConfigError(f"--vary {text!r}: expected KEY=a:b:n, e.g. noise=0.5:2:4") from None
+        raise ConfigError(f"--vary {text!r}: expected KEY=a:b:n[:log], e.g. noise=0.5:2:4"
+                          ) from None
     if key not in KEYS:
         raise ConfigError(f"--vary {text!r}: unknown key {key!r}; choose from {', '.join(KEYS)}")
     if n < 1 or not (math.isfinite(a) and math.isfinite(b)):
         raise ConfigError(f"--vary {text!r}: need finite bounds and n >= 1")
-    return key, [float(v) for v in np.linspace(a, b, n)]
+    if geometric and not (a > 0 and b > 0):
+        raise ConfigError(f"--vary {text!r}: log spacing needs bounds > 0")
+    vals = np.geomspace(a, b, n) if geometric else np.linspace(a, b, n)
+    return key, [float(v) for v in vals]
 
 
 @dataclass(frozen=True)
@@ -92,14 +101,12 @@ def run_case(case: Case) -> dict:
     try:
         ctrl = make_controller(case.controller, ctrl_model, sc.Ts)
         log = run_closed_loop(sc, Model.from_vehicle(veh), ctrl)
-        m = metrics(log)
-        fe = m["final_error"]
-        out.update(m)
+        out.update(metrics(log))
         out["qp_failures"] = int(log.qp_failures)
         out["saturated_s"] = float(log.saturated_steps * sc.Ts)
-        out["diverged"] = bool(max(fe["x_mm"], fe["y_mm"], fe["z_mm"]) > DIVERGED_POS_MM
-                               or max(fe["phi_mrad"], fe["theta_mrad"], fe["psi_mrad"])
-                               > DIVERGED_ATT_MRAD)
+        err = np.abs(log.x[:, :6] - log.ref)
+        out["diverged"] = bool(not np.all(np.isfinite(err)) or err[:, :3].max() > DIVERGED_POS_M
+                               or err[:, 3:].max() > DIVERGED_ATT_RAD)
     except (ArithmeticError, ValueError) as exc:
         out.update({"rmse": None, "final_error": None, "qp_failures": None,
                     "saturated_s": None, "diverged": True, "error": str(exc)[:200]})
@@ -242,8 +249,9 @@ def campaign(scenario: str, controllers: list[str], seeds: int,
     summary = summarise(runs)
     report = {"scenario": scenario, "controllers": controllers, "seeds": seeds,
               "vary": {k: v for k, v in vary}, "diverged_if": {
-                  "final_position_error_mm_above": DIVERGED_POS_MM,
-                  "final_attitude_error_mrad_above": DIVERGED_ATT_MRAD},
+                  "position_error_m_above": DIVERGED_POS_M,
+                  "attitude_error_rad_above": DIVERGED_ATT_RAD,
+                  "or": "a numerical failure"},
               "runs": runs, "summary": summary}
     if any(k == "noise" for k, _ in vary):
         report["noise_margin"] = noise_margin(summary)

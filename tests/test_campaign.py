@@ -64,7 +64,9 @@ def test_divergence_is_counted_not_raised():
 
 def test_vary_parsing():
     assert parse_vary("V_c=0:0.4:3") == ("V_c", [0.0, 0.2, 0.4])
-    for bad in ("V_c", "colour=0:1:2", "noise=0:1:0", "noise=a:b:c"):
+    assert parse_vary("noise=0.1:10:3:log") == ("noise", pytest.approx([0.1, 1.0, 10.0]))
+    for bad in ("V_c", "colour=0:1:2", "noise=0:1:0", "noise=a:b:c", "noise=0:1:3:log",
+                "noise=1:2:3:lin"):
         with pytest.raises(ConfigError):
             parse_vary(bad)
 

@@ -90,3 +90,21 @@ def test_compare_json_schema(tmp_path):
     assert set(c["rmse"]) == set(POS + ATT) == set(c["final_error"])
     assert set(c["step_us"]) == {"median", "p99"}
     assert png.stat().st_size > 10_000
+
+
+def test_mpc1_docks_with_wrench_limits_in_the_qp(naminow):
+    """+-300 N / +-100 N m as QP rows: the wrench saturates for a while and MPC1 still docks."""
+    import numpy as np
+
+    from auv_hil.closed_loop import metrics, run_closed_loop
+    from auv_hil.controllers import make_controller
+    from auv_hil.controllers.tuning import Limits
+    from auv_hil.scenario import load_scenario
+
+    lim = (300.0, 300.0, 300.0, 100.0, 100.0, 100.0)
+    ctrl = make_controller("mpc1", naminow, 0.1, limits=Limits(tau_max=lim))
+    log = run_closed_loop(load_scenario("max-current"), naminow, ctrl)
+    fe = metrics(log)["final_error"]
+    assert np.all(np.abs(log.tau) <= np.array(lim) * (1 + 1e-6))
+    assert log.saturated_steps > 0 and log.qp_failures == 0
+    assert max(fe[a] for a in POS) < 5.0 and max(fe[a] for a in ATT) < 5.0
