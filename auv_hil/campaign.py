@@ -200,8 +200,8 @@ def pos_rmse(r: dict) -> float:
 
 
 def plot(report: dict, path: str) -> None:
-    """Position RMSE vs the first varied quantity: one line per controller (median over seeds),
-    a band from the 5th to the 95th percentile; diverged runs shown as crosses at the top."""
+    """Against the first varied quantity, one line per controller: position RMSE (median over
+    the seeds that did not diverge, 5-95 % band) and the divergence rate."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -209,28 +209,34 @@ def plot(report: dict, path: str) -> None:
     if not report["vary"]:
         raise ConfigError("--plot needs at least one --vary quantity")
     key = next(iter(report["vary"]))
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    values = report["vary"][key]
+    fig, (ax, axd) = plt.subplots(1, 2, figsize=(12, 4.5))
     for ctrl in report["controllers"]:
-        xs, med, lo, hi, div = [], [], [], [], []
-        for v in report["vary"][key]:
+        xs, med, lo, hi, rate = [], [], [], [], []
+        for v in values:
             rs = [r for r in report["runs"] if r["controller"] == ctrl
                   and math.isclose(r["params"][key], v)]
             good = [pos_rmse(r["rmse"]) for r in rs if not r["diverged"]]
+            rate.append(100.0 * sum(r["diverged"] for r in rs) / max(len(rs), 1))
             if good:
                 xs.append(v)
                 med.append(np.median(good))
                 lo.append(np.percentile(good, 5))
                 hi.append(np.percentile(good, 95))
-            if any(r["diverged"] for r in rs):
-                div.append(v)
         line, = ax.plot(xs, med, marker="o", label=ctrl)
         ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.2)
-        if div:
-            top = max(hi) if hi else 1.0
-            ax.plot(div, [top * 1.1] * len(div), "x", color=line.get_color())
+        axd.plot(values, rate, marker="o", color=line.get_color(), label=ctrl)
+    if min(values) > 0 and max(values) / min(values) > 20:
+        ax.set_xscale("log")
+        axd.set_xscale("log")
+    ax.set_yscale("log")
     ax.set_xlabel(key)
     ax.set_ylabel("position RMSE / mm (median, 5-95 % band)")
-    ax.set_title(f"{report['scenario']}: {report['seeds']} seeds per point (x = diverged)")
+    ax.set_title(f"{report['scenario']}: {report['seeds']} seeds per point")
+    axd.axhline(5.0, color="grey", linestyle="--", linewidth=0.8)
+    axd.set_xlabel(key)
+    axd.set_ylabel("diverged runs / % (dashed: 5 %)")
+    axd.set_title("divergence rate")
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=90)
