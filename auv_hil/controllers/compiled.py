@@ -190,13 +190,7 @@ def qp_build(A, B, H, x, dy, yref, qdiag, Pt, Rdiag, N, Nu, theta_max):
         thr[i - 1] = G[4]
         thfree[i - 1] = free[4]
         if i < N:
-            for a in range(6):
-                qa = qdiag[a]
-                for r in range(nz):
-                    ga = G[a, r] * qa
-                    fq[r] += ga * e[a]
-                    for c in range(nz):
-                        Hq[r, c] += ga * G[a, c]
+            _accumulate(G, e, qdiag, Hq, fq)
     # terminal [dnu_{k+N}; y_{k+N} - ybar] with weight Pt
     GT = np.zeros((12, nz))
     for j in range(Nu):
@@ -205,15 +199,21 @@ def qp_build(A, B, H, x, dy, yref, qdiag, Pt, Rdiag, N, Nu, theta_max):
     eT = np.empty(12)
     eT[:6] = pows[N] @ dnu
     eT[6:] = e
+    Hq, fq = _finish(Hq, fq, GT, eT, Pt, Rdiag, Nu)
+    return Hq, fq, thr, -theta_max - thfree, theta_max - thfree
+
+
+@njit(cache=True)
+def _finish(Hq, fq, GT, eT, Pt, rdiag, Nu):
+    """Add the terminal term GT^T Pt GT (and its gradient) and the move weights to the half-sums
+    of the stage costs, and return H = 2 (.) symmetrised and f = 2 (.)."""
     PG = Pt @ GT
-    Hq += GT.T @ PG
-    fq += PG.T @ eT
+    Hq = Hq + GT.T @ PG
+    fq = fq + PG.T @ eT
     for j in range(Nu):
         for a in range(6):
-            Hq[6 * j + a, 6 * j + a] += Rdiag[a]
-    Hq = Hq + Hq.T   # 2 (.) symmetrised: the sums above are each half of 2 (.)
-    fq = 2.0 * fq
-    return Hq, fq, thr, -theta_max - thfree, theta_max - thfree
+            Hq[6 * j + a, 6 * j + a] += rdiag[a]
+    return Hq + Hq.T, 2.0 * fq
 
 
 @njit(cache=True)
@@ -261,13 +261,8 @@ def partial_build(Hk, eta, nu_cmd, yref, qdiag, Pt, rdiag, N, Nu, theta_max):
     eT = np.empty(12)
     eT[:6] = e
     eT[6:] = nu_cmd
-    PG = Pt @ GT
-    Hq += GT.T @ PG
-    fq += PG.T @ eT
-    for j in range(Nu):
-        for a in range(6):
-            Hq[6 * j + a, 6 * j + a] += rdiag[a]
-    return Hq + Hq.T, 2.0 * fq, thr, -theta_max - thfree, theta_max - thfree
+    Hq, fq = _finish(Hq, fq, GT, eT, Pt, rdiag, Nu)
+    return Hq, fq, thr, -theta_max - thfree, theta_max - thfree
 
 
 @njit(cache=True)
@@ -300,7 +295,5 @@ def xi_build(E, F, xi, c, yref, qdiag, pT, rdiag, N, Nu, theta_max):
         thr[i - 1] = G[4]
         thfree[i - 1] = free[4]
         _accumulate(G, e, qdiag if i < N else pq, Hq, fq)
-    for j in range(Nu):
-        for a in range(6):
-            Hq[6 * j + a, 6 * j + a] += rdiag[a]
-    return Hq + Hq.T, 2.0 * fq, thr, -theta_max - thfree, theta_max - thfree
+    Hq, fq = _finish(Hq, fq, np.zeros((0, nz)), np.zeros(0), np.zeros((0, 0)), rdiag, Nu)
+    return Hq, fq, thr, -theta_max - thfree, theta_max - thfree
