@@ -7,7 +7,7 @@ export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: install test sitl lint bench dialect clean
+.PHONY: install test sitl lint bench fuzz dialect clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,9 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
+
+fuzz: $(STAMP)
+	$(BIN)/auv-hil fuzz --cases 100000 --json bench/fuzz.json
 
 dialect: $(STAMP)
 	$(BIN)/python tools/gen_dialect.py

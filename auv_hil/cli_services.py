@@ -178,4 +178,42 @@ def _run_bench(args) -> int:
     return 0
 
 
-REGISTRY = [_plant, _bridge, _sitl, _bench]
+def _fuzz(sub) -> None:
+    p = sub.add_parser(
+        "fuzz", help="throw hostile datagrams at a running plant and a running bridge",
+        description="Start a plant and a bridge on loopback and send each N seeded hostile "
+        "datagrams (random bytes, truncation, bit flips, bad CRC and length, unknown ids, "
+        "NaN/inf fields, out-of-range wrenches and states, wrong targets, replays); report "
+        "their counters and check that neither stopped or emitted a non-finite value.")
+    p.add_argument("--cases", type=int, default=100_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="FILE")
+    p.set_defaults(func=_run_fuzz)
+
+
+def _run_fuzz(args) -> int:
+    from .compare import write_json
+    from .fuzz import run_fuzz
+    r = run_fuzz(args.cases, args.seed)
+    p, b = r["plant"], r["bridge"]
+    ps, bs = p["stats"], b["stats"]
+    print(f"plant : {args.cases} cases in {r['plant_wall_s']:.1f} s, alive {p['alive_during']}, "
+          f"exit {p['exit_code']}; malformed {ps['frames_malformed']}, rejected invalid "
+          f"{ps['cmds_rejected_invalid']} (wrong target {ps['cmds_wrong_target']}), accepted "
+          f"{ps['cmds_accepted']}, duplicates {ps['cmds_duplicate']}, gaps "
+          f"{ps['frames_gap']}; applied wrenches finite {p['applied_finite']}")
+    print(f"bridge: {args.cases} cases in {r['bridge_wall_s']:.1f} s, alive {b['alive_during']}, "
+          f"exit {b['exit_code']}; malformed {bs['frames_malformed']}, states rejected "
+          f"{bs['state_rejected_invalid']}, stale {bs['states_stale']}, duplicate "
+          f"{bs['states_duplicate']}, plant resets {bs['plant_resets']}, fallbacks "
+          f"{bs['fallbacks']}; wrenches seen {b['wrenches_seen']}, non-finite "
+          f"{b['wrenches_nonfinite']}")
+    print("cases per kind (plant):", p["cases"])
+    if args.json:
+        write_json(args.json, r)
+    ok = (p["alive_during"] and b["alive_during"] and p["exit_code"] == 0
+          and b["exit_code"] == 0 and p["applied_finite"] and b["wrenches_nonfinite"] == 0)
+    return 0 if ok else 1
+
+
+REGISTRY = [_plant, _bridge, _sitl, _bench, _fuzz]

@@ -35,6 +35,8 @@ from auv_hil.wire import messages as msg
 from auv_hil.wire.codec import Codec
 
 log = logging.getLogger("auv_hil.bridge")
+# A state beyond these is refused as absurd (m, m/s, rad/s): no AUV gets there.
+MAX_POSITION, MAX_SPEED, MAX_RATE = 1.0e5, 50.0, 50.0
 
 
 @dataclass
@@ -171,7 +173,11 @@ class BridgeService:
             if m.get_srcSystem() != self.cfg.target_system:
                 continue
             try:
-                out.append(msg.read_odometry(m))
+                st = msg.read_odometry(m)
+                if (np.abs(st.eta[:3]).max() > MAX_POSITION or np.abs(st.nu[:3]).max() > MAX_SPEED
+                        or np.abs(st.nu[3:]).max() > MAX_RATE):
+                    raise ValueError(f"state out of any physical range: eta {st.eta}, nu {st.nu}")
+                out.append(st)
             except ValueError as exc:
                 self.stats.state_rejected_invalid += 1
                 self.warn.warn("state", f"bridge: state refused: {exc}")

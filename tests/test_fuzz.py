@@ -1,0 +1,24 @@
+"""Short fuzz runs against a running plant and a running bridge (the long run: make fuzz)."""
+
+from __future__ import annotations
+
+from auv_hil.fuzz import fuzz_bridge, fuzz_plant
+
+
+def test_fuzzed_plant_keeps_running_and_counts(tmp_path):
+    r = fuzz_plant(3000, seed=11, workdir=tmp_path)
+    s = r["stats"]
+    assert r["alive_during"] and r["exit_code"] == 0
+    assert s["frames_malformed"] > 500                  # random, truncated, flipped, CRC, ids
+    assert s["cmds_rejected_invalid"] > 300             # NaN/inf, beyond limits, wrong target
+    assert s["cmds_wrong_target"] > 50
+    assert r["applied_finite"] and r["applied_max_abs"] <= 2000.0
+
+
+def test_fuzzed_bridge_keeps_running_never_publishes_nonfinite(tmp_path):
+    r = fuzz_bridge(3000, seed=12, workdir=tmp_path)
+    s = r["stats"]
+    assert r["alive_during"] and r["exit_code"] == 0
+    assert s["frames_malformed"] > 500
+    assert s["state_rejected_invalid"] > 100            # NaN/inf and absurd states
+    assert r["wrenches_seen"] > 100 and r["wrenches_nonfinite"] == 0
