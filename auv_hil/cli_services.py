@@ -32,11 +32,16 @@ def add_impairment_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--reorder", type=_fraction, default=0.0,
                    help="probability a datagram is held back so later ones overtake it")
     g.add_argument("--impair-seed", type=int, default=0, help="impairment RNG seed")
+    g.add_argument("--outage", action="append", default=[], type=floats(2, "--outage"),
+                   metavar="START,DURATION",
+                   help="link loss: drop everything this side sends for DURATION s, START s "
+                   "after its first datagram (repeatable)")
 
 
 def _impairment(args):
     from .transport.impair import Impairment
-    return Impairment(args.latency_ms, args.jitter_ms, args.loss, args.reorder, args.impair_seed)
+    return Impairment(args.latency_ms, args.jitter_ms, args.loss, args.reorder, args.impair_seed,
+                      tuple(tuple(o) for o in args.outage))
 
 
 def _plant(sub) -> None:
@@ -107,6 +112,12 @@ def _bridge(sub) -> None:
     p.add_argument("--zenoh-connect", metavar="tcp/HOST:PORT")
     p.add_argument("--tlog", metavar="FILE")
     p.add_argument("--stats-json", metavar="FILE")
+    p.add_argument("--inject-qp-failure", action="append", default=[],
+                   type=floats(2, "--inject-qp-failure"), metavar="START,DURATION",
+                   help="fault injection: every QP fails in this window of vehicle time (s)")
+    p.add_argument("--inject-slow-step", action="append", default=[],
+                   type=floats(3, "--inject-slow-step"), metavar="START,DURATION,MS",
+                   help="fault injection: each step takes MS longer in this window (s)")
     p.add_argument("-v", "--verbose", action="store_true")
     add_impairment_args(p)
     p.set_defaults(func=_run_bridge)
@@ -120,7 +131,9 @@ def _run_bridge(args) -> int:
     cfg = BridgeConfig(controller=args.controller, connect=args.connect,
                        scenario=args.scenario, clock=args.clock, stats_json=args.stats_json,
                        tlog=args.tlog, qp=args.qp, zenoh_connect=args.zenoh_connect,
-                       impairment=_impairment(args))
+                       impairment=_impairment(args),
+                       inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
+                       inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step))
     BridgeService(cfg, StopFlag().install()).run()
     return 0
 

@@ -58,6 +58,22 @@ class BridgeConfig:
     max_predict: float = 0.25
     zenoh_connect: str | None = None
     impairment: Impairment = field(default_factory=Impairment)
+    # fault injection, windows of vehicle time (s): (start, duration) and (start, duration, ms)
+    inject_qp_failure: tuple[tuple[float, float], ...] = ()
+    inject_slow_step: tuple[tuple[float, float, float], ...] = ()
+
+
+class _FailingQP:
+    """Fault injection: the wrapped QP backend fails while ``active()`` is true."""
+
+    def __init__(self, inner, active) -> None:
+        self.inner, self.active, self.name = inner, active, inner.name
+
+    def solve(self, H, f, A, lo, hi):
+        from auv_hil.controllers.qp import QPResult
+        if self.active():
+            return QPResult(None, "injected failure", 0, False)
+        return self.inner.solve(H, f, A, lo, hi)
 
 
 @dataclass
@@ -88,6 +104,10 @@ class BridgeService:
         # one throw-away step loads the compiled kernels before the link comes up
         self.ctrl.step(0.0, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
         self.ctrl.reset()
+        self._t_now = 0.0   # vehicle time of the state being served (for fault windows)
+        if cfg.inject_qp_failure and hasattr(self.ctrl, "qp"):
+            self.ctrl.qp = _FailingQP(self.ctrl.qp, lambda: any(
+                a <= self._t_now < a + dur for a, dur in cfg.inject_qp_failure))
         self.predict = Predictor(model)
         self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
         t = open_transport(cfg.connect, "controller", cfg.target_system, cfg.zenoh_connect)
@@ -186,7 +206,11 @@ class BridgeService:
 
     def _compute(self, st: msg.State, delay: float = 0.0) -> bytes:
         t = st.t_usec / 1e6
+        self._t_now = t
         t0 = time.perf_counter()
+        for a, dur, ms in self.cfg.inject_slow_step:
+            if a <= t < a + dur:
+                time.sleep(ms / 1e3)
         eta, nu = st.eta, st.nu
         if delay > 0:
             eta, nu = self.predict(eta, nu, self.ctrl.tau_prev, delay)
@@ -294,7 +318,8 @@ class BridgeService:
         a = np.asarray(self.step_us) if self.step_us else np.zeros(1)
         s["step_us"] = {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
         s["controller"] = self.cfg.controller
-        s["impair_dropped"] = getattr(self.transport, "dropped", 0)
+        s["impair_dropped"] = getattr(self.transport, "dropped", 0) + getattr(
+            self.transport, "outage_dropped", 0)
         s["impair_sent"] = getattr(self.transport, "sent", 0)
         s["predicted_delay_ms"] = ({"median": float(np.median(self.delays)) * 1e3,
                                     "p99": float(np.percentile(self.delays, 99)) * 1e3}

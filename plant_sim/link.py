@@ -26,6 +26,7 @@ class PlantStats:
     state_resends: int = 0
     cmds_received: int = 0
     cmds_accepted: int = 0
+    cmds_flagged_fallback: int = 0
     cmds_rejected_signature: int = 0
     cmds_rejected_invalid: int = 0
     cmds_wrong_target: int = 0
@@ -141,6 +142,8 @@ class PlantLink:
             self.warn.warn("range", f"plant: wrench {np.round(tau, 1).tolist()} beyond the "
                            f"configured limits {self.max_wrench.tolist()} refused")
             return None
+        if m.flags & msg.WRENCH_FALLBACK:
+            self.stats.cmds_flagged_fallback += 1
         return Command(int(m.time_usec), int(m.frame), tau, int(m.flags))
 
     def close(self) -> None:

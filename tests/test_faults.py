@@ -41,3 +41,34 @@ def test_plant_restart_resets_the_controller_and_docks_again(tmp_path):
     rec = np.load(tmp_path / "p2.npz")
     final = np.abs(rec["x"][-50:, :3] - rec["ref"][-50:, :3]).mean(axis=0)
     assert final.max() < 0.02   # the restarted vehicle docked under the reset controller
+
+
+def test_link_loss_qp_failure_and_slow_steps_each_get_their_reaction(tmp_path):
+    """One real-time run, four faults, each with its documented reaction:
+    command link down -> plant failsafe within command_timeout, left when commands return;
+    QPs failing -> the hold fallback, flagged on the wire and counted;
+    steps slower than Ts -> deadline misses counted;
+    state link down -> the bridge stops commanding (state timeout), the plant fails safe."""
+    url = f"udp://127.0.0.1:{free_port()}"
+    ps, bs = tmp_path / "plant.json", tmp_path / "bridge.json"
+    plant = _spawn("plant", "--scenario", "max-current", "--clock", "realtime", "--listen", url,
+                   "--stats-json", str(ps), "--outage", "22,1")
+    bridge = _spawn("bridge", "--controller", "mpc1-robust", "--connect", url, "--scenario",
+                    "max-current", "--clock", "realtime", "--stats-json", str(bs),
+                    "--outage", "4,1.5", "--inject-qp-failure", "11,1",
+                    "--inject-slow-step", "16,1,150")
+    try:
+        assert plant.wait(timeout=90) == 0
+    finally:
+        bridge.send_signal(signal.SIGTERM)
+        bridge.wait(timeout=20)
+    p, b = json.loads(ps.read_text()), json.loads(bs.read_text())
+    assert p["failsafe_events"] >= 2                      # one per link outage
+    for fs in p["failsafe_periods"]:
+        assert fs["enter_s"] - fs["last_cmd_s"] <= 0.5 + 0.01 + 0.02
+        assert fs["exit_s"] is not None                   # and control came back each time
+    assert b["fallbacks"] >= 8 and b["qp_failures"] >= 8  # ~10 periods of injected failure
+    assert p["cmds_flagged_fallback"] >= 8                # the flag crossed the wire
+    assert b["deadline_misses"] >= 5                      # ~7 slow steps of 150 ms > Ts
+    assert b["state_timeouts"] >= 1
+    assert p["cmds_rejected_invalid"] == 0

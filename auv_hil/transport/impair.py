@@ -2,8 +2,9 @@
 
 Each datagram is dropped with probability ``loss``; otherwise it leaves after
 latency + jitter * N(0, 1) (clipped at 0) milliseconds, and with probability ``reorder`` it is held
-an extra 2 * (latency + jitter) + 5 ms so that later datagrams overtake it. Every MAVLink message
-id draws from its own random stream (seeded from ``seed`` and the id), so the fate of the n-th
+an extra 2 * (latency + jitter) + 5 ms so that later datagrams overtake it. During an outage
+(start, duration in s after the link's first datagram) everything is dropped: link loss.
+Every MAVLink message id draws from its own random stream (seeded from ``seed`` and the id), so the fate of the n-th
 command does not depend on how many heartbeats happened to go out before it. A single timer
 thread with a heap sends at the due times; nothing spins.
 """
@@ -30,22 +31,24 @@ class Impairment:
     loss: float = 0.0
     reorder: float = 0.0
     seed: int = 0
+    outages: tuple[tuple[float, float], ...] = ()
 
     @property
     def active(self) -> bool:
-        return any((self.latency_ms, self.jitter_ms, self.loss, self.reorder))
+        return any((self.latency_ms, self.jitter_ms, self.loss, self.reorder, self.outages))
 
     def wrap(self, inner: Transport) -> Transport:
         """``inner`` itself when nothing is impaired, else an :class:`Impaired` around it."""
         if not self.active:
             return inner
         return Impaired(inner, self.latency_ms, self.jitter_ms, self.loss, self.reorder,
-                        self.seed)
+                        self.seed, self.outages)
 
 
 class Impaired(Transport):
     def __init__(self, inner: Transport, latency_ms: float = 0.0, jitter_ms: float = 0.0,
-                 loss: float = 0.0, reorder: float = 0.0, seed: int = 0) -> None:
+                 loss: float = 0.0, reorder: float = 0.0, seed: int = 0,
+                 outages: tuple[tuple[float, float], ...] = ()) -> None:
         for name, v, hi in (("latency_ms", latency_ms, 1e4), ("jitter_ms", jitter_ms, 1e4),
                             ("loss", loss, 1.0), ("reorder", reorder, 1.0)):
             if not (0.0 <= v <= hi):
@@ -55,7 +58,9 @@ class Impaired(Transport):
         self.loss, self.reorder = loss, reorder
         self.seed = seed
         self._rngs: dict[int, np.random.Generator] = {}
-        self.sent = self.dropped = self.reordered = 0
+        self.sent = self.dropped = self.reordered = self.outage_dropped = 0
+        self.outages = tuple(outages)   # (start, duration) s after the first datagram: link down
+        self._t_first: float | None = None
         self._heap: list = []
         self._seq = itertools.count()
         self._cv = threading.Condition()
@@ -77,6 +82,13 @@ class Impaired(Transport):
 
     def send(self, data: bytes) -> bool:
         self.sent += 1
+        now = time.monotonic()
+        if self._t_first is None:
+            self._t_first = now
+        t = now - self._t_first
+        if any(a <= t < a + dur for a, dur in self.outages):
+            self.outage_dropped += 1
+            return True
         rng = self._rng(data)
         if rng.random() < self.loss:
             self.dropped += 1
