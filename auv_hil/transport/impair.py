@@ -1,12 +1,12 @@
 """Seeded link impairment on the send path: latency, jitter, loss and reordering.
 
-Each datagram is dropped with probability ``loss``; otherwise it leaves after
-latency + jitter * N(0, 1) (clipped at 0) milliseconds, and with probability ``reorder`` it is held
-an extra 2 * (latency + jitter) + 5 ms so that later datagrams overtake it. During an outage
-(start, duration in s after the link's first datagram) everything is dropped: link loss.
-Every MAVLink message id draws from its own random stream (seeded from ``seed`` and the id), so the fate of the n-th
-command does not depend on how many heartbeats happened to go out before it. A single timer
-thread with a heap sends at the due times; nothing spins.
+Each datagram is dropped with probability ``loss``; otherwise it leaves after latency + jitter *
+N(0, 1) (clipped at 0) milliseconds, and with probability ``reorder`` it is held an extra 2 *
+(latency + jitter) + 5 ms so that later datagrams overtake it. During an outage (start, duration in
+s after the link's first datagram) everything is dropped: link loss. Every MAVLink message id draws
+from its own random stream (seeded from ``seed`` and the id), so the fate of the n-th command does
+not depend on how many heartbeats happened to go out before it. A single timer thread with a heap
+sends at the due times; nothing spins.
 """
 
 from __future__ import annotations
