@@ -38,6 +38,15 @@ def add_impairment_args(p: argparse.ArgumentParser) -> None:
                    "after its first datagram (repeatable)")
 
 
+def add_security_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("security (MAVLink 2 signing)")
+    g.add_argument("--signing-key", metavar="FILE",
+                   help="32-byte key (raw or hex), mode 600: sign what we send, accept only "
+                   "correctly signed frames, refuse replays")
+    g.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback address without a signing key")
+
+
 def _impairment(args):
     from .transport.impair import Impairment
     return Impairment(args.latency_ms, args.jitter_ms, args.loss, args.reorder, args.impair_seed,
@@ -74,6 +83,7 @@ def _plant(sub) -> None:
                    help="realtime: start the clock at once instead of at the first command")
     p.add_argument("-v", "--verbose", action="store_true")
     add_impairment_args(p)
+    add_security_args(p)
     p.set_defaults(func=_run_plant)
 
 
@@ -90,7 +100,8 @@ def _run_plant(args) -> int:
                       max_wrench=tuple(args.max_wrench or DEFAULT_MAX_WRENCH),
                       compute_delay_ms=args.compute_delay_ms,
                       wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
-                      impairment=_impairment(args))
+                      impairment=_impairment(args), signing_key=args.signing_key,
+                      insecure=args.insecure)
     PlantService(cfg, StopFlag().install()).run()
     return 0
 
@@ -120,6 +131,7 @@ def _bridge(sub) -> None:
                    help="fault injection: each step takes MS longer in this window (s)")
     p.add_argument("-v", "--verbose", action="store_true")
     add_impairment_args(p)
+    add_security_args(p)
     p.set_defaults(func=_run_bridge)
 
 
@@ -133,7 +145,8 @@ def _run_bridge(args) -> int:
                        tlog=args.tlog, qp=args.qp, zenoh_connect=args.zenoh_connect,
                        impairment=_impairment(args),
                        inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
-                       inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step))
+                       inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
+                       signing_key=args.signing_key, insecure=args.insecure)
     BridgeService(cfg, StopFlag().install()).run()
     return 0
 
@@ -153,6 +166,7 @@ def _sitl(sub) -> None:
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--tlog", metavar="FILE", help="plant-side tlog of both directions")
     p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--signing-key", metavar="FILE", help="sign the link both ways with this key")
     add_impairment_args(p)
     p.set_defaults(func=_run_sitl)
 
@@ -163,7 +177,8 @@ def _run_sitl(args) -> int:
     res = run_sitl(SitlOptions(transport=args.transport, clock=args.clock,
                                controller=args.controller, scenario=args.scenario,
                                compute_delay_ms=args.compute_delay_ms, tlog=args.tlog,
-                               plot=args.plot, impairment=_impairment(args)))
+                               plot=args.plot, impairment=_impairment(args),
+                               signing_key=args.signing_key))
     print_table([res])
     if args.json:
         write_json(args.json, res)

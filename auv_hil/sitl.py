@@ -32,6 +32,7 @@ class SitlOptions:
     plot: str | None = None
     impairment: Impairment = field(default_factory=Impairment)
     extra_plant_args: list[str] = field(default_factory=list)
+    signing_key: str | None = None
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -71,10 +72,12 @@ def run_sitl(opt: SitlOptions) -> dict:
                          url, "--stats-json", str(d / "plant.json"), "--record",
                          str(d / "rec.npz"), "--compute-delay-ms", str(opt.compute_delay_ms),
                          *(["--tlog", opt.tlog] if opt.tlog else []),
-                         *_impair_args(opt.impairment, 0), *opt.extra_plant_args)
+                         *_impair_args(opt.impairment, 0), *opt.extra_plant_args,
+                         *(["--signing-key", opt.signing_key] if opt.signing_key else []))
         bridge_cmd = _cmd("bridge", "--controller", opt.controller, "--connect", url,
                           "--scenario", opt.scenario, "--clock", opt.clock, "--stats-json",
-                          str(d / "bridge.json"), *_impair_args(opt.impairment, 1000))
+                          str(d / "bridge.json"), *_impair_args(opt.impairment, 1000),
+                          *(["--signing-key", opt.signing_key] if opt.signing_key else []))
         env = service_env()
         t0 = time.monotonic()
         plant = subprocess.Popen(plant_cmd, env=env, stderr=subprocess.PIPE, text=True)

@@ -28,11 +28,13 @@ from auv_hil.predictor import Predictor
 from auv_hil.scenario import load_scenario
 from auv_hil.service import RateLimitedLog, StopFlag, Tlog, write_stats
 from auv_hil.transport import open_transport
+from auv_hil.transport.base import check_exposure
 from auv_hil.transport.impair import Impairment
 from auv_hil.vehicle import load_vehicle
 from auv_hil.wire import dialect as d
 from auv_hil.wire import messages as msg
 from auv_hil.wire.codec import Codec
+from auv_hil.wire.signing import load_key
 
 log = logging.getLogger("auv_hil.bridge")
 # A state beyond these is refused as absurd (m, m/s, rad/s): no AUV gets there.
@@ -61,6 +63,8 @@ class BridgeConfig:
     # fault injection, windows of vehicle time (s): (start, duration) and (start, duration, ms)
     inject_qp_failure: tuple[tuple[float, float], ...] = ()
     inject_slow_step: tuple[tuple[float, float, float], ...] = ()
+    signing_key: str | None = None
+    insecure: bool = False
 
 
 class _FailingQP:
@@ -82,6 +86,7 @@ class BridgeStats:
     states_duplicate: int = 0
     states_stale: int = 0
     state_rejected_invalid: int = 0
+    state_rejected_signature: int = 0
     frames_malformed: int = 0
     plant_resets: int = 0
     cmds_sent: int = 0
@@ -110,9 +115,13 @@ class BridgeService:
                 a <= self._t_now < a + dur for a, dur in cfg.inject_qp_failure))
         self.predict = Predictor(model)
         self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
+        check_exposure([cfg.connect, cfg.zenoh_connect], cfg.signing_key is not None,
+                       cfg.insecure, "bridge")
+        self.codec = Codec(cfg.sysid, cfg.compid)
+        if cfg.signing_key:
+            self.codec.setup_signing(load_key(cfg.signing_key))
         t = open_transport(cfg.connect, "controller", cfg.target_system, cfg.zenoh_connect)
         self.transport = cfg.impairment.wrap(t)
-        self.codec = Codec(cfg.sysid, cfg.compid)
         self.tlog = Tlog(cfg.tlog)
         self.stats = BridgeStats()
         self.stop = stop if stop is not None else StopFlag()
@@ -182,7 +191,7 @@ class BridgeService:
         if data is None:
             return []
         self.tlog.write(data)
-        before = self.codec.bad_frames
+        before, before_sig = self.codec.bad_frames, self.codec.bad_signatures
         out = []
         for m in self.codec.parse(data):
             if m.get_type() == "TIMESYNC":
@@ -202,6 +211,7 @@ class BridgeService:
                 self.stats.state_rejected_invalid += 1
                 self.warn.warn("state", f"bridge: state refused: {exc}")
         self.stats.frames_malformed += self.codec.bad_frames - before
+        self.stats.state_rejected_signature += self.codec.bad_signatures - before_sig
         return out
 
     def _compute(self, st: msg.State, delay: float = 0.0) -> bytes:

@@ -33,6 +33,8 @@ class PlantConfig:
     wait_for_controller: bool = True
     zenoh_connect: str | None = None
     impairment: Impairment = field(default_factory=Impairment)
+    signing_key: str | None = None
+    insecure: bool = False
 
     def validate(self) -> None:
         if self.clock not in CLOCKS:

@@ -10,10 +10,12 @@ import numpy as np
 
 from auv_hil.service import RateLimitedLog, Tlog
 from auv_hil.transport import open_transport
+from auv_hil.transport.base import check_exposure
 from auv_hil.transport.udp import UdpSender
 from auv_hil.wire import dialect as d
 from auv_hil.wire import messages as msg
 from auv_hil.wire.codec import Codec
+from auv_hil.wire.signing import load_key
 
 from .config import PlantConfig
 
@@ -60,6 +62,10 @@ class PlantLink:
         self.cfg = cfg
         self.stats = PlantStats()
         self.codec = Codec(cfg.sysid, cfg.compid)
+        check_exposure([cfg.listen, cfg.gcs, cfg.zenoh_connect], cfg.signing_key is not None,
+                       cfg.insecure, "plant")
+        if cfg.signing_key:
+            self.codec.setup_signing(load_key(cfg.signing_key))
         self.sigma = sigma
         t = open_transport(cfg.listen, "vehicle", cfg.sysid, cfg.zenoh_connect)
         self.transport = cfg.impairment.wrap(t)
@@ -106,7 +112,7 @@ class PlantLink:
         if data is None:
             return cmds
         self.tlog.write(data)
-        before = self.codec.bad_frames
+        before, before_sig = self.codec.bad_frames, self.codec.bad_signatures
         for m in self.codec.parse(data):
             kind = m.get_type()
             if kind == "AUV_WRENCH":
@@ -118,6 +124,11 @@ class PlantLink:
                 # tc1 on the simulation clock, so the controller can map state stamps
                 self._out(d.MAVLink_timesync_message(max(1, round(sim_time * 1e9)), m.ts1))
                 self.stats.timesync_replies += 1
+        bad_sig = self.codec.bad_signatures - before_sig
+        if bad_sig:
+            self.stats.cmds_rejected_signature += bad_sig
+            self.warn.warn("signature", f"plant: refused {bad_sig} frame(s) with a missing, "
+                           "wrong or replayed signature")
         bad = self.codec.bad_frames - before
         if bad:
             self.stats.frames_malformed += bad

@@ -56,6 +56,22 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def check_exposure(urls: list[str | None], keyed: bool, insecure: bool, what: str) -> None:
+    """Refuse to bind or connect beyond loopback without a signing key unless ``insecure``."""
+    if keyed or insecure:
+        return
+    for url in urls:
+        if not url:
+            continue
+        host = url.split("/", 1)[1].rsplit(":", 1)[0] if url.startswith("tcp/") else \
+            parse_url(url)[1]
+        if not is_loopback(host):
+            raise ConfigError(
+                f"{what}: refusing to use {url} without --signing-key: beyond loopback anyone "
+                "on that network could send unsigned commands or states. Give a key, or pass "
+                "--insecure to accept that risk.")
+
+
 def open_transport(url: str, side: str, sysid: int = 1,
                    zenoh_connect: str | None = None) -> Transport:
     """Open the transport named by ``url`` for the vehicle or the controller side."""

@@ -31,9 +31,29 @@ class Codec:
         self.mav.robust_parsing = True
         self.sysid, self.compid = sysid, compid
         self.bad_frames = 0
+        self.bad_signatures = 0
+
+    def setup_signing(self, key: bytes, link_id: int = 0) -> None:
+        """Sign everything we send with ``key`` and accept only correctly signed frames with a
+        timestamp newer than the last one of their stream (replays are refused)."""
+        from .signing import now_timestamp
+        sg = self.mav.signing
+        sg.secret_key = key
+        sg.link_id = link_id
+        sg.sign_outgoing = True
+        sg.allow_unsigned_callback = None
+        sg.timestamp = now_timestamp()
+
+    @property
+    def signing(self) -> bool:
+        return self.mav.signing.secret_key is not None
 
     def pack(self, msg: dialect.MAVLink_message) -> bytes:
-        """Frame one message (MAVLink 2; signed if signing is set up on ``self.mav``)."""
+        """Frame one message (MAVLink 2; signed if signing is set up)."""
+        if self.signing:  # timestamps follow the clock and never repeat
+            from .signing import now_timestamp
+            sg = self.mav.signing
+            sg.timestamp = max(sg.timestamp + 1, now_timestamp())
         self.mav.send(msg)
         return self._sink.buf
 
@@ -51,6 +71,9 @@ class Codec:
         datagram cannot swallow the next one. Never raises on input."""
         out = []
         self._reset_parser()
+        if self.signing:  # a new stream may be at most a minute behind our clock
+            from .signing import now_timestamp
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, now_timestamp())
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 -- hostile input must never escape the parser
@@ -59,7 +82,10 @@ class Codec:
             return out
         for m in msgs:
             if m.get_type() == "BAD_DATA":
-                self.bad_frames += 1
+                if "signature" in str(getattr(m, "reason", "")):
+                    self.bad_signatures += 1
+                else:
+                    self.bad_frames += 1
             else:
                 out.append(m)
         if self.mav.buf_len() > 0:  # an incomplete frame left over
