@@ -28,6 +28,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
+	$(BIN)/auv-hil soak --pairs 8 --duration 300 --json bench/soak.json
 
 fuzz: $(STAMP)
 	$(BIN)/auv-hil fuzz --cases 100000 --json bench/fuzz.json

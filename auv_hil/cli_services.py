@@ -81,6 +81,11 @@ def _plant(sub) -> None:
                    help="lockstep: controller compute delay modelled in simulated time")
     p.add_argument("--no-wait", action="store_true",
                    help="realtime: start the clock at once instead of at the first command")
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id of the vehicle")
+    p.add_argument("--duration", type=positive, metavar="S",
+                   help="run this long instead of the scenario's duration")
+    p.add_argument("--ready-file", metavar="FILE",
+                   help="realtime: write this file when the clock starts")
     p.add_argument("-v", "--verbose", action="store_true")
     add_impairment_args(p)
     add_security_args(p)
@@ -94,6 +99,7 @@ def _run_plant(args) -> int:
     from .service import StopFlag, setup_logging
     setup_logging(args.verbose)
     cfg = PlantConfig(scenario=args.scenario, listen=args.listen, clock=args.clock,
+                      sysid=args.sysid, duration=args.duration, ready_file=args.ready_file,
                       gcs=args.gcs, tlog=args.tlog, stats_json=args.stats_json,
                       record=args.record, command_timeout=args.command_timeout,
                       failsafe_wrench=tuple(args.failsafe_wrench),
@@ -120,6 +126,8 @@ def _bridge(sub) -> None:
                    help="scenario giving the vehicle model, Ts and the reference schedule")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--qp", choices=("daqp", "osqp"))
+    p.add_argument("--target-system", type=int, default=1,
+                   help="MAVLink system id of the vehicle to control")
     p.add_argument("--zenoh-connect", metavar="tcp/HOST:PORT")
     p.add_argument("--tlog", metavar="FILE")
     p.add_argument("--stats-json", metavar="FILE")
@@ -141,6 +149,7 @@ def _run_bridge(args) -> int:
     from .service import StopFlag, setup_logging
     setup_logging(args.verbose)
     cfg = BridgeConfig(controller=args.controller, connect=args.connect,
+                       target_system=args.target_system,
                        scenario=args.scenario, clock=args.clock, stats_json=args.stats_json,
                        tlog=args.tlog, qp=args.qp, zenoh_connect=args.zenoh_connect,
                        impairment=_impairment(args),
@@ -244,4 +253,56 @@ def _run_fuzz(args) -> int:
     return 0 if ok else 1
 
 
-REGISTRY = [_plant, _bridge, _sitl, _bench, _fuzz]
+def _router(sub) -> None:
+    p = sub.add_parser(
+        "zenoh-router", help="run a Zenoh router (the rendezvous of a multi-host deployment)",
+        description="Run Eclipse Zenoh in router mode on the given endpoint until SIGINT/SIGTERM; "
+        "plants and bridges join it with --zenoh-connect.")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="tcp/HOST:PORT")
+    p.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback endpoint (the router does not check signatures)")
+    p.set_defaults(func=_run_router)
+
+
+def _run_router(args) -> int:
+    from .service import StopFlag
+    from .transport.base import check_exposure
+    from .transport.zenoh_link import run_router
+    check_exposure([args.listen], False, args.insecure, "zenoh-router")
+    run_router(args.listen, StopFlag().install())
+    return 0
+
+
+def _soak(sub) -> None:
+    p = sub.add_parser(
+        "soak", help="N vehicle/controller pairs as clients of one Zenoh router, real time",
+        description="Start a Zenoh router and N plant/bridge pairs on loopback, run them in real "
+        "time (optionally killing and restarting the router mid-run) and report per pair the "
+        "commands sent/received/lost, latency p50/p99, deadline misses and memory.")
+    p.add_argument("--pairs", type=int, default=8)
+    p.add_argument("--duration", type=positive, default=300.0, metavar="S")
+    p.add_argument("--router-restart-at", type=positive, metavar="S")
+    p.add_argument("--json", metavar="FILE")
+    p.set_defaults(func=_run_soak)
+
+
+def _run_soak(args) -> int:
+    from .compare import write_json
+    from .soak import memory_growth, run_soak
+    r = run_soak(args.pairs, args.duration, args.router_restart_at)
+    print("| sysid | sent | received | lost | latency p50 / p99 ms | deadline misses | "
+          "failsafes | plant RSS MiB start/end | bridge RSS MiB start/end |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for q in r["per_pair"]:
+        lat, m = q["latency_ms"], q["rss_kib"]
+        print(f"| {q['sysid']} | {q['cmds_sent']} | {q['cmds_received']} | {q['cmds_lost']} | "
+              f"{lat['median']:.2f} / {lat['p99']:.2f} | {q['deadline_misses']} | "
+              f"{q['failsafe_events']} | {m['plant'][0] / 1024:.0f} / {m['plant'][1] / 1024:.0f}"
+              f" | {m['bridge'][0] / 1024:.0f} / {m['bridge'][1] / 1024:.0f} |")
+    print(f"largest memory growth: {memory_growth(r):.1%}")
+    if args.json:
+        write_json(args.json, r)
+    return 0
+
+
+REGISTRY = [_plant, _bridge, _sitl, _bench, _fuzz, _router, _soak]

@@ -35,6 +35,8 @@ class PlantConfig:
     impairment: Impairment = field(default_factory=Impairment)
     signing_key: str | None = None
     insecure: bool = False
+    duration: float | None = None
+    ready_file: str | None = None
 
     def validate(self) -> None:
         if self.clock not in CLOCKS:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -41,6 +42,8 @@ class PlantService:
         cfg.validate()
         self.cfg = cfg
         self.sc = load_scenario(cfg.scenario)
+        if cfg.duration is not None:
+            self.sc = self.sc.with_(duration_s=float(cfg.duration))
         self.model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
         self.plant = Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0)
         self.ins = INS(self.sc.ins_sigma, self.sc.seed, self.sc.ins_noise)
@@ -147,6 +150,8 @@ class PlantService:
                     link.stats.cmds_accepted += len(cmds)
                     break
         t0 = time.monotonic()
+        if cfg.ready_file:  # the clock runs: orchestrators may start measuring
+            Path(cfg.ready_file).write_text(f"{time.time():.6f}\n")
         last_cmd_wall = t0
         last_cmd_sim = 0.0
         failsafe = False

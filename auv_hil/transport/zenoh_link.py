@@ -74,3 +74,14 @@ class ZenohTransport(Transport):
             self.session.close()
         except Exception:  # noqa: BLE001
             pass
+
+
+def run_router(listen: str, stop) -> None:
+    """A Zenoh router on ``listen`` (e.g. ``tcp/127.0.0.1:7447``) until ``stop`` is set."""
+    import zenoh
+    session = zenoh.open(zenoh_config("router", [listen], []))
+    try:
+        while not stop:
+            stop.event.wait(0.5)
+    finally:
+        session.close()

@@ -1,0 +1,19 @@
+"""Short soak: 8 vehicle/controller pairs as clients of one Zenoh router, the router killed and
+restarted mid-run (the 5-minute version runs under make bench)."""
+
+from __future__ import annotations
+
+from auv_hil.soak import memory_growth, run_soak
+
+
+def test_eight_pairs_survive_a_router_restart():
+    r = run_soak(pairs=8, duration=20.0, router_restart_at=8.0)
+    assert len(r["per_pair"]) == 8
+    for p in r["per_pair"]:
+        assert p["plant_exit"] == 0
+        assert p["cmds_lost"] == 0, p                 # nothing sent was lost on the way
+        assert p["cmds_received"] > 100               # 10 Hz control for most of the 20 s
+        assert 1 <= p["failsafe_events"] <= 2, p      # the router outage, and nothing else
+        assert all(f["exit_s"] is not None for f in p["failsafe_periods"])  # control resumed
+        assert p["latency_ms"]["median"] < 20.0
+    assert memory_growth(r) < 0.10
