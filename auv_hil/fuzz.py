@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .sitl import _cmd, free_port, service_env
+from .sitl import _cmd, free_port, hello_plant, service_env
 from .wire import dialect as d
 from .wire import messages as M
 from .wire.codec import Codec
@@ -125,13 +125,8 @@ def fuzz_plant(n: int, seed: int, workdir: Path) -> dict:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.settimeout(0.2)
     try:
-        for _ in range(100):  # until the plant answers
-            sock.sendto(codec.pack(M.heartbeat(d.MAV_TYPE_ONBOARD_CONTROLLER)), ("127.0.0.1", port))
-            try:
-                sock.recvfrom(4096)
-                break
-            except (TimeoutError, ConnectionRefusedError):
-                continue
+        if not hello_plant(sock, codec, port):
+            raise RuntimeError("fuzz: the plant never answered")
         sock.setblocking(False)
         for i in range(n):
             sock.sendto(mut.case(), ("127.0.0.1", port))

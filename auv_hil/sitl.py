@@ -42,6 +42,21 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
         return s.getsockname()[1]
 
 
+def hello_plant(sock: socket.socket, codec, port: int, tries: int = 100) -> bool:
+    """Send controller heartbeats from ``sock`` (timeout set) to a plant on 127.0.0.1:``port``
+    until it answers (with the state of frame 0): we are then its peer. False if it never did."""
+    from .wire import dialect as d
+    from .wire import messages as M
+    for _ in range(tries):
+        sock.sendto(codec.pack(M.heartbeat(d.MAV_TYPE_ONBOARD_CONTROLLER)), ("127.0.0.1", port))
+        try:
+            sock.recvfrom(65535)
+            return True
+        except (TimeoutError, ConnectionRefusedError):
+            continue
+    return False
+
+
 def _cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "auv_hil.cli", *args]
 

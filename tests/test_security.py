@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 
 from auv_hil.errors import ConfigError
-from auv_hil.sitl import SitlOptions, _cmd, free_port, run_sitl, service_env
-from auv_hil.wire import dialect as d
+from auv_hil.sitl import SitlOptions, _cmd, free_port, hello_plant, run_sitl, service_env
 from auv_hil.wire import messages as M
 from auv_hil.wire.codec import Codec
 from auv_hil.wire.signing import load_key
@@ -72,14 +71,7 @@ def test_keyed_plant_refuses_unsigned_wrong_and_replayed(tmp_path, key_file):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.settimeout(0.2)
     try:
-        for _ in range(100):  # a signed heartbeat makes us the plant's peer
-            sock.sendto(good.pack(M.heartbeat(d.MAV_TYPE_ONBOARD_CONTROLLER)),
-                        ("127.0.0.1", port))
-            try:
-                sock.recvfrom(4096)
-                break
-            except (TimeoutError, ConnectionRefusedError):
-                continue
+        assert hello_plant(sock, good, port), "the plant never answered"
         first = good.pack(M.wrench(0, 0, np.zeros(6), 0, 1, 1))   # valid: frame 0 accepted
         sock.sendto(first, ("127.0.0.1", port))
         sock.sendto(first, ("127.0.0.1", port))                    # replayed

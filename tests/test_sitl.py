@@ -15,7 +15,7 @@ import pytest
 from pymavlink import mavutil
 
 from auv_hil.compare import compare
-from auv_hil.sitl import SitlOptions, _cmd, free_port, run_sitl, service_env
+from auv_hil.sitl import SitlOptions, _cmd, free_port, hello_plant, run_sitl, service_env
 from auv_hil.transport.impair import Impairment
 from auv_hil.wire import dialect as d
 from auv_hil.wire import messages as M
@@ -148,14 +148,7 @@ def test_malformed_and_bad_wrenches_counted_never_applied(tmp_path):
     codec = Codec(254, 191)
     try:
         sock.settimeout(0.2)
-        for _ in range(100):  # until the plant is up and answers with the state of frame 0
-            sock.sendto(codec.pack(M.heartbeat(d.MAV_TYPE_ONBOARD_CONTROLLER)),
-                        ("127.0.0.1", port))
-            try:
-                sock.recvfrom(4096)
-                break
-            except (TimeoutError, ConnectionRefusedError):
-                continue
+        assert hello_plant(sock, codec, port), "the plant never answered"
         good = codec.pack(M.wrench(0, 0, np.zeros(6), 0, 1, 1))
         bad = [b"\x00garbage\xff" * 3, good[:-5], good[:10] + bytes([good[10] ^ 0xFF]) + good[11:],
                codec.pack(M.wrench(0, 0, np.array([np.nan, 0, 0, 0, 0, 0]), 0, 1, 1)),
