@@ -246,6 +246,8 @@ def _run_fuzz(args) -> int:
           f"{bs['fallbacks']}; wrenches seen {b['wrenches_seen']}, non-finite "
           f"{b['wrenches_nonfinite']}")
     print("cases per kind (plant):", p["cases"])
+    print("malformed by kind: plant", ps["frames_malformed_by_kind"], "bridge",
+          bs["frames_malformed_by_kind"])
     if args.json:
         write_json(args.json, r)
     ok = (p["alive_during"] and b["alive_during"] and p["exit_code"] == 0

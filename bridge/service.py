@@ -328,6 +328,7 @@ class BridgeService:
         a = np.asarray(self.step_us) if self.step_us else np.zeros(1)
         s["step_us"] = {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
         s["controller"] = self.cfg.controller
+        s["frames_malformed_by_kind"] = dict(self.codec.bad_by_kind)
         s["impair_dropped"] = getattr(self.transport, "dropped", 0) + getattr(
             self.transport, "outage_dropped", 0)
         s["impair_sent"] = getattr(self.transport, "sent", 0)

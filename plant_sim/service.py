@@ -237,5 +237,6 @@ class PlantService:
                     "real_time_factor": sim / loop if loop > 0 else None,
                     "latency_ms": percentiles_ms(self.latencies),
                     "rx_latency_ms": percentiles_ms(self.rx_latencies),
+                    "frames_malformed_by_kind": dict(self.link.codec.bad_by_kind),
                     "failsafe_periods": self.failsafe_periods})
         return out

@@ -12,6 +12,9 @@ def test_fuzzed_plant_keeps_running_and_counts(tmp_path):
     assert s["frames_malformed"] > 500                  # random, truncated, flipped, CRC, ids
     assert s["cmds_rejected_invalid"] > 300             # NaN/inf, beyond limits, wrong target
     assert s["cmds_wrong_target"] > 50
+    kinds = s["frames_malformed_by_kind"]
+    assert kinds["unknown_id"] > 50 and kinds["bad_crc"] > 50 and kinds["truncated"] > 50
+    assert sum(kinds.values()) == s["frames_malformed"]
     assert r["applied_finite"] and r["applied_max_abs"] <= 2000.0
 
 

@@ -32,6 +32,7 @@ class Codec:
         self.sysid, self.compid = sysid, compid
         self.bad_frames = 0
         self.bad_signatures = 0
+        self.bad_by_kind: dict[str, int] = {}
 
     def setup_signing(self, key: bytes, link_id: int = 0) -> None:
         """Sign everything we send with ``key`` and accept only correctly signed frames with a
@@ -57,6 +58,10 @@ class Codec:
         self.mav.send(msg)
         return self._sink.buf
 
+    def _bad(self, kind: str) -> None:
+        self.bad_frames += 1
+        self.bad_by_kind[kind] = self.bad_by_kind.get(kind, 0) + 1
+
     def _reset_parser(self) -> None:
         m = self.mav
         m.buf = bytearray()
@@ -77,17 +82,32 @@ class Codec:
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 -- hostile input must never escape the parser
-            self.bad_frames += 1
+            self._bad("parser_error")
             self._reset_parser()
             return out
         for m in msgs:
-            if m.get_type() == "BAD_DATA":
-                if "signature" in str(getattr(m, "reason", "")):
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                reason = str(getattr(m, "reason", ""))
+                if "signature" in reason:
                     self.bad_signatures += 1
                 else:
-                    self.bad_frames += 1
+                    self._bad(_reason_kind(reason))
+            elif kind.startswith("UNKNOWN_"):   # framing read, but no such message id
+                self._bad("unknown_id")
             else:
                 out.append(m)
         if self.mav.buf_len() > 0:  # an incomplete frame left over
-            self.bad_frames += 1
+            self._bad("truncated")
         return out
+
+
+def _reason_kind(reason: str) -> str:
+    """Counter name for a pymavlink parse error."""
+    r = reason.lower()
+    for key, kind in (("crc", "bad_crc"), ("length", "bad_length"), ("prefix", "bad_prefix"),
+                      ("incompat", "bad_flags"), ("header", "bad_header"),
+                      ("payload", "bad_payload"), ("needs", "bad_payload")):
+        if key in r:
+            return kind
+    return "other"
