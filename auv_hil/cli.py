@@ -41,16 +41,24 @@ def floats(n: int, what: str):
     return parse
 
 
-def positive(text: str) -> float:
-    """argparse type: a finite number > 0."""
+def number(lo: float, hi: float = float("inf"), lo_open: bool = False):
+    """argparse type: a finite number in [lo, hi] ((lo, hi] with ``lo_open``)."""
     import math
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return v
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+            rng = f"{'>' if lo_open else '>='} {lo:g}" + ("" if hi == float("inf")
+                                                            else f" and <= {hi:g}")
+            raise argparse.ArgumentTypeError(f"expected a finite number {rng}, got {text!r}")
+        return v
+    return parse
+
+
+positive = number(0.0, lo_open=True)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,24 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from .cli import floats, positive
+from .cli import floats, number, positive
 
-
-def _nonneg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v >= 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return v
-
-
-def _fraction(text: str) -> float:
-    v = _nonneg(text)
-    if v > 1:
-        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1], got {text!r}")
-    return v
+_nonneg = number(0.0)
+_fraction = number(0.0, 1.0)
 
 
 def add_impairment_args(p: argparse.ArgumentParser) -> None:

@@ -90,6 +90,10 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     (["simulate", "--vehicle", "nautilus", "--out", "x.csv"], "unknown vehicle 'nautilus'"),
     (["compare", "--scenario", "no-current", "--controllers", "mpc9"], "unknown controller"),
     (["simulate"], "--out"),
+    (["plant", "--scenario", "no-current", "--listen", "udp://127.0.0.1:1", "--latency-ms",
+      "inf"], "--latency-ms"),
+    (["plant", "--scenario", "no-current", "--listen", "udp://127.0.0.1:1", "--loss", "1.5"],
+     "--loss"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, needle):
     r = _cli(*args)
