@@ -85,8 +85,14 @@ def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | 
         codes = [p.wait(timeout=duration + 120) for p in plants]
         for b in bridges:
             b.send_signal(signal.SIGTERM)
-        for b in bridges:
-            b.wait(timeout=30)
+        hung = 0
+        for b in bridges:   # stats are written before the link closes; a hang still ends
+            try:
+                b.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                b.kill()
+                b.wait()
+                hung += 1
         router.send_signal(signal.SIGTERM)
         router.wait(timeout=30)
         out = []
@@ -103,7 +109,7 @@ def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | 
                         "rss_kib": {"plant": [mem0[2 * i], mem1[2 * i]],
                                     "bridge": [mem0[2 * i + 1], mem1[2 * i + 1]]}})
     return {"pairs": pairs, "duration_s": duration, "router_restart_at": router_restart_at,
-            "controller": controller, "per_pair": out}
+            "controller": controller, "bridges_hung_on_exit": hung, "per_pair": out}
 
 
 def memory_growth(report: dict) -> float:

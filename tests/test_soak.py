@@ -20,3 +20,4 @@ def test_eight_pairs_survive_a_router_restart():
         assert all(f["exit_s"] is not None for f in p["failsafe_periods"])  # control resumed
         assert p["latency_ms"]["median"] < 20.0
     assert memory_growth(r) < 0.10
+    assert r["bridges_hung_on_exit"] == 0   # every bridge left promptly on SIGTERM

@@ -69,11 +69,19 @@ class ZenohTransport(Transport):
         except queue.Empty:
             return None
 
-    def close(self) -> None:
-        try:
-            self.session.close()
-        except Exception:  # noqa: BLE001
-            pass
+    def close(self, timeout: float = 2.0) -> None:
+        """Close the session, waiting at most ``timeout`` s: a session whose router just went
+        away can block in close, and a service must still exit promptly on SIGTERM."""
+        import threading
+
+        def _close() -> None:
+            try:
+                self.session.close()
+            except Exception:  # noqa: BLE001
+                pass
+        t = threading.Thread(target=_close, name="zenoh-close", daemon=True)
+        t.start()
+        t.join(timeout)
 
 
 def run_router(listen: str, stop) -> None:
