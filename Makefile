@@ -7,7 +7,7 @@ export OPENBLAS_NUM_THREADS := 1
 export OMP_NUM_THREADS := 1
 export MKL_NUM_THREADS := 1
 
-.PHONY: install test sitl lint bench fuzz dialect clean
+.PHONY: install test sitl lint bench fuzz dialect install-systemd clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -32,6 +32,18 @@ bench: $(STAMP)
 
 fuzz: $(STAMP)
 	$(BIN)/auv-hil fuzz --cases 100000 --json bench/fuzz.json
+
+# As root: the project in its own venv at PREFIX, units in UNITDIR, example configs and a
+# signing key in SYSCONFDIR (existing ones are kept). Then: systemctl enable --now auv-hil-bridge
+PREFIX    ?= /opt/auv-hil
+SYSCONFDIR ?= /etc/auv-hil
+UNITDIR   ?= /etc/systemd/system
+install-systemd: $(STAMP)
+	test -x $(PREFIX)/bin/python || $(PYTHON) -m venv $(PREFIX)
+	$(PREFIX)/bin/python -m pip install --quiet .
+	$(BIN)/python -m auv_hil.deploy --prefix $(PREFIX) --config-dir $(SYSCONFDIR) \
+		--unit-dir $(UNITDIR) --source systemd
+	! command -v systemctl >/dev/null || systemctl daemon-reload || true
 
 dialect: $(STAMP)
 	$(BIN)/python tools/gen_dialect.py

@@ -38,6 +38,7 @@ def floats(n: int, what: str):
             raise argparse.ArgumentTypeError(f"{what} must be {n} finite comma-separated numbers, "
                                              f"got {text!r}")
         return vals
+    parse.vector_len = n  # type: ignore[attr-defined]  # read by svcconfig
     return parse
 
 
@@ -55,6 +56,7 @@ def number(lo: float, hi: float = float("inf"), lo_open: bool = False):
                                                             else f" and <= {hi:g}")
             raise argparse.ArgumentTypeError(f"expected a finite number {rng}, got {text!r}")
         return v
+    parse.numeric = True  # type: ignore[attr-defined]  # read by svcconfig
     return parse
 
 
@@ -71,12 +73,20 @@ def build_parser() -> argparse.ArgumentParser:
     from . import cli_services as svc
     for register in (*cmd.REGISTRY, *svc.REGISTRY):
         register(sub)
+    p.subcommands = sub.choices  # type: ignore[attr-defined]  # for svcconfig
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``auv-hil`` console script."""
+    from .svcconfig import expand_config
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        argv = expand_config(parser.subcommands, argv)
+    except ConfigError as exc:
+        print(f"auv-hil {argv[0]}: error: {exc}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .cli import floats, number, positive
+from .svcconfig import add_config_args
 
 _nonneg = number(0.0)
 _fraction = number(0.0, 1.0)
@@ -33,6 +34,23 @@ def add_security_args(p: argparse.ArgumentParser) -> None:
                    help="allow a non-loopback address without a signing key")
 
 
+def add_manual_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--manual-max-wrench", type=floats(6, "--manual-max-wrench"),
+                   default=[800.0, 800.0, 800.0, 300.0, 300.0, 300.0], metavar="X,Y,Z,K,M,N",
+                   help="ardusub: the wrench (N, N m) of a full MANUAL_CONTROL deflection per "
+                   "axis (default 800 N, 300 N m)")
+
+
+def _clock(args, realtime_only: bool) -> str:
+    from .errors import ConfigError
+    if args.clock is None:
+        return "realtime" if realtime_only else "lockstep"
+    if realtime_only and args.clock != "realtime":
+        raise ConfigError("ardusub runs in real time only: MANUAL_CONTROL carries no frame "
+                          "stamp to step on (use clock realtime, or leave it unset)")
+    return args.clock
+
+
 def _impairment(args):
     from .transport.impair import Impairment
     return Impairment(args.latency_ms, args.jitter_ms, args.loss, args.reorder, args.impair_seed,
@@ -47,7 +65,11 @@ def _plant(sub) -> None:
         "newest valid AUV_WRENCH with a zero-order hold, and falls back to the failsafe wrench "
         "when commands stop. Stats are written on exit (SIGINT/SIGTERM or end of scenario).")
     p.add_argument("--scenario", required=True, help="built-in scenario or TOML path")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--clock", choices=("lockstep", "realtime"),
+                   help="default lockstep (realtime with --profile ardusub)")
+    p.add_argument("--profile", choices=("auv-hil", "ardusub"), default="auv-hil",
+                   help="ardusub: behave like an ArduSub flight controller (ATTITUDE + "
+                   "LOCAL_POSITION_NED out, MANUAL_CONTROL in; real time)")
     p.add_argument("--listen", required=True, metavar="URL",
                    help="udp://HOST:PORT or zenoh://HOST:PORT to serve the controller on")
     p.add_argument("--gcs", metavar="udp://HOST:PORT", help="also stream to a ground station")
@@ -73,8 +95,10 @@ def _plant(sub) -> None:
     p.add_argument("--ready-file", metavar="FILE",
                    help="realtime: write this file when the clock starts")
     p.add_argument("-v", "--verbose", action="store_true")
+    add_manual_args(p)
     add_impairment_args(p)
     add_security_args(p)
+    add_config_args(p)
     p.set_defaults(func=_run_plant)
 
 
@@ -84,7 +108,9 @@ def _run_plant(args) -> int:
 
     from .service import StopFlag, setup_logging
     setup_logging(args.verbose)
-    cfg = PlantConfig(scenario=args.scenario, listen=args.listen, clock=args.clock,
+    cfg = PlantConfig(scenario=args.scenario, listen=args.listen,
+                      clock=_clock(args, args.profile == "ardusub"), profile=args.profile,
+                      manual_max_wrench=tuple(args.manual_max_wrench),
                       sysid=args.sysid, duration=args.duration, ready_file=args.ready_file,
                       gcs=args.gcs, tlog=args.tlog, stats_json=args.stats_json,
                       record=args.record, command_timeout=args.command_timeout,
@@ -94,6 +120,9 @@ def _run_plant(args) -> int:
                       wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
                       impairment=_impairment(args), signing_key=args.signing_key,
                       insecure=args.insecure)
+    if args.check_config:
+        print(f"auv-hil plant: configuration OK: {cfg.check()}")
+        return 0
     PlantService(cfg, StopFlag().install()).run()
     return 0
 
@@ -110,7 +139,11 @@ def _bridge(sub) -> None:
                    help="udp://HOST:PORT or zenoh://HOST:PORT of the vehicle")
     p.add_argument("--scenario", required=True,
                    help="scenario giving the vehicle model, Ts and the reference schedule")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--clock", choices=("lockstep", "realtime"),
+                   help="default lockstep (realtime with --autopilot ardusub)")
+    p.add_argument("--autopilot", choices=("auv-hil", "ardusub"), default="auv-hil",
+                   help="ardusub: talk to an ArduSub flight controller as a GCS (sysid 255): "
+                   "state from ATTITUDE + LOCAL_POSITION_NED, wrench as MANUAL_CONTROL")
     p.add_argument("--qp", choices=("daqp", "osqp"))
     p.add_argument("--target-system", type=int, default=1,
                    help="MAVLink system id of the vehicle to control")
@@ -124,8 +157,10 @@ def _bridge(sub) -> None:
                    type=floats(3, "--inject-slow-step"), metavar="START,DURATION,MS",
                    help="fault injection: each step takes MS longer in this window (s)")
     p.add_argument("-v", "--verbose", action="store_true")
+    add_manual_args(p)
     add_impairment_args(p)
     add_security_args(p)
+    add_config_args(p)
     p.set_defaults(func=_run_bridge)
 
 
@@ -136,12 +171,18 @@ def _run_bridge(args) -> int:
     setup_logging(args.verbose)
     cfg = BridgeConfig(controller=args.controller, connect=args.connect,
                        target_system=args.target_system,
-                       scenario=args.scenario, clock=args.clock, stats_json=args.stats_json,
+                       scenario=args.scenario, clock=_clock(args, args.autopilot == "ardusub"),
+                       autopilot=args.autopilot,
+                       manual_max_wrench=tuple(args.manual_max_wrench),
+                       stats_json=args.stats_json,
                        tlog=args.tlog, qp=args.qp, zenoh_connect=args.zenoh_connect,
                        impairment=_impairment(args),
                        inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
                        signing_key=args.signing_key, insecure=args.insecure)
+    if args.check_config:
+        print(f"auv-hil bridge: configuration OK: {cfg.check()}")
+        return 0
     BridgeService(cfg, StopFlag().install()).run()
     return 0
 
@@ -154,7 +195,11 @@ def _sitl(sub) -> None:
         "run the scenario, and report RMSE, final error, real-time factor, message counts, "
         "lost commands, deadline misses and latency.")
     p.add_argument("--transport", choices=("udp", "zenoh"), default="udp")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--clock", choices=("lockstep", "realtime"),
+                   help="default lockstep (realtime with --autopilot ardusub)")
+    p.add_argument("--autopilot", choices=("auv-hil", "ardusub"), default="auv-hil",
+                   help="ardusub: the plant plays an ArduSub (--profile ardusub), the bridge "
+                   "its GCS (MANUAL_CONTROL)")
     p.add_argument("--controller", choices=sorted(PRESETS), default="mpc1")
     p.add_argument("--scenario", default="max-current")
     p.add_argument("--compute-delay-ms", type=_nonneg, default=0.0)
@@ -169,7 +214,9 @@ def _sitl(sub) -> None:
 def _run_sitl(args) -> int:
     from .compare import write_json
     from .sitl import SitlOptions, print_table, run_sitl
-    res = run_sitl(SitlOptions(transport=args.transport, clock=args.clock,
+    res = run_sitl(SitlOptions(transport=args.transport,
+                               clock=_clock(args, args.autopilot == "ardusub"),
+                               autopilot=args.autopilot,
                                controller=args.controller, scenario=args.scenario,
                                compute_delay_ms=args.compute_delay_ms, tlog=args.tlog,
                                plot=args.plot, impairment=_impairment(args),

@@ -33,6 +33,7 @@ class SitlOptions:
     impairment: Impairment = field(default_factory=Impairment)
     extra_plant_args: list[str] = field(default_factory=list)
     signing_key: str | None = None
+    autopilot: str = "auv-hil"
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -88,11 +89,13 @@ def run_sitl(opt: SitlOptions) -> dict:
                          str(d / "rec.npz"), "--compute-delay-ms", str(opt.compute_delay_ms),
                          *(["--tlog", opt.tlog] if opt.tlog else []),
                          *_impair_args(opt.impairment, 0), *opt.extra_plant_args,
-                         *(["--signing-key", opt.signing_key] if opt.signing_key else []))
+                         *(["--signing-key", opt.signing_key] if opt.signing_key else []),
+                         *(["--profile", "ardusub"] if opt.autopilot == "ardusub" else []))
         bridge_cmd = _cmd("bridge", "--controller", opt.controller, "--connect", url,
                           "--scenario", opt.scenario, "--clock", opt.clock, "--stats-json",
                           str(d / "bridge.json"), *_impair_args(opt.impairment, 1000),
-                          *(["--signing-key", opt.signing_key] if opt.signing_key else []))
+                          *(["--signing-key", opt.signing_key] if opt.signing_key else []),
+                          *(["--autopilot", "ardusub"] if opt.autopilot == "ardusub" else []))
         env = service_env()
         t0 = time.monotonic()
         plant = subprocess.Popen(plant_cmd, env=env, stderr=subprocess.PIPE, text=True)
@@ -131,6 +134,7 @@ def run_sitl(opt: SitlOptions) -> dict:
         raise ConfigError(f"sitl: only {int(rec['frames'])} of {sc.n_control} frames ran")
     sent = bs["cmds_sent"] + bs["cmd_resends"]
     out = {"transport": opt.transport, "clock": opt.clock, "controller": opt.controller,
+           "autopilot": opt.autopilot,
            "scenario": sc.name, **metrics(log), "duration_s": sc.duration_s,
            "wall_s": ps["loop_wall_s"], "session_wall_s": wall,
            "real_time_factor": ps["real_time_factor"], "state_msgs": ps["state_msgs_sent"],
@@ -153,7 +157,8 @@ def print_table(results: list[dict]) -> None:
         rm, fe, lat = r["rmse"], r["final_error"], r["latency_ms"]
         fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
         lat_s = "-" if lat["median"] is None else f"{lat['median']:.1f} / {lat['p99']:.1f}"
-        print(f"| {r['controller']} | {r['transport']}/{r['clock']} | {rm['x_mm']:.2f} / "
+        ap = "" if r.get("autopilot", "auv-hil") == "auv-hil" else f" ({r['autopilot']})"
+        print(f"| {r['controller']} | {r['transport']}/{r['clock']}{ap} | {rm['x_mm']:.2f} / "
               f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {r['real_time_factor']:.1f} "
               f"| {r['state_msgs']} | {r['cmd_msgs']} | {r['cmds_lost']} | "
               f"{r['deadline_misses']} | {lat_s} |")

@@ -26,6 +26,7 @@ from auv_hil.controllers import make_controller
 from auv_hil.dynamics import Model
 from auv_hil.predictor import Predictor
 from auv_hil.scenario import load_scenario
+from auv_hil.sdnotify import Notifier
 from auv_hil.service import RateLimitedLog, StopFlag, Tlog, write_stats
 from auv_hil.transport import open_transport
 from auv_hil.transport.base import check_exposure
@@ -35,6 +36,8 @@ from auv_hil.wire import dialect as d
 from auv_hil.wire import messages as msg
 from auv_hil.wire.codec import Codec
 from auv_hil.wire.signing import load_key
+
+from .autopilot import AUTOPILOTS, ArduSubLink, NativeLink
 
 log = logging.getLogger("auv_hil.bridge")
 # A state beyond these is refused as absurd (m, m/s, rad/s): no AUV gets there.
@@ -50,8 +53,8 @@ class BridgeConfig:
     stats_json: str | None = None
     tlog: str | None = None
     qp: str | None = None
-    sysid: int = 255 - 1
-    compid: int = d.MAV_COMP_ID_ONBOARD_COMPUTER
+    autopilot: str = "auv-hil"
+    manual_max_wrench: tuple[float, ...] = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
     target_system: int = 1
     target_component: int = 1
     state_timeout: float = 0.5
@@ -65,6 +68,33 @@ class BridgeConfig:
     inject_slow_step: tuple[tuple[float, float, float], ...] = ()
     signing_key: str | None = None
     insecure: bool = False
+
+    def validate(self) -> None:
+        from auv_hil.errors import ConfigError
+        if self.autopilot not in AUTOPILOTS:
+            raise ConfigError(f"autopilot must be one of {AUTOPILOTS}, got {self.autopilot!r}")
+        if self.autopilot == "ardusub" and self.clock != "realtime":
+            raise ConfigError("autopilot ardusub needs clock realtime: a flight controller "
+                              "does not step on our commands")
+        if len(self.manual_max_wrench) != 6 or any(v <= 0 for v in self.manual_max_wrench):
+            raise ConfigError("manual_max_wrench needs 6 values > 0 [X Y Z K M N]")
+
+    def check(self) -> str:
+        """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""
+        from auv_hil.transport.base import parse_url
+        from plant_sim.config import check_output_dirs
+        self.validate()
+        sc = load_scenario(self.scenario)
+        load_vehicle(sc.vehicle)
+        parse_url(self.connect)
+        check_exposure([self.connect, self.zenoh_connect], self.signing_key is not None,
+                       self.insecure, "bridge")
+        if self.signing_key:
+            load_key(self.signing_key)
+        check_output_dirs(self.tlog, self.stats_json)
+        return (f"controller {self.controller}, scenario {sc.name} (vehicle {sc.vehicle}), "
+                f"{self.clock}, autopilot {self.autopilot}, connect {self.connect}, "
+                f"{'signed' if self.signing_key else 'unsigned'}")
 
 
 class _FailingQP:
@@ -101,8 +131,13 @@ class BridgeStats:
 
 
 class BridgeService:
-    def __init__(self, cfg: BridgeConfig, stop: StopFlag | None = None) -> None:
+    def __init__(self, cfg: BridgeConfig, stop: StopFlag | None = None,
+                 notifier: Notifier | None = None) -> None:
+        cfg.validate()
         self.cfg = cfg
+        self.link = (ArduSubLink(cfg.target_system, cfg.manual_max_wrench)
+                     if cfg.autopilot == "ardusub"
+                     else NativeLink(cfg.target_system, cfg.target_component))
         self.sc = load_scenario(cfg.scenario)
         self.model = model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
         self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp)
@@ -117,7 +152,7 @@ class BridgeService:
         self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
         check_exposure([cfg.connect, cfg.zenoh_connect], cfg.signing_key is not None,
                        cfg.insecure, "bridge")
-        self.codec = Codec(cfg.sysid, cfg.compid)
+        self.codec = Codec(self.link.sysid, self.link.compid)
         if cfg.signing_key:
             self.codec.setup_signing(load_key(cfg.signing_key))
         t = open_transport(cfg.connect, "controller", cfg.target_system, cfg.zenoh_connect)
@@ -125,6 +160,7 @@ class BridgeService:
         self.tlog = Tlog(cfg.tlog)
         self.stats = BridgeStats()
         self.stop = stop if stop is not None else StopFlag()
+        self.notify = notifier if notifier is not None else Notifier()
         self.warn = RateLimitedLog()
         self.step_us: list[float] = []
         self._last_hb = -1e9
@@ -141,7 +177,7 @@ class BridgeService:
     def _heartbeat(self) -> None:
         now = time.monotonic()
         if now - self._last_hb >= 1.0:
-            self._send(self.codec.pack(msg.heartbeat(d.MAV_TYPE_ONBOARD_CONTROLLER)))
+            self._send(self.codec.pack(self.link.heartbeat()))
             self._last_hb = now
 
     def _timesync(self) -> None:
@@ -197,12 +233,12 @@ class BridgeService:
             if m.get_type() == "TIMESYNC":
                 self._on_timesync(m)
                 continue
-            if m.get_type() != "ODOMETRY":
-                continue
             if m.get_srcSystem() != self.cfg.target_system:
                 continue
             try:
-                st = msg.read_odometry(m)
+                st = self.link.state(m)
+                if st is None:
+                    continue
                 if (np.abs(st.eta[:3]).max() > MAX_POSITION or np.abs(st.nu[:3]).max() > MAX_SPEED
                         or np.abs(st.nu[3:]).max() > MAX_RATE):
                     raise ValueError(f"state out of any physical range: eta {st.eta}, nu {st.nu}")
@@ -232,8 +268,9 @@ class BridgeService:
         self.stats.fallbacks += self.ctrl.info.fallback
         self.stats.qp_failures = self.ctrl.qp_failures
         frame = int(round(t / self.sc.Ts))
-        return self.codec.pack(msg.wrench(st.t_usec, frame, tau, flags, self.cfg.target_system,
-                                          self.cfg.target_component))
+        m, applied = self.link.command(st, frame, tau, flags)
+        self.ctrl.tau_prev = np.asarray(applied, float)
+        return self.codec.pack(m)
 
     def _accept(self, st: msg.State) -> str:
         """Classify a state against the last one: 'new', 'dup', 'stale' (reordered: older by
@@ -258,6 +295,7 @@ class BridgeService:
 
     def run_lockstep(self) -> None:
         while not self.stop:
+            self.notify.tick(self.status_line)
             self._heartbeat()
             for st in self._states(0.2):
                 kind = self._accept(st)
@@ -279,6 +317,7 @@ class BridgeService:
         next_us = 0            # the next control instant (vehicle time, us)
         last_compute = None
         while not self.stop:
+            self.notify.tick(self.status_line)
             self._heartbeat()
             self._timesync()
             for st in self._states(0.05):
@@ -311,23 +350,38 @@ class BridgeService:
                 last_compute = None
 
     def run(self) -> dict:
+        self.notify.ready(self.status_line())
         try:
             if self.cfg.clock == "lockstep":
                 self.run_lockstep()
             else:
                 self.run_realtime()
         finally:
+            self.notify.stopping(self.status_line())
             out = self.summary()
             write_stats(self.cfg.stats_json, out)
             self.transport.close()
             self.tlog.close()
+            self.notify.close()
         return out
+
+    def status_line(self) -> str:
+        """One line of counters for systemd's STATUS= (``systemctl status``)."""
+        st = self.stats
+        t = "-" if self._last_t is None else f"{self._last_t / 1e6:.1f}s"
+        return (f"{self.cfg.controller} {self.cfg.clock} vehicle t={t}; states "
+                f"{st.states_received}, cmds sent {st.cmds_sent}, fallbacks {st.fallbacks}, "
+                f"qp failures {st.qp_failures}, deadline misses {st.deadline_misses}, "
+                f"state timeouts {st.state_timeouts}, refused {st.state_rejected_invalid} "
+                f"invalid / {st.state_rejected_signature} signature")
 
     def summary(self) -> dict:
         s = asdict(self.stats)
         a = np.asarray(self.step_us) if self.step_us else np.zeros(1)
         s["step_us"] = {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
         s["controller"] = self.cfg.controller
+        s["autopilot"] = self.cfg.autopilot
+        s.update(self.link.counters())
         s["frames_malformed_by_kind"] = dict(self.codec.bad_by_kind)
         s["impair_dropped"] = getattr(self.transport, "dropped", 0) + getattr(
             self.transport, "outage_dropped", 0)

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from auv_hil.errors import ConfigError
 from auv_hil.transport.impair import Impairment
 
 CLOCKS = ("lockstep", "realtime")
+PROFILES = ("auv-hil", "ardusub")
 # An absurd-wrench guard, not a thruster model: commands beyond it are refused, never applied.
 DEFAULT_MAX_WRENCH = (2000.0, 2000.0, 2000.0, 1000.0, 1000.0, 1000.0)
 
@@ -37,15 +39,55 @@ class PlantConfig:
     insecure: bool = False
     duration: float | None = None
     ready_file: str | None = None
+    profile: str = "auv-hil"
+    manual_max_wrench: tuple[float, ...] = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
 
     def validate(self) -> None:
+        if self.profile not in PROFILES:
+            raise ConfigError(f"profile must be one of {PROFILES}, got {self.profile!r}")
+        if self.profile == "ardusub" and self.clock != "realtime":
+            raise ConfigError("profile ardusub needs clock realtime: MANUAL_CONTROL carries no "
+                              "frame stamp to step on")
+        if len(self.manual_max_wrench) != 6 or any(v <= 0 for v in self.manual_max_wrench):
+            raise ConfigError("manual_max_wrench needs 6 values > 0 [X Y Z K M N]")
         if self.clock not in CLOCKS:
-            raise ValueError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
+            raise ConfigError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
         if not self.command_timeout > 0:
-            raise ValueError(f"command_timeout must be > 0 s, got {self.command_timeout}")
+            raise ConfigError(f"command_timeout must be > 0 s, got {self.command_timeout}")
         if len(self.failsafe_wrench) != 6 or len(self.max_wrench) != 6:
-            raise ValueError("failsafe_wrench and max_wrench need 6 values [X Y Z K M N]")
+            raise ConfigError("failsafe_wrench and max_wrench need 6 values [X Y Z K M N]")
         if any(v <= 0 for v in self.max_wrench):
-            raise ValueError("max_wrench entries must be > 0")
+            raise ConfigError("max_wrench entries must be > 0")
         if self.compute_delay_ms < 0:
-            raise ValueError("compute_delay_ms must be >= 0")
+            raise ConfigError("compute_delay_ms must be >= 0")
+
+    def check(self) -> str:
+        """Everything start-up would refuse, without opening a socket: the settings, the
+        scenario and its vehicle, the addresses (and their exposure), the signing key, the
+        output paths' directories. Returns a one-line summary; raises ConfigError."""
+        from auv_hil.scenario import load_scenario
+        from auv_hil.transport.base import check_exposure, parse_url
+        from auv_hil.vehicle import load_vehicle
+        from auv_hil.wire.signing import load_key
+        self.validate()
+        sc = load_scenario(self.scenario)
+        load_vehicle(sc.vehicle)
+        for url in (self.listen, self.gcs):
+            if url:
+                parse_url(url)
+        check_exposure([self.listen, self.gcs, self.zenoh_connect], self.signing_key is not None,
+                       self.insecure, "plant")
+        if self.signing_key:
+            load_key(self.signing_key)
+        check_output_dirs(self.tlog, self.stats_json, self.record, self.ready_file)
+        return (f"scenario {sc.name} (vehicle {sc.vehicle}), {self.clock}, profile "
+                f"{self.profile}, listen {self.listen}, "
+                f"{'signed' if self.signing_key else 'unsigned'}")
+
+
+def check_output_dirs(*paths: str | None) -> None:
+    """ConfigError if an output file's directory does not exist."""
+    from pathlib import Path
+    for p in paths:
+        if p and not Path(p).parent.is_dir():
+            raise ConfigError(f"{p}: directory {Path(p).parent} does not exist")

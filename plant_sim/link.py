@@ -12,6 +12,7 @@ from auv_hil.service import RateLimitedLog, Tlog
 from auv_hil.transport import open_transport
 from auv_hil.transport.base import check_exposure
 from auv_hil.transport.udp import UdpSender
+from auv_hil.wire import ardusub
 from auv_hil.wire import dialect as d
 from auv_hil.wire import messages as msg
 from auv_hil.wire.codec import Codec
@@ -49,10 +50,11 @@ class PlantStats:
 class Command:
     """A validated wrench command."""
 
-    t_usec: int
+    t_usec: int        # the state it answers (AUV_WRENCH), or an arrival count (MANUAL_CONTROL)
     frame: int
     tau: np.ndarray
     flags: int
+    stamped: bool = True
 
 
 class PlantLink:
@@ -73,6 +75,9 @@ class PlantLink:
         self.tlog = Tlog(cfg.tlog)
         self.warn = RateLimitedLog()
         self.max_wrench = np.asarray(cfg.max_wrench, float)
+        self.manual_max = np.asarray(cfg.manual_max_wrench, float)
+        self.ardusub = cfg.profile == "ardusub"
+        self._manual_count = 0
         self._t0_wall = time.monotonic()
 
     # -- outgoing ---------------------------------------------------------------------------
@@ -85,13 +90,25 @@ class PlantLink:
             self.stats.gcs_msgs_sent += 1
 
     def send_state(self, t: float, meas: np.ndarray, resend: bool = False) -> None:
-        """ODOMETRY of the INS measurement at simulation time t (s)."""
-        self._out(msg.odometry(round(t * 1e6), meas[:6], meas[6:], self.sigma), gcs_too=True)
+        """The INS measurement at simulation time t (s): ODOMETRY, or with the ardusub profile
+        ATTITUDE + LOCAL_POSITION_NED (time_boot_ms = simulation time)."""
+        if self.ardusub:
+            for m in ardusub.telemetry(round(t * 1e3), meas[:6], meas[6:]):
+                self._out(m, gcs_too=True)
+        else:
+            self._out(msg.odometry(round(t * 1e6), meas[:6], meas[6:], self.sigma), gcs_too=True)
         self.stats.state_msgs_sent += 1
         self.stats.state_resends += resend
 
     def send_heartbeat(self) -> None:
-        self._out(msg.heartbeat(d.MAV_TYPE_SUBMARINE), gcs_too=True)
+        if self.ardusub:  # an armed ArduSub in MANUAL mode
+            hb = d.MAVLink_heartbeat_message(
+                d.MAV_TYPE_SUBMARINE, d.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | d.MAV_MODE_FLAG_SAFETY_ARMED,
+                ardusub.ARDUSUB_MODE_MANUAL, d.MAV_STATE_ACTIVE, 3)
+            self._out(hb, gcs_too=True)
+        else:
+            self._out(msg.heartbeat(d.MAV_TYPE_SUBMARINE), gcs_too=True)
 
     def send_gcs(self, t: float, eta: np.ndarray, nu: np.ndarray, R: np.ndarray) -> None:
         if self.gcs is None:
@@ -115,9 +132,9 @@ class PlantLink:
         before, before_sig = self.codec.bad_frames, self.codec.bad_signatures
         for m in self.codec.parse(data):
             kind = m.get_type()
-            if kind == "AUV_WRENCH":
+            if kind == ("MANUAL_CONTROL" if self.ardusub else "AUV_WRENCH"):
                 self.stats.cmds_received += 1
-                c = self._validate(m)
+                c = self._validate_manual(m) if self.ardusub else self._validate(m)
                 if c is not None:
                     cmds.append(c)
             elif kind == "TIMESYNC" and m.tc1 == 0 and sim_time is not None:
@@ -134,6 +151,22 @@ class PlantLink:
             self.stats.frames_malformed += bad
             self.warn.warn("malformed", f"plant: dropped {bad} malformed frame(s)")
         return cmds
+
+    def _validate_manual(self, m) -> Command | None:
+        if m.target != self.cfg.sysid:
+            self.stats.cmds_wrong_target += 1
+            self.stats.cmds_rejected_invalid += 1
+            self.warn.warn("target", f"plant: MANUAL_CONTROL for system {m.target} refused "
+                           f"(we are {self.cfg.sysid})")
+            return None
+        why = ardusub.manual_error(m)
+        if why is not None:
+            self.stats.cmds_rejected_invalid += 1
+            self.warn.warn("range", f"plant: {why}: refused")
+            return None
+        self._manual_count += 1
+        return Command(self._manual_count, -1, ardusub.manual_to_wrench(m, self.manual_max), 0,
+                       stamped=False)
 
     def _validate(self, m) -> Command | None:
         if m.target_system not in (0, self.cfg.sysid) or m.target_component not in (

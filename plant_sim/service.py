@@ -28,6 +28,7 @@ from auv_hil.dynamics import Model
 from auv_hil.kinematics import Rzyx
 from auv_hil.plant import INS, Plant
 from auv_hil.scenario import load_scenario
+from auv_hil.sdnotify import Notifier
 from auv_hil.service import StopFlag, percentiles_ms, write_stats
 from auv_hil.vehicle import load_vehicle
 
@@ -38,7 +39,8 @@ log = logging.getLogger("auv_hil.plant")
 
 
 class PlantService:
-    def __init__(self, cfg: PlantConfig, stop: StopFlag | None = None) -> None:
+    def __init__(self, cfg: PlantConfig, stop: StopFlag | None = None,
+                 notifier: Notifier | None = None) -> None:
         cfg.validate()
         self.cfg = cfg
         self.sc = load_scenario(cfg.scenario)
@@ -49,6 +51,8 @@ class PlantService:
         self.ins = INS(self.sc.ins_sigma, self.sc.seed, self.sc.ins_noise)
         self.link = PlantLink(cfg, self.sc.ins_sigma if self.sc.ins_noise else np.zeros(12))
         self.stop = stop if stop is not None else StopFlag()
+        self.notify = notifier if notifier is not None else Notifier()
+        self.failsafe = False
         self.delay_steps = int(round(cfg.compute_delay_ms / 1e3 / self.sc.dt))
         n = self.sc.n_control
         self.rec_x = np.full((n + 1, 12), np.nan)
@@ -91,6 +95,7 @@ class PlantService:
         meas = self.ins.measure(self.plant.x)
         sent_at = -1e9
         while k < n and not self.stop:
+            self.notify.tick(self.status_line)
             self._heartbeat()
             now = time.monotonic()
             if now - sent_at >= self.cfg.resend_timeout:
@@ -141,6 +146,7 @@ class PlantService:
         last_cmd_t = -1
         if cfg.wait_for_controller:  # hold at t = 0 until the controller answers
             while not self.stop:
+                self.notify.tick(self.status_line)
                 self._heartbeat()
                 if link.transport.has_peer:
                     link.send_state(0.0, self.ins.measure(self.plant.x))
@@ -157,18 +163,20 @@ class PlantService:
         failsafe = False
         s = 0
         while s < n_steps and not self.stop:
+            self.notify.tick(self.status_line)
             due = t0 + s * dt
             now = time.monotonic()
             if now < due:
                 for c in link.poll(due - now, time.monotonic() - t0):
-                    self.rx_latencies.append(time.monotonic() - t0 - c.t_usec / 1e6)
+                    if c.stamped:
+                        self.rx_latencies.append(time.monotonic() - t0 - c.t_usec / 1e6)
                     if c.t_usec > last_cmd_t:
                         tau, last_cmd_t = c.tau, c.t_usec
                         last_cmd_wall = time.monotonic()
                         last_cmd_sim = last_cmd_wall - t0
                         link.stats.cmds_accepted += 1
-                        # applied at the next physics step, at sim time s * dt
-                        self.latencies.append(max(0.0, s * dt - c.t_usec / 1e6))
+                        if c.stamped:  # applied at the next physics step, at sim time s * dt
+                            self.latencies.append(max(0.0, s * dt - c.t_usec / 1e6))
                     elif c.t_usec == last_cmd_t:
                         link.stats.cmds_duplicate += 1
                     else:
@@ -192,6 +200,7 @@ class PlantService:
                 failsafe = False
                 self.failsafe_periods[-1]["exit_s"] = t
                 log.warning("plant: commands are back at t = %.2f s: leaving failsafe", t)
+            self.failsafe = failsafe
             applied = np.array(cfg.failsafe_wrench, float) if failsafe else tau
             link.stats.failsafe_s += dt if failsafe else 0.0
             if s % sc.substeps == 0:
@@ -206,6 +215,7 @@ class PlantService:
     # -- run ----------------------------------------------------------------------------------
     def run(self) -> dict:
         t0 = time.monotonic()
+        self.notify.ready(self.status_line())
         try:
             if self.cfg.clock == "lockstep":
                 self.run_lockstep()
@@ -213,6 +223,7 @@ class PlantService:
                 self.run_realtime()
         finally:
             self.wall_s = time.monotonic() - t0
+            self.notify.stopping(self.status_line())
             stats = self.stats()
             write_stats(self.cfg.stats_json, stats)
             if self.cfg.record:
@@ -220,7 +231,17 @@ class PlantService:
                          x=self.rec_x, ref=self.rec_ref, tau=self.rec_tau,
                          frames=self.frames_done)
             self.link.close()
+            self.notify.close()
         return stats
+
+    def status_line(self) -> str:
+        """One line of counters for systemd's STATUS= (``systemctl status``)."""
+        st = self.link.stats
+        return (f"{self.cfg.clock} t={self.plant.t:.1f}s{' FAILSAFE' if self.failsafe else ''}; "
+                f"states {st.state_msgs_sent}, cmds accepted {st.cmds_accepted}, refused "
+                f"{st.cmds_rejected_invalid} invalid / {st.cmds_rejected_signature} signature, "
+                f"stale {st.cmds_stale}, malformed {st.frames_malformed}, "
+                f"failsafes {st.failsafe_events}")
 
     def stats(self) -> dict:
         """Counters and timing. ``wall_s`` is the whole run; in lockstep ``loop_wall_s`` runs from
