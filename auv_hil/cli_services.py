@@ -150,6 +150,9 @@ def _bridge(sub) -> None:
     p.add_argument("--zenoh-connect", metavar="tcp/HOST:PORT")
     p.add_argument("--tlog", metavar="FILE")
     p.add_argument("--stats-json", metavar="FILE")
+    p.add_argument("--record", metavar="NPZ",
+                   help="write per step t, eta, nu (as received), tau (controller) and applied "
+                   "(as the vehicle decodes it) on exit")
     p.add_argument("--inject-qp-failure", action="append", default=[],
                    type=floats(2, "--inject-qp-failure"), metavar="START,DURATION",
                    help="fault injection: every QP fails in this window of vehicle time (s)")
@@ -175,7 +178,8 @@ def _run_bridge(args) -> int:
                        autopilot=args.autopilot,
                        manual_max_wrench=tuple(args.manual_max_wrench),
                        stats_json=args.stats_json,
-                       tlog=args.tlog, qp=args.qp, zenoh_connect=args.zenoh_connect,
+                       tlog=args.tlog, record=args.record, qp=args.qp,
+                       zenoh_connect=args.zenoh_connect,
                        impairment=_impairment(args),
                        inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),

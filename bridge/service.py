@@ -52,6 +52,7 @@ class BridgeConfig:
     clock: str = "lockstep"
     stats_json: str | None = None
     tlog: str | None = None
+    record: str | None = None
     qp: str | None = None
     autopilot: str = "auv-hil"
     manual_max_wrench: tuple[float, ...] = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
@@ -91,7 +92,7 @@ class BridgeConfig:
                        self.insecure, "bridge")
         if self.signing_key:
             load_key(self.signing_key)
-        check_output_dirs(self.tlog, self.stats_json)
+        check_output_dirs(self.tlog, self.stats_json, self.record)
         return (f"controller {self.controller}, scenario {sc.name} (vehicle {sc.vehicle}), "
                 f"{self.clock}, autopilot {self.autopilot}, connect {self.connect}, "
                 f"{'signed' if self.signing_key else 'unsigned'}")
@@ -163,6 +164,7 @@ class BridgeService:
         self.notify = notifier if notifier is not None else Notifier()
         self.warn = RateLimitedLog()
         self.step_us: list[float] = []
+        self.rec: list[np.ndarray] = []   # per step: t, eta (6), nu (6), tau (6), applied (6)
         self._last_hb = -1e9
         self._last_t: int | None = None
         self._cached: bytes | None = None
@@ -269,7 +271,9 @@ class BridgeService:
         self.stats.qp_failures = self.ctrl.qp_failures
         frame = int(round(t / self.sc.Ts))
         m, applied = self.link.command(st, frame, tau, flags)
-        self.ctrl.tau_prev = np.asarray(applied, float)
+        self.ctrl.tau_prev = applied = np.asarray(applied, float)
+        if self.cfg.record:
+            self.rec.append(np.concatenate(([t], st.eta, st.nu, tau, applied)))
         return self.codec.pack(m)
 
     def _accept(self, st: msg.State) -> str:
@@ -360,6 +364,10 @@ class BridgeService:
             self.notify.stopping(self.status_line())
             out = self.summary()
             write_stats(self.cfg.stats_json, out)
+            if self.cfg.record:
+                r = np.array(self.rec).reshape(-1, 25)
+                np.savez(self.cfg.record, t=r[:, 0], eta=r[:, 1:7], nu=r[:, 7:13],
+                         tau=r[:, 13:19], applied=r[:, 19:25])
             self.transport.close()
             self.tlog.close()
             self.notify.close()
