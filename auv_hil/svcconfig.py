@@ -93,8 +93,9 @@ def file_args(parser: argparse.ArgumentParser, path: str, argv: Sequence[str]) -
                 raise ConfigError(f"{where}: expected an array (the flag is repeatable), "
                                   f"got {v!r}")
             for i, item in enumerate(v):
-                token = _scalar(f"{where}[{i}]", action, item)
-                _check_token(f"{where}[{i}]", action, token)
+                at = f"config file {path}: key '{key}[{i}]'"
+                token = _scalar(at, action, item)
+                _check_token(at, action, token)
                 out += [flag, token]
         else:
             token = _scalar(where, action, v)

@@ -145,12 +145,18 @@ class PlantService:
         tau = np.array(cfg.failsafe_wrench, float)
         last_cmd_t = -1
         if cfg.wait_for_controller:  # hold at t = 0 until the controller answers
+            period = 1.0 / sc.ins_rate_hz
+            sent = 0.0   # monotonic time of the last state sent (0: none yet)
             while not self.stop:
                 self.notify.tick(self.status_line)
                 self._heartbeat()
-                if link.transport.has_peer:
+                now = time.monotonic()
+                # at the INS rate, not once per datagram that comes in
+                if link.transport.has_peer and (sent == 0.0 or now - sent >= period):
                     link.send_state(0.0, self.ins.measure(self.plant.x))
-                cmds = link.poll(0.05)
+                    sent = now
+                wait = sent + period - time.monotonic() if sent > 0 else period
+                cmds = link.poll(max(0.0, wait))
                 if cmds:
                     tau, last_cmd_t = cmds[-1].tau, cmds[-1].t_usec
                     link.stats.cmds_accepted += len(cmds)

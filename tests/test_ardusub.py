@@ -201,3 +201,52 @@ def test_sitl_ardusub_docks_under_max_current():
     ps, bs = res["services"]["plant"], res["services"]["bridge"]
     assert ps["cmds_accepted"] > 250 and ps["cmds_rejected_invalid"] == 0
     assert bs["autopilot"] == "ardusub" and bs["states_unpaired"] == 0
+
+
+def test_plant_profile_refuses_what_an_ardusub_would_not_take(tmp_path):
+    port = free_port()
+    stats = tmp_path / "plant.json"
+    proc = subprocess.Popen(_cmd("plant", "--profile", "ardusub", "--scenario", "max-current",
+                                 "--listen", f"udp://127.0.0.1:{port}", "--duration", "1",
+                                 "--stats-json", str(stats)),
+                            env=service_env(), stderr=subprocess.PIPE, text=True)
+    gcs = mavcommon.MAVLink(None, srcSystem=255, srcComponent=190)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(0.2)
+    seen: dict[str, list] = {}
+    try:
+        last_hb = 0.0
+        for _ in range(300):   # say hello (1 Hz) until the plant streams to us
+            if time.monotonic() - last_hb > 1.0:
+                sock.sendto(gcs.heartbeat_encode(6, 8, 0, 0, 4).pack(gcs), ("127.0.0.1", port))
+                last_hb = time.monotonic()
+            try:
+                data = sock.recv(65535)
+            except TimeoutError:
+                continue
+            for m in gcs.parse_buffer(data) or []:
+                seen.setdefault(m.get_type(), []).append(m)
+            if "LOCAL_POSITION_NED" in seen and "HEARTBEAT" in seen:
+                break
+        hb = seen["HEARTBEAT"][0]
+        assert hb.type == mavcommon.MAV_TYPE_SUBMARINE and hb.custom_mode == 19
+        assert hb.autopilot == mavcommon.MAV_AUTOPILOT_ARDUPILOTMEGA
+        assert "ODOMETRY" not in seen
+        bad = [gcs.manual_control_encode(2, 0, 0, 500, 0, 0),          # not for us
+               gcs.manual_control_encode(1, 1001, 0, 500, 0, 0),       # out of range
+               gcs.manual_control_encode(1, 0, 0, 1500, 0, 0)]
+        for m in bad:
+            sock.sendto(m.pack(gcs), ("127.0.0.1", port))
+        time.sleep(0.3)
+        for _ in range(20):    # now valid ones: the clock starts and the second runs out
+            sock.sendto(gcs.manual_control_encode(1, 100, 0, 500, 0, 0, 0, 3, 0, 0).pack(gcs),
+                        ("127.0.0.1", port))
+            time.sleep(0.1)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
+    s = json.loads(stats.read_text())
+    assert s["cmds_wrong_target"] == 1 and s["cmds_rejected_invalid"] == 3
+    assert s["cmds_accepted"] >= 5
