@@ -101,5 +101,6 @@ class ArduSubLink:
         return {"saturated_cmds": self.saturated_cmds,
                 "saturated_by_axis": dict(self.saturated_by_axis),
                 "states_unpaired": self.assembler.unpaired,
+                "states_skewed": self.assembler.skewed,
                 "vehicle_heartbeats": self.vehicle_heartbeats,
                 "vehicle_not_manual": self.vehicle_not_manual}

@@ -80,6 +80,14 @@ def test_state_from_attitude_and_local_position():
     s = asm.add(lpn)
     assert s.t_usec == 1_234_000
     assert np.allclose(s.eta, eta, atol=1e-6) and np.allclose(s.nu, nu, atol=1e-6)
+    # halves with different stamps: the older is carried forward to the newer one's time
+    asm.add(mavcommon.MAVLink_attitude_message(2000, 0.0, 0.0, 1.0, 0.0, 0.0, 0.5))
+    s = asm.add(mavcommon.MAVLink_local_position_ned_message(2020, 0, 0, 0, 1.0, 0, 0))
+    assert s.t_usec == 2_020_000 and s.eta[5] == pytest.approx(1.0 + 0.5 * 0.02)
+    asm.add(mavcommon.MAVLink_attitude_message(2060, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    s = asm.add(mavcommon.MAVLink_local_position_ned_message(2040, 5.0, 0, 0, 1.0, 0, 0))
+    assert s.t_usec == 2_060_000 and s.eta[0] == pytest.approx(5.0 + 1.0 * 0.02)
+    assert asm.skewed == 2
     # a position with no attitude close enough in time gives no state
     far = mavcommon.MAVLink_local_position_ned_message(5000, 0, 0, 0, 0, 0, 0)
     assert asm.add(far) is None and asm.unpaired == 1

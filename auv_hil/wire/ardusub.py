@@ -102,13 +102,16 @@ class StateAssembler:
     """Pairs ATTITUDE with LOCAL_POSITION_NED into a :class:`State`.
 
     A state is emitted on each LOCAL_POSITION_NED, with the newest ATTITUDE no more than
-    ``max_skew_ms`` apart (ArduSub streams the two at their own rates); time is the position's
-    ``time_boot_ms``. ValueError for non-finite fields."""
+    ``max_skew_ms`` apart (ArduSub streams the two at their own rates, and a link reorders
+    them). Its time is the newer of the two stamps; the older half is carried forward to it
+    with its own rates (position with v_NED, angles with T(Theta) omega), so a 20 ms old
+    attitude does not act as 20 ms of unmodelled delay. ValueError for non-finite fields."""
 
     def __init__(self, max_skew_ms: int = 100) -> None:
         self.max_skew_ms = max_skew_ms
         self.att = None
         self.unpaired = 0
+        self.skewed = 0        # states whose halves had different stamps
 
     def add(self, m) -> State | None:
         kind = m.get_type()
@@ -127,7 +130,18 @@ class StateAssembler:
         if a is None or abs(int(a.time_boot_ms) - int(m.time_boot_ms)) > self.max_skew_ms:
             self.unpaired += 1
             return None
+        from ..kinematics import Tzyx
+        # bring the older half forward to the newer one's time (Fossen eq. 2.40 for the angles)
+        skew = (int(a.time_boot_ms) - int(m.time_boot_ms)) / 1e3
+        pos = np.array([m.x, m.y, m.z], float)
+        v_ned = np.array([m.vx, m.vy, m.vz], float)
         euler = np.array([a.roll, a.pitch, a.yaw], float)
-        nu = np.concatenate((body_from_ned(euler, [m.vx, m.vy, m.vz]),
-                             [a.rollspeed, a.pitchspeed, a.yawspeed]))
-        return State(int(m.time_boot_ms) * 1000, np.concatenate(([m.x, m.y, m.z], euler)), nu, 0)
+        rates = np.array([a.rollspeed, a.pitchspeed, a.yawspeed], float)
+        if skew < 0:
+            euler = euler + Tzyx(euler[0], euler[1]) @ rates * -skew
+        elif skew > 0:
+            pos = pos + v_ned * skew
+        self.skewed += skew != 0
+        t_ms = max(int(a.time_boot_ms), int(m.time_boot_ms))
+        nu = np.concatenate((body_from_ned(euler, v_ned), rates))
+        return State(t_ms * 1000, np.concatenate((pos, euler)), nu, 0)
