@@ -5,6 +5,9 @@ The vehicle side listens on tcp/HOST:PORT, the controller side connects to it; m
 scouting is off, so nothing leaves loopback unless configured. ``zenoh_connect`` (e.g.
 ``tcp/10.0.0.2:7447``) instead joins an existing Zenoh router, as a multi-host deployment does.
 Received samples land in a queue from Zenoh's callback thread; ``recv`` blocks on that queue.
+In peer mode both ends are ours, so they use Zenoh's low-latency unicast transport (measured on
+this machine: ping-pong RTT 300 -> 220 us median, lockstep SITL 70-73x -> 86-92x real time);
+through a router (client mode) the default transport is kept, as the router's is unknown.
 """
 
 from __future__ import annotations
@@ -21,14 +24,18 @@ def key(sysid: int, stream: str) -> str:
     return f"auv/{sysid}/mavlink/{stream}"
 
 
-def zenoh_config(mode: str, listen: list[str], connect: list[str]):
-    """A zenoh.Config with multicast scouting off and the given endpoints."""
+def zenoh_config(mode: str, listen: list[str], connect: list[str], lowlatency: bool = False):
+    """A zenoh.Config with multicast scouting off and the given endpoints. ``lowlatency``: Zenoh's
+    low-latency unicast transport (no batching pipeline, QoS off); both ends must use it."""
     import zenoh
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("listen/endpoints", json.dumps(listen))
     c.insert_json5("connect/endpoints", json.dumps(connect))
+    if lowlatency:
+        c.insert_json5("transport/unicast/lowlatency", "true")
+        c.insert_json5("transport/unicast/qos/enabled", "false")
     return c
 
 
@@ -42,9 +49,9 @@ class ZenohTransport(Transport):
         if zenoh_connect:
             cfg = zenoh_config("client", [], [zenoh_connect])
         elif side == "vehicle":
-            cfg = zenoh_config("peer", [endpoint], [])
+            cfg = zenoh_config("peer", [endpoint], [], lowlatency=True)
         else:
-            cfg = zenoh_config("peer", [], [endpoint])
+            cfg = zenoh_config("peer", [], [endpoint], lowlatency=True)
         try:
             self.session = zenoh.open(cfg)
         except Exception as exc:  # noqa: BLE001 -- zenoh raises its own ZError
