@@ -18,6 +18,8 @@ import secrets
 import sys
 from pathlib import Path
 
+from .errors import ConfigError
+
 UNITS = ("auv-hil-plant.service", "auv-hil-bridge.service")
 CONFIGS = ("plant.toml", "bridge.toml")
 DEFAULT_PREFIX, DEFAULT_CONFIG_DIR = "/opt/auv-hil", "/etc/auv-hil"
@@ -34,7 +36,7 @@ def install(prefix: str, config_dir: str, unit_dir: str, source: Path = SOURCE) 
     """Write units and (missing) configs and key; returns what was written."""
     exe = Path(prefix) / "bin" / "auv-hil"
     if not os.access(exe, os.X_OK):
-        raise SystemExit(f"install-systemd: {exe} is not an executable: install the project "
+        raise ConfigError(f"install-systemd: {exe} is not an executable: install the project "
                          f"into {prefix} first (python3.11 -m venv {prefix} && "
                          f"{prefix}/bin/pip install .)")
     done = []
@@ -69,7 +71,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--unit-dir", default="/etc/systemd/system")
     p.add_argument("--source", default=str(SOURCE), help="the units and example configs")
     a = p.parse_args(argv)
-    for f in install(a.prefix, a.config_dir, a.unit_dir, Path(a.source)):
+    try:
+        done = install(a.prefix, a.config_dir, a.unit_dir, Path(a.source))
+    except (ConfigError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for f in done:
         print(f"installed {f}")
     return 0
 

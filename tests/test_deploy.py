@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from auv_hil.deploy import CONFIGS, UNITS, install
+from auv_hil.errors import ConfigError
 from auv_hil.sdnotify import Notifier
 from auv_hil.sitl import _cmd, free_port, service_env
 
@@ -70,7 +71,7 @@ def test_install_keeps_existing_configs_and_makes_a_private_key(tmp_path):
     before = key.read_text()
     install(sys.prefix, str(etc), str(tmp_path / "units"), SRC)
     assert key.read_text() == before          # a second install never replaces the key
-    with pytest.raises(SystemExit, match="not an executable"):
+    with pytest.raises(ConfigError, match="not an executable"):
         install(str(tmp_path / "nowhere"), str(etc), str(tmp_path / "units"), SRC)
 
 
