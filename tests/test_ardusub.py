@@ -107,6 +107,8 @@ class FakeArduSub:
         self.mav = mavcommon.MAVLink(None, srcSystem=1, srcComponent=1)
         self.eta, self.nu = np.asarray(eta, float), np.asarray(nu, float)
         self.peer = None
+        self.t0 = time.monotonic()
+        self.next_tx = 0.0
         self.heartbeats: list = []
         self.manual: list = []
 
@@ -114,10 +116,10 @@ class FakeArduSub:
         self.sock.sendto(m.pack(self.mav), self.peer)
 
     def run(self, seconds: float) -> None:
-        t0 = time.monotonic()
-        next_tx = 0.0
+        t0 = self.t0                       # time_boot_ms runs on across calls
+        end = time.monotonic() + seconds
         v = Rzyx(*self.eta[3:6]) @ self.nu[:3]
-        while time.monotonic() - t0 < seconds:
+        while time.monotonic() < end:
             try:
                 data, addr = self.sock.recvfrom(65535)
                 self.peer = addr
@@ -129,7 +131,7 @@ class FakeArduSub:
             except TimeoutError:
                 pass
             now = time.monotonic() - t0
-            if self.peer is not None and now >= next_tx:
+            if self.peer is not None and now >= self.next_tx:
                 ms = int(now * 1e3)
                 self._send(self.mav.heartbeat_encode(
                     mavcommon.MAV_TYPE_SUBMARINE, mavcommon.MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -137,7 +139,7 @@ class FakeArduSub:
                     | mavcommon.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 19, 4))
                 self._send(self.mav.attitude_encode(ms, *self.eta[3:6], *self.nu[3:6]))
                 self._send(self.mav.local_position_ned_encode(ms, *self.eta[:3], *v))
-                next_tx += 0.05
+                self.next_tx = now + 0.05
 
 
 def _bridge_against_fake(tmp_path, extra: list[str], seconds: float = 4.0):
@@ -151,10 +153,10 @@ def _bridge_against_fake(tmp_path, extra: list[str], seconds: float = 4.0):
              str(stats), "--record", str(rec), *extra),
         env=service_env(), stderr=subprocess.PIPE, text=True)
     try:
-        fake.run(seconds)
-        deadline = time.monotonic() + 30
-        while not fake.manual and time.monotonic() < deadline:  # numba load on a cold cache
-            fake.run(1.0)
+        deadline = time.monotonic() + 120   # a clean clone compiles the kernels first
+        while not fake.manual and time.monotonic() < deadline:
+            fake.run(0.5)
+        fake.run(seconds)                   # then this long of control
     finally:
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=20)

@@ -72,3 +72,47 @@ def test_link_loss_qp_failure_and_slow_steps_each_get_their_reaction(tmp_path):
     assert b["deadline_misses"] >= 5                      # ~7 slow steps of 150 ms > Ts
     assert b["state_timeouts"] >= 1
     assert p["cmds_rejected_invalid"] == 0
+
+
+_NO_LATE_COMPILE = r"""
+import json, sys
+import numpy as np
+import numba
+from auv_hil.controllers import compiled
+from auv_hil import fastplant
+from auv_hil.sitl import free_port
+from bridge.service import BridgeConfig, BridgeService
+
+def signatures():
+    return {f"{mod.__name__}.{n}": len(f.signatures) for mod in (compiled, fastplant)
+            for n, f in vars(mod).items() if isinstance(f, numba.core.registry.CPUDispatcher)}
+
+out = {}
+for ctrl in sys.argv[1:]:
+    b = BridgeService(BridgeConfig(controller=ctrl, connect=f"udp://127.0.0.1:{free_port()}",
+                                   scenario="max-current", clock="realtime"))
+    before = signatures()
+    rng = np.random.default_rng(0)
+    for i in range(40):
+        eta = rng.normal(0, [1, 1, 0.5, 0.05, 0.05, 0.5])
+        nu = rng.normal(0, [0.2, 0.2, 0.1, 0.02, 0.02, 0.05])
+        b.ctrl.tau_prev = rng.normal(0, 100, 6)
+        b.ctrl.step(0.1 * i, eta, nu, np.zeros(6))
+        b.predict(eta, nu, b.ctrl.tau_prev, 0.03)
+    after = signatures()
+    out[ctrl] = {k: (before[k], after[k]) for k in after if after[k] != before[k]}
+    b.transport.close()
+print(json.dumps(out))
+"""
+
+
+def test_the_bridge_compiles_everything_before_it_says_ready():
+    """A kernel first compiled in the middle of a real-time run stalls the loop for seconds (on a
+    cold numba cache: past the systemd watchdog). After the bridge's warm-up no controller step
+    may need a new compiled signature."""
+    import sys
+    r = subprocess.run([sys.executable, "-c", _NO_LATE_COMPILE, "mpc1", "mpc1-robust", "mpc2",
+                        "mpc3"], env=service_env(), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    late = json.loads(r.stdout.strip().splitlines()[-1])
+    assert late == {"mpc1": {}, "mpc1-robust": {}, "mpc2": {}, "mpc3": {}}
