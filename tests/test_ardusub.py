@@ -179,6 +179,9 @@ def test_bridge_speaks_to_a_fake_ardusub(tmp_path):
     assert np.all(np.abs(got - np.clip(tau, -W_MAX, W_MAX)) <= STEP / 2 + 1e-6)
     assert np.allclose(got, rec["applied"][:n])
     assert stats["vehicle_heartbeats"] > 0 and stats["vehicle_not_manual"] == 0
+    # mpc1-robust's own limits are the default scale: on the bound is not saturation
+    beyond = np.abs(rec["tau"]) > W_MAX * (1 + 1e-6)
+    assert stats["saturated_cmds"] == int(beyond.any(axis=1).sum())
     assert stats["states_unpaired"] == 0
 
 
@@ -187,7 +190,7 @@ def test_bridge_counts_and_flags_saturation(tmp_path):
     fake, stats, rec = _bridge_against_fake(
         tmp_path, ["--manual-max-wrench", ",".join(map(str, small))])
     tau, applied = rec["tau"], rec["applied"]
-    over = np.abs(tau) > np.array(small)
+    over = np.abs(tau) > np.array(small) * (1 + 1e-6)
     assert over.any()
     assert stats["saturated_cmds"] == int(over.any(axis=1).sum())
     assert stats["saturated_by_axis"] == {a: int(over[:, i].sum())

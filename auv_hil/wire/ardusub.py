@@ -15,9 +15,10 @@ M      ``s`` (pitch, extension bit 0)   s = 1000 M / M_max
 N      ``r`` in [-1000, 1000]           r = 1000 N / N_max (r > 0 turns to starboard)
 =====  ===============================  =================================================
 
-A component beyond its maximum is clipped to it; the axes clipped are returned so the caller can
-count and flag saturation. The quantisation step is X_max/1000 (Z_max/500 for heave): a round trip
-wrench -> MANUAL_CONTROL -> wrench is exact to half a step per axis.
+A component beyond its maximum (by more than 1e-6 relative) is clipped to it; the axes clipped
+are returned so the caller can count and flag saturation. The quantisation step is X_max/1000
+(Z_max/500 for heave): a round trip wrench -> MANUAL_CONTROL -> wrench is exact to half a step
+per axis.
 
 State from ArduSub's standard telemetry: ``ATTITUDE`` (#30: roll, pitch, yaw in rad; body rates
 p, q, r in rad/s) and ``LOCAL_POSITION_NED`` (#32: position and velocity in NED, m and m/s). The
@@ -44,7 +45,9 @@ def wrench_to_manual(tau: np.ndarray, w_max: np.ndarray) -> tuple[dict[str, int]
     tau = np.asarray(tau, float)
     w_max = np.asarray(w_max, float)
     u = tau / w_max
-    clipped = np.abs(u) > 1.0
+    # beyond full deflection by more than a solver's tolerance: a controller limited to exactly
+    # w_max (mpc1-robust's QP rows) sits on the bound without being clipped
+    clipped = np.abs(u) > 1.0 + 1e-6
     u = np.clip(u, -1.0, 1.0)
     axes = {"x": round(1000 * u[0]), "y": round(1000 * u[1]), "z": round(500 - 500 * u[2]),
             "t": round(1000 * u[3]), "s": round(1000 * u[4]), "r": round(1000 * u[5])}
