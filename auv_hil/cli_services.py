@@ -41,6 +41,36 @@ def add_manual_args(p: argparse.ArgumentParser) -> None:
                    "axis (default 800 N, 300 N m)")
 
 
+def _cpu_list(text: str) -> list[int]:
+    try:
+        cpus = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--cpu must be comma-separated CPU numbers, got "
+                                         f"{text!r}") from None
+    if not cpus or any(c < 0 for c in cpus):
+        raise argparse.ArgumentTypeError(f"--cpu must be CPU numbers >= 0, got {text!r}")
+    return cpus
+
+
+def add_cpu_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cpu", type=_cpu_list, metavar="N[,N...]",
+                   help="run this process (and the threads it starts) on these CPUs only")
+
+
+def pin_cpus(cpus: list[int] | None) -> None:
+    """Pin this process to ``cpus`` before any thread (Zenoh's) is started."""
+    import os
+
+    from .errors import ConfigError
+    if not cpus:
+        return
+    allowed = os.sched_getaffinity(0)
+    if not set(cpus) <= allowed:
+        raise ConfigError(f"--cpu {','.join(map(str, cpus))}: this process may only use CPUs "
+                          f"{sorted(allowed)}")
+    os.sched_setaffinity(0, set(cpus))
+
+
 def _clock(args, realtime_only: bool) -> str:
     from .errors import ConfigError
     if args.clock is None:
@@ -95,6 +125,7 @@ def _plant(sub) -> None:
     p.add_argument("--ready-file", metavar="FILE",
                    help="realtime: write this file when the clock starts")
     p.add_argument("-v", "--verbose", action="store_true")
+    add_cpu_arg(p)
     add_manual_args(p)
     add_impairment_args(p)
     add_security_args(p)
@@ -108,6 +139,7 @@ def _run_plant(args) -> int:
 
     from .service import StopFlag, setup_logging
     setup_logging(args.verbose)
+    pin_cpus(args.cpu)
     cfg = PlantConfig(scenario=args.scenario, listen=args.listen,
                       clock=_clock(args, args.profile == "ardusub"), profile=args.profile,
                       manual_max_wrench=tuple(args.manual_max_wrench),
@@ -160,6 +192,7 @@ def _bridge(sub) -> None:
                    type=floats(3, "--inject-slow-step"), metavar="START,DURATION,MS",
                    help="fault injection: each step takes MS longer in this window (s)")
     p.add_argument("-v", "--verbose", action="store_true")
+    add_cpu_arg(p)
     add_manual_args(p)
     add_impairment_args(p)
     add_security_args(p)
@@ -172,6 +205,7 @@ def _run_bridge(args) -> int:
 
     from .service import StopFlag, setup_logging
     setup_logging(args.verbose)
+    pin_cpus(args.cpu)
     cfg = BridgeConfig(controller=args.controller, connect=args.connect,
                        target_system=args.target_system,
                        scenario=args.scenario, clock=_clock(args, args.autopilot == "ardusub"),
@@ -207,6 +241,9 @@ def _sitl(sub) -> None:
     p.add_argument("--controller", choices=sorted(PRESETS), default="mpc1")
     p.add_argument("--scenario", default="max-current")
     p.add_argument("--compute-delay-ms", type=_nonneg, default=0.0)
+    p.add_argument("--no-pin", action="store_true",
+                   help="lockstep: do not put plant and bridge on one CPU (by default they share "
+                   "one: the frames alternate, so the CPU never idles between them)")
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--tlog", metavar="FILE", help="plant-side tlog of both directions")
     p.add_argument("--plot", metavar="PNG")
@@ -220,7 +257,7 @@ def _run_sitl(args) -> int:
     from .sitl import SitlOptions, print_table, run_sitl
     res = run_sitl(SitlOptions(transport=args.transport,
                                clock=_clock(args, args.autopilot == "ardusub"),
-                               autopilot=args.autopilot,
+                               autopilot=args.autopilot, pin=not args.no_pin,
                                controller=args.controller, scenario=args.scenario,
                                compute_delay_ms=args.compute_delay_ms, tlog=args.tlog,
                                plot=args.plot, impairment=_impairment(args),

@@ -94,6 +94,10 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
       "inf"], "--latency-ms"),
     (["plant", "--scenario", "no-current", "--listen", "udp://127.0.0.1:1", "--loss", "1.5"],
      "--loss"),
+    (["bridge", "--controller", "mpc1", "--scenario", "no-current", "--connect",
+      "udp://127.0.0.1:1", "--cpu", "4096"], "may only use CPUs"),
+    (["plant", "--scenario", "no-current", "--listen", "udp://127.0.0.1:1", "--cpu", "a"],
+     "--cpu must be"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, needle):
     r = _cli(*args)
