@@ -32,6 +32,7 @@ bench: $(STAMP)
 
 fuzz: $(STAMP)
 	$(BIN)/auv-hil fuzz --cases 100000 --json bench/fuzz.json
+	$(BIN)/auv-hil fuzz --cases 100000 --profile ardusub --json bench/fuzz-ardusub.json
 
 # As root: the project in its own venv at PREFIX, units in UNITDIR, example configs and a
 # signing key in SYSCONFDIR (existing ones are kept). Then: systemctl enable --now auv-hil-bridge

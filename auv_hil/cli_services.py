@@ -298,6 +298,9 @@ def _fuzz(sub) -> None:
         "their counters and check that neither stopped or emitted a non-finite value.")
     p.add_argument("--cases", type=int, default=100_000)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", choices=("auv-hil", "ardusub"), default="auv-hil",
+                   help="ardusub: MANUAL_CONTROL to a plant --profile ardusub and ArduSub "
+                   "telemetry to a bridge --autopilot ardusub (both real time)")
     p.add_argument("--json", metavar="FILE")
     p.set_defaults(func=_run_fuzz)
 
@@ -305,7 +308,7 @@ def _fuzz(sub) -> None:
 def _run_fuzz(args) -> int:
     from .compare import write_json
     from .fuzz import run_fuzz
-    r = run_fuzz(args.cases, args.seed)
+    r = run_fuzz(args.cases, args.seed, args.profile)
     p, b = r["plant"], r["bridge"]
     ps, bs = p["stats"], b["stats"]
     print(f"plant : {args.cases} cases in {r['plant_wall_s']:.1f} s, alive {p['alive_during']}, "

@@ -5,6 +5,11 @@ a wrong length byte; an unknown message id; valid frames whose fields are NaN or
 beyond the vehicle's limits; wrong target ids; old frames replayed (duplicates, reordering, time
 going backwards); several frames in one datagram. The services must keep running, count what they
 refused, and never apply or publish a non-finite value.
+
+With ``profile="ardusub"`` the same harness speaks the ArduSub link: MANUAL_CONTROL to a plant
+with ``--profile ardusub`` (axes beyond their ranges, the INT16_MAX "invalid" marker, wrong
+targets), and ATTITUDE + LOCAL_POSITION_NED to a bridge with ``--autopilot ardusub``; both run in
+real time there.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .sitl import _cmd, free_port, hello_plant, service_env
+from .wire import ardusub
 from .wire import dialect as d
 from .wire import messages as M
 from .wire.codec import Codec
@@ -85,6 +91,43 @@ def _wrench_factory(codec: Codec):
     return make
 
 
+def _manual_factory(codec: Codec):
+    def make(rng, kind: str) -> bytes:
+        axes = {a: int(v) for a, v in zip("xytsr", rng.integers(-1000, 1001, 5), strict=True)}
+        axes["z"] = int(rng.integers(0, 1001))
+        target = 1
+        if kind == "nonfinite":     # integers: the nearest thing is the "axis invalid" marker
+            axes["xyzrst"[int(rng.integers(6))]] = 32767
+        elif kind == "range":
+            axes["xyzrst"[int(rng.integers(6))]] = int(rng.choice([-1, 1])) * int(
+                rng.integers(1001, 32767))
+        elif kind == "target":
+            target = int(rng.integers(2, 256))
+        return codec.pack(ardusub.manual_control(target, axes))
+    return make
+
+
+def _telemetry_factory(codec: Codec):
+    """ATTITUDE + LOCAL_POSITION_NED of one sample, in one datagram."""
+    t = [0]
+
+    def make(rng, kind: str) -> bytes:
+        t[0] += 100
+        eta = rng.normal(0, 0.3, 6)
+        nu = rng.normal(0, 0.2, 6)
+        eta[4] = float(np.clip(eta[4], -1.4, 1.4))
+        stamp = t[0] if kind != "target" else int(rng.integers(0, 1 << 32))
+        if kind == "range":
+            eta[int(rng.integers(3))] = float(rng.choice([-1, 1])) * rng.uniform(1e6, 1e30)
+        att, lpn = ardusub.telemetry(stamp, eta, nu)
+        if kind == "nonfinite":
+            bad = [np.nan, np.inf, -np.inf][int(rng.integers(3))]
+            m = (att, lpn)[int(rng.integers(2))]
+            setattr(m, list(m.fieldnames)[int(rng.integers(1, len(m.fieldnames)))], bad)
+        return codec.pack(att) + codec.pack(lpn)
+    return make
+
+
 def _state_factory(codec: Codec):
     t = [0]
 
@@ -112,16 +155,21 @@ def _state_factory(codec: Codec):
     return make
 
 
-def fuzz_plant(n: int, seed: int, workdir: Path) -> dict:
-    """Throw n cases at a running lockstep plant as its controller; returns its stats."""
+def fuzz_plant(n: int, seed: int, workdir: Path, profile: str = "auv-hil") -> dict:
+    """Throw n cases at a running plant (lockstep; real time with the ardusub profile) as its
+    controller; returns its stats."""
     port = free_port()
     stats, rec = workdir / "plant.json", workdir / "rec.npz"
     plant = subprocess.Popen(_cmd("plant", "--scenario", "no-current", "--listen",
                                   f"udp://127.0.0.1:{port}", "--stats-json", str(stats),
-                                  "--record", str(rec)), env=service_env(),
-                             stderr=subprocess.DEVNULL)
-    codec = Codec(254, d.MAV_COMP_ID_ONBOARD_COMPUTER)
-    mut = Mutator(seed, _wrench_factory(codec))
+                                  "--record", str(rec), "--profile", profile),
+                             env=service_env(), stderr=subprocess.DEVNULL)
+    if profile == "ardusub":
+        codec = Codec(255, d.MAV_COMP_ID_MISSIONPLANNER)
+        mut = Mutator(seed, _manual_factory(codec))
+    else:
+        codec = Codec(254, d.MAV_COMP_ID_ONBOARD_COMPUTER)
+        mut = Mutator(seed, _wrench_factory(codec))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.settimeout(0.2)
     try:
@@ -151,19 +199,23 @@ def fuzz_plant(n: int, seed: int, workdir: Path) -> dict:
             "applied_max_abs": float(np.abs(applied).max()) if len(applied) else 0.0}
 
 
-def fuzz_bridge(n: int, seed: int, workdir: Path) -> dict:
-    """Act as the vehicle for a running lockstep bridge and throw n state cases at it."""
+def fuzz_bridge(n: int, seed: int, workdir: Path, autopilot: str = "auv-hil") -> dict:
+    """Act as the vehicle for a running bridge (lockstep; real time for an ArduSub) and throw n
+    state cases at it. Every command it sends must be finite (and, for ArduSub, in range)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
     stats = workdir / "bridge.json"
-    bridge = subprocess.Popen(_cmd("bridge", "--controller", "mpc1", "--connect",
+    ctrl = "mpc1-robust" if autopilot == "ardusub" else "mpc1"
+    bridge = subprocess.Popen(_cmd("bridge", "--controller", ctrl, "--connect",
                                    f"udp://127.0.0.1:{port}", "--scenario", "no-current",
-                                   "--stats-json", str(stats)), env=service_env(),
-                              stderr=subprocess.DEVNULL)
+                                   "--stats-json", str(stats), "--autopilot", autopilot),
+                              env=service_env(), stderr=subprocess.DEVNULL)
     codec = Codec(1, 1)
-    mut = Mutator(seed, _state_factory(codec))
+    mut = Mutator(seed, _telemetry_factory(codec) if autopilot == "ardusub"
+                  else _state_factory(codec))
     listen = Codec(1, 1)
+    w_max = np.array(ardusub.DEFAULT_MANUAL_MAX)
     wrenches = nonfinite = 0
     peer = None
     sock.settimeout(60)
@@ -180,6 +232,10 @@ def fuzz_bridge(n: int, seed: int, workdir: Path) -> dict:
                         if m.get_type() == "AUV_WRENCH":
                             wrenches += 1
                             nonfinite += not np.all(np.isfinite(M.read_wrench(m)))
+                        elif m.get_type() == "MANUAL_CONTROL":
+                            wrenches += 1
+                            nonfinite += ardusub.manual_error(m) is not None or not np.all(
+                                np.isfinite(ardusub.manual_to_wrench(m, w_max)))
             except BlockingIOError:
                 pass
 
@@ -199,14 +255,15 @@ def fuzz_bridge(n: int, seed: int, workdir: Path) -> dict:
             "cases": mut.counts, "wrenches_seen": wrenches, "wrenches_nonfinite": nonfinite}
 
 
-def run_fuzz(cases: int, seed: int) -> dict:
+def run_fuzz(cases: int, seed: int, profile: str = "auv-hil") -> dict:
     """Both harnesses, ``cases`` datagrams each, in a scratch directory."""
     import tempfile
     with tempfile.TemporaryDirectory(prefix="auv-hil-fuzz-") as tmp:
         t0 = time.monotonic()
-        plant = fuzz_plant(cases, seed, Path(tmp))
+        plant = fuzz_plant(cases, seed, Path(tmp), profile)
         t1 = time.monotonic()
-        bridge = fuzz_bridge(cases, seed + 1, Path(tmp))
+        bridge = fuzz_bridge(cases, seed + 1, Path(tmp), profile)
         t2 = time.monotonic()
-    return {"cases_each": cases, "seed": seed, "plant": plant, "bridge": bridge,
+    return {"cases_each": cases, "seed": seed, "profile": profile, "plant": plant,
+            "bridge": bridge,
             "plant_wall_s": t1 - t0, "bridge_wall_s": t2 - t1}

@@ -25,3 +25,24 @@ def test_fuzzed_bridge_keeps_running_never_publishes_nonfinite(tmp_path):
     assert s["frames_malformed"] > 500
     assert s["state_rejected_invalid"] > 100            # NaN/inf and absurd states
     assert r["wrenches_seen"] > 100 and r["wrenches_nonfinite"] == 0
+
+
+def test_fuzzed_ardusub_plant_refuses_bad_manual_control(tmp_path):
+    r = fuzz_plant(3000, seed=13, workdir=tmp_path, profile="ardusub")
+    s = r["stats"]
+    assert r["alive_during"] and r["exit_code"] == 0
+    assert s["frames_malformed"] > 500
+    assert s["cmds_rejected_invalid"] > 300             # axes out of range, wrong target
+    assert s["cmds_wrong_target"] > 50
+    assert s["cmds_accepted"] > 100
+    # what was applied stayed within the MANUAL_CONTROL scale (800 N, 300 N m)
+    assert r["applied_finite"] and r["applied_max_abs"] <= 800.0
+
+
+def test_fuzzed_ardusub_bridge_sends_only_valid_manual_control(tmp_path):
+    r = fuzz_bridge(3000, seed=14, workdir=tmp_path, autopilot="ardusub")
+    s = r["stats"]
+    assert r["alive_during"] and r["exit_code"] == 0
+    assert s["frames_malformed"] > 500
+    assert s["state_rejected_invalid"] > 100            # NaN/inf halves and absurd positions
+    assert r["wrenches_seen"] > 100 and r["wrenches_nonfinite"] == 0
