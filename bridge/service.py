@@ -12,6 +12,11 @@ estimated delay -- state age + half the round trip + half a physics step -- unde
 vehicle is still holding (``auv_hil.predictor``). A state older than ``state_timeout`` is never
 used (nothing is sent; the vehicle's failsafe takes over); a step computed from a state older than
 Ts is counted as stale; a step that overruns Ts, or a control period skipped, is a deadline miss.
+
+What it speaks to is ``bridge.autopilot``: the auv-hil plant (ODOMETRY / AUV_WRENCH), or with
+``autopilot = "ardusub"`` an ArduSub flight controller, as its GCS (ATTITUDE + LOCAL_POSITION_NED /
+MANUAL_CONTROL, real time only). Under systemd it reports READY, WATCHDOG and STATUS from its loop
+(``auv_hil.sdnotify``).
 """
 
 from __future__ import annotations

@@ -13,6 +13,10 @@ Real time: wall-clock paced physics at its rate, INS at its rate, a zero-order h
 valid wrench (older or repeated ones are stale and ignored), and the failsafe wrench when no
 valid command arrived for ``command_timeout`` -- said in the log, counted, and left as soon as
 commands return.
+
+With ``profile = "ardusub"`` (real time only) the link is an ArduSub flight controller's:
+ATTITUDE + LOCAL_POSITION_NED out, MANUAL_CONTROL in (``plant_sim.link``). Under systemd the loops
+report READY, WATCHDOG and STATUS (``auv_hil.sdnotify``).
 """
 
 from __future__ import annotations
