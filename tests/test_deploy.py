@@ -160,19 +160,19 @@ def test_services_notify_and_a_hung_loop_stops_the_watchdog(tmp_path):
             # at vehicle time 3 s the control loop blocks for a minute
             (lb, ["bridge", "--controller", "mpc1-robust", "--scenario", "max-current",
                   "--clock", "realtime", "--connect", url, "--inject-slow-step", "3,1,60000"])):
-        env = service_env() | {"NOTIFY_SOCKET": str(listener.path), "WATCHDOG_USEC": "1000000"}
+        env = service_env() | {"NOTIFY_SOCKET": str(listener.path), "WATCHDOG_USEC": "2000000"}
         procs.append(subprocess.Popen(_cmd(*args), env=env, stderr=subprocess.PIPE, text=True))
     try:
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:       # until the plant's clock reaches 8 s
+        while time.monotonic() < deadline:       # until the plant's clock reaches 9 s
             time.sleep(0.05)
             lp.drain()
             lb.drain()
             st = lp.status()
-            if st and "t=" in st[-1] and float(st[-1].split("t=")[1].split("s")[0]) >= 8.0:
+            if st and "t=" in st[-1] and float(st[-1].split("t=")[1].split("s")[0]) >= 9.0:
                 break
         else:
-            pytest.fail("the plant's clock never reached 8 s")
+            pytest.fail("the plant's clock never reached 9 s")
         end = time.monotonic()
     finally:
         for p in procs:
@@ -183,16 +183,20 @@ def test_services_notify_and_a_hung_loop_stops_the_watchdog(tmp_path):
             except subprocess.TimeoutExpired:   # the hung bridge: that is the point
                 p.kill()
                 p.communicate()
+    # WATCHDOG_USEC = 2 s: systemd would kill a service whose pings are 2 s apart. The loops
+    # ping every second; the margins are the watchdog's own, not a performance goal.
     for lst, word in ((lp, "cmds accepted"), (lb, "cmds sent")):
         assert lst.msgs[0][1] == "READY=1"
-        assert len(lst.times("WATCHDOG=1")) >= 4
+        assert len(lst.times("WATCHDOG=1")) >= 2
         assert lst.status() and all(word in s for s in lst.status())
-    # the plant's loop kept pinging every half second to the end ...
+    # the plant's loop kept the watchdog fed to the end ...
     wp = lp.times("WATCHDOG=1")
-    assert max(b - a for a, b in zip(wp, wp[1:], strict=False)) < 0.9 and end - wp[-1] < 0.9
-    # ... the bridge's, regular before the hang, stopped with it (plant clock 3 s -> 8 s)
+    assert len(wp) >= 5
+    assert max(b - a for a, b in zip(wp, wp[1:], strict=False)) < 2.0 and end - wp[-1] < 2.0
+    # ... the bridge's, fed before the hang (vehicle time 3 s), starved after it: systemd would
+    # have restarted the bridge (silence of twice the watchdog interval)
     wb = lb.times("WATCHDOG=1")
-    assert max(b - a for a, b in zip(wb, wb[1:], strict=False)) < 0.9
-    assert end - wb[-1] > 3.0
+    assert max(b - a for a, b in zip(wb, wb[1:], strict=False)) < 2.0
+    assert end - wb[-1] > 4.0
     # and with no commands, the plant said so in its status
     assert any("FAILSAFE" in s for s in lp.status())
