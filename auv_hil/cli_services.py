@@ -2,89 +2,18 @@
 
 from __future__ import annotations
 
-import argparse
-
-from .cli import floats, number, positive
+from .cli import floats, positive
+from .cli_args import (
+    add_cpu_arg,
+    add_impairment_args,
+    add_manual_args,
+    add_security_args,
+    clock_for,
+    impairment_from,
+    nonneg,
+    pin_cpus,
+)
 from .svcconfig import add_config_args
-
-_nonneg = number(0.0)
-_fraction = number(0.0, 1.0)
-
-
-def add_impairment_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("link impairment (seeded; applied to what this side sends)")
-    g.add_argument("--latency-ms", type=_nonneg, default=0.0, help="one-way delay (ms)")
-    g.add_argument("--jitter-ms", type=_nonneg, default=0.0, help="delay std. deviation (ms)")
-    g.add_argument("--loss", type=_fraction, default=0.0, help="drop probability, 0..1")
-    g.add_argument("--reorder", type=_fraction, default=0.0,
-                   help="probability a datagram is held back so later ones overtake it")
-    g.add_argument("--impair-seed", type=int, default=0, help="impairment RNG seed")
-    g.add_argument("--outage", action="append", default=[], type=floats(2, "--outage"),
-                   metavar="START,DURATION",
-                   help="link loss: drop everything this side sends for DURATION s, START s "
-                   "after its first datagram (repeatable)")
-
-
-def add_security_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("security (MAVLink 2 signing)")
-    g.add_argument("--signing-key", metavar="FILE",
-                   help="32-byte key (raw or hex), mode 600: sign what we send, accept only "
-                   "correctly signed frames, refuse replays")
-    g.add_argument("--insecure", action="store_true",
-                   help="allow a non-loopback address without a signing key")
-
-
-def add_manual_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--manual-max-wrench", type=floats(6, "--manual-max-wrench"),
-                   default=[800.0, 800.0, 800.0, 300.0, 300.0, 300.0], metavar="X,Y,Z,K,M,N",
-                   help="ardusub: the wrench (N, N m) of a full MANUAL_CONTROL deflection per "
-                   "axis (default 800 N, 300 N m)")
-
-
-def _cpu_list(text: str) -> list[int]:
-    try:
-        cpus = [int(x) for x in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--cpu must be comma-separated CPU numbers, got "
-                                         f"{text!r}") from None
-    if not cpus or any(c < 0 for c in cpus):
-        raise argparse.ArgumentTypeError(f"--cpu must be CPU numbers >= 0, got {text!r}")
-    return cpus
-
-
-def add_cpu_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cpu", type=_cpu_list, metavar="N[,N...]",
-                   help="run this process (and the threads it starts) on these CPUs only")
-
-
-def pin_cpus(cpus: list[int] | None) -> None:
-    """Pin this process to ``cpus`` before any thread (Zenoh's) is started."""
-    import os
-
-    from .errors import ConfigError
-    if not cpus:
-        return
-    allowed = os.sched_getaffinity(0)
-    if not set(cpus) <= allowed:
-        raise ConfigError(f"--cpu {','.join(map(str, cpus))}: this process may only use CPUs "
-                          f"{sorted(allowed)}")
-    os.sched_setaffinity(0, set(cpus))
-
-
-def _clock(args, realtime_only: bool) -> str:
-    from .errors import ConfigError
-    if args.clock is None:
-        return "realtime" if realtime_only else "lockstep"
-    if realtime_only and args.clock != "realtime":
-        raise ConfigError("ardusub runs in real time only: MANUAL_CONTROL carries no frame "
-                          "stamp to step on (use clock realtime, or leave it unset)")
-    return args.clock
-
-
-def _impairment(args):
-    from .transport.impair import Impairment
-    return Impairment(args.latency_ms, args.jitter_ms, args.loss, args.reorder, args.impair_seed,
-                      tuple(tuple(o) for o in args.outage))
 
 
 def _plant(sub) -> None:
@@ -115,7 +44,7 @@ def _plant(sub) -> None:
                    help="wrench applied in failsafe (default zero: the buoyant hull rises)")
     p.add_argument("--max-wrench", type=floats(6, "--max-wrench"), metavar="X,Y,Z,K,M,N",
                    help="refuse commands beyond these magnitudes (default 2000 N, 1000 N m)")
-    p.add_argument("--compute-delay-ms", type=_nonneg, default=0.0,
+    p.add_argument("--compute-delay-ms", type=nonneg, default=0.0,
                    help="lockstep: controller compute delay modelled in simulated time")
     p.add_argument("--no-wait", action="store_true",
                    help="realtime: start the clock at once instead of at the first command")
@@ -141,7 +70,7 @@ def _run_plant(args) -> int:
     setup_logging(args.verbose)
     pin_cpus(args.cpu)
     cfg = PlantConfig(scenario=args.scenario, listen=args.listen,
-                      clock=_clock(args, args.profile == "ardusub"), profile=args.profile,
+                      clock=clock_for(args, args.profile == "ardusub"), profile=args.profile,
                       manual_max_wrench=tuple(args.manual_max_wrench),
                       sysid=args.sysid, duration=args.duration, ready_file=args.ready_file,
                       gcs=args.gcs, tlog=args.tlog, stats_json=args.stats_json,
@@ -150,7 +79,7 @@ def _run_plant(args) -> int:
                       max_wrench=tuple(args.max_wrench or DEFAULT_MAX_WRENCH),
                       compute_delay_ms=args.compute_delay_ms,
                       wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
-                      impairment=_impairment(args), signing_key=args.signing_key,
+                      impairment=impairment_from(args), signing_key=args.signing_key,
                       insecure=args.insecure)
     if args.check_config:
         print(f"auv-hil plant: configuration OK: {cfg.check()}")
@@ -208,13 +137,13 @@ def _run_bridge(args) -> int:
     pin_cpus(args.cpu)
     cfg = BridgeConfig(controller=args.controller, connect=args.connect,
                        target_system=args.target_system,
-                       scenario=args.scenario, clock=_clock(args, args.autopilot == "ardusub"),
+                       scenario=args.scenario, clock=clock_for(args, args.autopilot == "ardusub"),
                        autopilot=args.autopilot,
                        manual_max_wrench=tuple(args.manual_max_wrench),
                        stats_json=args.stats_json,
                        tlog=args.tlog, record=args.record, qp=args.qp,
                        zenoh_connect=args.zenoh_connect,
-                       impairment=_impairment(args),
+                       impairment=impairment_from(args),
                        inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
                        signing_key=args.signing_key, insecure=args.insecure)
@@ -240,7 +169,7 @@ def _sitl(sub) -> None:
                    "its GCS (MANUAL_CONTROL)")
     p.add_argument("--controller", choices=sorted(PRESETS), default="mpc1")
     p.add_argument("--scenario", default="max-current")
-    p.add_argument("--compute-delay-ms", type=_nonneg, default=0.0)
+    p.add_argument("--compute-delay-ms", type=nonneg, default=0.0)
     p.add_argument("--no-pin", action="store_true",
                    help="lockstep: do not put plant and bridge on one CPU (by default they share "
                    "one: the frames alternate, so the CPU never idles between them)")
@@ -256,11 +185,11 @@ def _run_sitl(args) -> int:
     from .compare import write_json
     from .sitl import SitlOptions, print_table, run_sitl
     res = run_sitl(SitlOptions(transport=args.transport,
-                               clock=_clock(args, args.autopilot == "ardusub"),
+                               clock=clock_for(args, args.autopilot == "ardusub"),
                                autopilot=args.autopilot, pin=not args.no_pin,
                                controller=args.controller, scenario=args.scenario,
                                compute_delay_ms=args.compute_delay_ms, tlog=args.tlog,
-                               plot=args.plot, impairment=_impairment(args),
+                               plot=args.plot, impairment=impairment_from(args),
                                signing_key=args.signing_key))
     print_table([res])
     if args.json:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -35,72 +35,18 @@ from auv_hil.sdnotify import Notifier
 from auv_hil.service import RateLimitedLog, StopFlag, Tlog, write_stats
 from auv_hil.transport import open_transport
 from auv_hil.transport.base import check_exposure
-from auv_hil.transport.impair import Impairment
 from auv_hil.vehicle import load_vehicle
 from auv_hil.wire import dialect as d
 from auv_hil.wire import messages as msg
 from auv_hil.wire.codec import Codec
 from auv_hil.wire.signing import load_key
 
-from .autopilot import AUTOPILOTS, ArduSubLink, NativeLink
+from .autopilot import ArduSubLink, NativeLink
+from .config import BridgeConfig
 
 log = logging.getLogger("auv_hil.bridge")
 # A state beyond these is refused as absurd (m, m/s, rad/s): no AUV gets there.
 MAX_POSITION, MAX_SPEED, MAX_RATE = 1.0e5, 50.0, 50.0
-
-
-@dataclass
-class BridgeConfig:
-    controller: str
-    connect: str
-    scenario: str
-    clock: str = "lockstep"
-    stats_json: str | None = None
-    tlog: str | None = None
-    record: str | None = None
-    qp: str | None = None
-    autopilot: str = "auv-hil"
-    manual_max_wrench: tuple[float, ...] = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
-    target_system: int = 1
-    target_component: int = 1
-    state_timeout: float = 0.5
-    restart_jump: float = 1.0
-    predict: str = "auto"
-    max_predict: float = 0.25
-    zenoh_connect: str | None = None
-    impairment: Impairment = field(default_factory=Impairment)
-    # fault injection, windows of vehicle time (s): (start, duration) and (start, duration, ms)
-    inject_qp_failure: tuple[tuple[float, float], ...] = ()
-    inject_slow_step: tuple[tuple[float, float, float], ...] = ()
-    signing_key: str | None = None
-    insecure: bool = False
-
-    def validate(self) -> None:
-        from auv_hil.errors import ConfigError
-        if self.autopilot not in AUTOPILOTS:
-            raise ConfigError(f"autopilot must be one of {AUTOPILOTS}, got {self.autopilot!r}")
-        if self.autopilot == "ardusub" and self.clock != "realtime":
-            raise ConfigError("autopilot ardusub needs clock realtime: a flight controller "
-                              "does not step on our commands")
-        if len(self.manual_max_wrench) != 6 or any(v <= 0 for v in self.manual_max_wrench):
-            raise ConfigError("manual_max_wrench needs 6 values > 0 [X Y Z K M N]")
-
-    def check(self) -> str:
-        """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""
-        from auv_hil.transport.base import parse_url
-        from plant_sim.config import check_output_dirs
-        self.validate()
-        sc = load_scenario(self.scenario)
-        load_vehicle(sc.vehicle)
-        parse_url(self.connect)
-        check_exposure([self.connect, self.zenoh_connect], self.signing_key is not None,
-                       self.insecure, "bridge")
-        if self.signing_key:
-            load_key(self.signing_key)
-        check_output_dirs(self.tlog, self.stats_json, self.record)
-        return (f"controller {self.controller}, scenario {sc.name} (vehicle {sc.vehicle}), "
-                f"{self.clock}, autopilot {self.autopilot}, connect {self.connect}, "
-                f"{'signed' if self.signing_key else 'unsigned'}")
 
 
 class _FailingQP:

@@ -1,0 +1,90 @@
+"""Flag groups the service subcommands share: impairment, security, ArduSub scaling, CPU
+pinning, and the clock default."""
+
+from __future__ import annotations
+
+import argparse
+
+from .cli import floats, number
+
+nonneg = number(0.0)
+fraction = number(0.0, 1.0)
+
+
+def add_impairment_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("link impairment (seeded; applied to what this side sends)")
+    g.add_argument("--latency-ms", type=nonneg, default=0.0, help="one-way delay (ms)")
+    g.add_argument("--jitter-ms", type=nonneg, default=0.0, help="delay std. deviation (ms)")
+    g.add_argument("--loss", type=fraction, default=0.0, help="drop probability, 0..1")
+    g.add_argument("--reorder", type=fraction, default=0.0,
+                   help="probability a datagram is held back so later ones overtake it")
+    g.add_argument("--impair-seed", type=int, default=0, help="impairment RNG seed")
+    g.add_argument("--outage", action="append", default=[], type=floats(2, "--outage"),
+                   metavar="START,DURATION",
+                   help="link loss: drop everything this side sends for DURATION s, START s "
+                   "after its first datagram (repeatable)")
+
+
+def add_security_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("security (MAVLink 2 signing)")
+    g.add_argument("--signing-key", metavar="FILE",
+                   help="32-byte key (raw or hex), mode 600: sign what we send, accept only "
+                   "correctly signed frames, refuse replays")
+    g.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback address without a signing key")
+
+
+def add_manual_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--manual-max-wrench", type=floats(6, "--manual-max-wrench"),
+                   default=[800.0, 800.0, 800.0, 300.0, 300.0, 300.0], metavar="X,Y,Z,K,M,N",
+                   help="ardusub: the wrench (N, N m) of a full MANUAL_CONTROL deflection per "
+                   "axis (default 800 N, 300 N m)")
+
+
+def cpu_list(text: str) -> list[int]:
+    try:
+        cpus = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--cpu must be comma-separated CPU numbers, got "
+                                         f"{text!r}") from None
+    if not cpus or any(c < 0 for c in cpus):
+        raise argparse.ArgumentTypeError(f"--cpu must be CPU numbers >= 0, got {text!r}")
+    return cpus
+
+
+def add_cpu_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cpu", type=cpu_list, metavar="N[,N...]",
+                   help="run this process (and the threads it starts) on these CPUs only")
+
+
+def pin_cpus(cpus: list[int] | None) -> None:
+    """Pin this process to ``cpus`` before any thread (Zenoh's) is started."""
+    import os
+
+    from .errors import ConfigError
+    if not cpus:
+        return
+    allowed = os.sched_getaffinity(0)
+    if not set(cpus) <= allowed:
+        raise ConfigError(f"--cpu {','.join(map(str, cpus))}: this process may only use CPUs "
+                          f"{sorted(allowed)}")
+    os.sched_setaffinity(0, set(cpus))
+
+
+def clock_for(args: argparse.Namespace, realtime_only: bool) -> str:
+    """The clock a service runs: ``--clock`` if given, else lockstep (real time for ArduSub,
+    which cannot step on our frames); ConfigError for lockstep with ArduSub."""
+    from .errors import ConfigError
+    if args.clock is None:
+        return "realtime" if realtime_only else "lockstep"
+    if realtime_only and args.clock != "realtime":
+        raise ConfigError("ardusub runs in real time only: MANUAL_CONTROL carries no frame "
+                          "stamp to step on (use clock realtime, or leave it unset)")
+    return args.clock
+
+
+def impairment_from(args: argparse.Namespace):
+    """The seeded :class:`~auv_hil.transport.impair.Impairment` the impairment flags describe."""
+    from .transport.impair import Impairment
+    return Impairment(args.latency_ms, args.jitter_ms, args.loss, args.reorder, args.impair_seed,
+                      tuple(tuple(o) for o in args.outage))
