@@ -86,8 +86,15 @@ class PlantConfig:
 
 
 def check_output_dirs(*paths: str | None) -> None:
-    """ConfigError if an output file's directory does not exist."""
+    """ConfigError if an output file's directory does not exist or this process cannot write
+    there (under the systemd units only the StateDirectory is writable)."""
+    import os
     from pathlib import Path
     for p in paths:
-        if p and not Path(p).parent.is_dir():
-            raise ConfigError(f"{p}: directory {Path(p).parent} does not exist")
+        if not p:
+            continue
+        parent = Path(p).parent
+        if not parent.is_dir():
+            raise ConfigError(f"{p}: directory {parent} does not exist")
+        if not os.access(parent, os.W_OK):
+            raise ConfigError(f"{p}: directory {parent} is not writable by this process")
