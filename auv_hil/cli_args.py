@@ -36,7 +36,7 @@ def add_security_args(p: argparse.ArgumentParser) -> None:
 
 def add_manual_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--manual-max-wrench", type=floats(6, "--manual-max-wrench"),
-                   default=[800.0, 800.0, 800.0, 300.0, 300.0, 300.0], metavar="X,Y,Z,K,M,N",
+                   metavar="X,Y,Z,K,M,N",
                    help="ardusub: the wrench (N, N m) of a full MANUAL_CONTROL deflection per "
                    "axis (default 800 N, 300 N m)")
 
@@ -74,13 +74,18 @@ def pin_cpus(cpus: list[int] | None) -> None:
 def clock_for(args: argparse.Namespace, realtime_only: bool) -> str:
     """The clock a service runs: ``--clock`` if given, else lockstep (real time for ArduSub,
     which cannot step on our frames); ConfigError for lockstep with ArduSub."""
-    from .errors import ConfigError
     if args.clock is None:
         return "realtime" if realtime_only else "lockstep"
-    if realtime_only and args.clock != "realtime":
-        raise ConfigError("ardusub runs in real time only: MANUAL_CONTROL carries no frame "
-                          "stamp to step on (use clock realtime, or leave it unset)")
+    if realtime_only:
+        from .wire.ardusub import require_realtime
+        require_realtime(args.clock)
     return args.clock
+
+
+def manual_max_from(args: argparse.Namespace) -> tuple[float, ...]:
+    """The MANUAL_CONTROL scale: ``--manual-max-wrench``, else the ArduSub link's default."""
+    from .wire.ardusub import DEFAULT_MANUAL_MAX
+    return tuple(args.manual_max_wrench or DEFAULT_MANUAL_MAX)
 
 
 def impairment_from(args: argparse.Namespace):

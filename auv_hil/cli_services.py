@@ -10,6 +10,7 @@ from .cli_args import (
     add_security_args,
     clock_for,
     impairment_from,
+    manual_max_from,
     nonneg,
     pin_cpus,
 )
@@ -71,7 +72,7 @@ def _run_plant(args) -> int:
     pin_cpus(args.cpu)
     cfg = PlantConfig(scenario=args.scenario, listen=args.listen,
                       clock=clock_for(args, args.profile == "ardusub"), profile=args.profile,
-                      manual_max_wrench=tuple(args.manual_max_wrench),
+                      manual_max_wrench=manual_max_from(args),
                       sysid=args.sysid, duration=args.duration, ready_file=args.ready_file,
                       gcs=args.gcs, tlog=args.tlog, stats_json=args.stats_json,
                       record=args.record, command_timeout=args.command_timeout,
@@ -139,7 +140,7 @@ def _run_bridge(args) -> int:
                        target_system=args.target_system,
                        scenario=args.scenario, clock=clock_for(args, args.autopilot == "ardusub"),
                        autopilot=args.autopilot,
-                       manual_max_wrench=tuple(args.manual_max_wrench),
+                       manual_max_wrench=manual_max_from(args),
                        stats_json=args.stats_json,
                        tlog=args.tlog, record=args.record, qp=args.qp,
                        zenoh_connect=args.zenoh_connect,

@@ -9,6 +9,7 @@ from auv_hil.scenario import load_scenario
 from auv_hil.transport.base import check_exposure
 from auv_hil.transport.impair import Impairment
 from auv_hil.vehicle import load_vehicle
+from auv_hil.wire import ardusub
 from auv_hil.wire.signing import load_key
 
 from .autopilot import AUTOPILOTS
@@ -28,7 +29,7 @@ class BridgeConfig:
     record: str | None = None
     qp: str | None = None
     autopilot: str = "auv-hil"
-    manual_max_wrench: tuple[float, ...] = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
+    manual_max_wrench: tuple[float, ...] = ardusub.DEFAULT_MANUAL_MAX
     target_system: int = 1
     target_component: int = 1
     state_timeout: float = 0.5
@@ -46,11 +47,9 @@ class BridgeConfig:
     def validate(self) -> None:
         if self.autopilot not in AUTOPILOTS:
             raise ConfigError(f"autopilot must be one of {AUTOPILOTS}, got {self.autopilot!r}")
-        if self.autopilot == "ardusub" and self.clock != "realtime":
-            raise ConfigError("autopilot ardusub needs clock realtime: a flight controller "
-                              "does not step on our commands")
-        if len(self.manual_max_wrench) != 6 or any(v <= 0 for v in self.manual_max_wrench):
-            raise ConfigError("manual_max_wrench needs 6 values > 0 [X Y Z K M N]")
+        if self.autopilot == "ardusub":
+            ardusub.require_realtime(self.clock)
+        ardusub.check_scale(self.manual_max_wrench)
 
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""

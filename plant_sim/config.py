@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from auv_hil.errors import ConfigError
 from auv_hil.transport.impair import Impairment
+from auv_hil.wire import ardusub
 
 CLOCKS = ("lockstep", "realtime")
 PROFILES = ("auv-hil", "ardusub")
@@ -40,16 +41,14 @@ class PlantConfig:
     duration: float | None = None
     ready_file: str | None = None
     profile: str = "auv-hil"
-    manual_max_wrench: tuple[float, ...] = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
+    manual_max_wrench: tuple[float, ...] = ardusub.DEFAULT_MANUAL_MAX
 
     def validate(self) -> None:
         if self.profile not in PROFILES:
             raise ConfigError(f"profile must be one of {PROFILES}, got {self.profile!r}")
-        if self.profile == "ardusub" and self.clock != "realtime":
-            raise ConfigError("profile ardusub needs clock realtime: MANUAL_CONTROL carries no "
-                              "frame stamp to step on")
-        if len(self.manual_max_wrench) != 6 or any(v <= 0 for v in self.manual_max_wrench):
-            raise ConfigError("manual_max_wrench needs 6 values > 0 [X Y Z K M N]")
+        if self.profile == "ardusub":
+            ardusub.require_realtime(self.clock)
+        ardusub.check_scale(self.manual_max_wrench)
         if self.clock not in CLOCKS:
             raise ConfigError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
         if not self.command_timeout > 0:

@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from ..errors import ConfigError
 from . import dialect as d
 from .messages import State
 
@@ -38,6 +39,19 @@ AXES = "XYZKMN"
 EXT_PITCH_ROLL = 0b11          # enabled_extensions: s (bit 0) and t (bit 1) carry data
 ARDUSUB_MODE_MANUAL = 19       # ArduSub custom_mode of MANUAL (pilot input to the mixer)
 DEFAULT_MANUAL_MAX = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
+
+
+def require_realtime(clock: str) -> None:
+    """ConfigError unless ``clock`` is realtime: MANUAL_CONTROL has no frame stamp to step on."""
+    if clock != "realtime":
+        raise ConfigError("ardusub runs in real time only: MANUAL_CONTROL carries no frame "
+                          "stamp to step on (use clock realtime, or leave it unset)")
+
+
+def check_scale(w_max) -> None:
+    """ConfigError unless the MANUAL_CONTROL scale is 6 values > 0."""
+    if len(w_max) != 6 or any(not v > 0 for v in w_max):
+        raise ConfigError("manual_max_wrench needs 6 values > 0 [X Y Z K M N]")
 
 
 def wrench_to_manual(tau: np.ndarray, w_max: np.ndarray) -> tuple[dict[str, int], np.ndarray]:
