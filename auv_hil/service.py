@@ -1,4 +1,5 @@
-"""Pieces both services share: stop-on-signal, tlog recorder, stats output, rate-limited logs."""
+"""Pieces both services share: stop-on-signal, tlog recorder, stats output, rate-limited logs,
+the output-path check."""
 
 from __future__ import annotations
 
@@ -92,3 +93,17 @@ def percentiles_ms(values_s: list[float]) -> dict[str, float | None]:
 def setup_logging(verbose: bool = False) -> None:
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+
+def check_output_dirs(*paths: str | None) -> None:
+    """ConfigError if an output file's directory does not exist or this process cannot write
+    there (under the systemd units only the StateDirectory is writable)."""
+    import os
+    for p in paths:
+        if not p:
+            continue
+        parent = Path(p).parent
+        if not parent.is_dir():
+            raise ConfigError(f"{p}: directory {parent} does not exist")
+        if not os.access(parent, os.W_OK):
+            raise ConfigError(f"{p}: directory {parent} is not writable by this process")

@@ -53,8 +53,8 @@ class BridgeConfig:
 
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""
+        from auv_hil.service import check_output_dirs
         from auv_hil.transport.base import parse_url
-        from plant_sim.config import check_output_dirs
         self.validate()
         sc = load_scenario(self.scenario)
         load_vehicle(sc.vehicle)

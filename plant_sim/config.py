@@ -65,6 +65,7 @@ class PlantConfig:
         scenario and its vehicle, the addresses (and their exposure), the signing key, the
         output paths' directories. Returns a one-line summary; raises ConfigError."""
         from auv_hil.scenario import load_scenario
+        from auv_hil.service import check_output_dirs
         from auv_hil.transport.base import check_exposure, parse_url
         from auv_hil.vehicle import load_vehicle
         from auv_hil.wire.signing import load_key
@@ -83,17 +84,3 @@ class PlantConfig:
                 f"{self.profile}, listen {self.listen}, "
                 f"{'signed' if self.signing_key else 'unsigned'}")
 
-
-def check_output_dirs(*paths: str | None) -> None:
-    """ConfigError if an output file's directory does not exist or this process cannot write
-    there (under the systemd units only the StateDirectory is writable)."""
-    import os
-    from pathlib import Path
-    for p in paths:
-        if not p:
-            continue
-        parent = Path(p).parent
-        if not parent.is_dir():
-            raise ConfigError(f"{p}: directory {parent} does not exist")
-        if not os.access(parent, os.W_OK):
-            raise ConfigError(f"{p}: directory {parent} is not writable by this process")
