@@ -1,11 +1,12 @@
-"""Flag groups the service subcommands share: impairment, security, ArduSub scaling, CPU
-pinning, and the clock default."""
+"""What the service subcommands share: flag groups (impairment, security, ArduSub scaling, CPU
+pinning, the configuration file), the clock default, start-up and ``--check-config``."""
 
 from __future__ import annotations
 
 import argparse
 
 from .cli import floats, number
+from .svcconfig import add_config_args
 
 nonneg = number(0.0)
 fraction = number(0.0, 1.0)
@@ -93,3 +94,32 @@ def impairment_from(args: argparse.Namespace):
     from .transport.impair import Impairment
     return Impairment(args.latency_ms, args.jitter_ms, args.loss, args.reorder, args.impair_seed,
                       tuple(tuple(o) for o in args.outage))
+
+
+def add_service_args(p: argparse.ArgumentParser) -> None:
+    """The flags ``plant`` and ``bridge`` share: logging, CPUs, the ArduSub scale, impairment,
+    signing, and the configuration file."""
+    p.add_argument("-v", "--verbose", action="store_true")
+    add_cpu_arg(p)
+    add_manual_args(p)
+    add_impairment_args(p)
+    add_security_args(p)
+    add_config_args(p)
+
+
+def start_service(args: argparse.Namespace) -> None:
+    """Logging and CPU pinning, before the service opens its link (and Zenoh its threads)."""
+    from .service import setup_logging
+    setup_logging(args.verbose)
+    pin_cpus(args.cpu)
+
+
+def serve(name: str, cfg, service_cls, args: argparse.Namespace) -> int:
+    """``--check-config``: validate ``cfg`` and say so; otherwise run the service until it ends
+    or SIGINT/SIGTERM."""
+    from .service import StopFlag
+    if args.check_config:
+        print(f"auv-hil {name}: configuration OK: {cfg.check()}")
+        return 0
+    service_cls(cfg, StopFlag().install()).run()
+    return 0

@@ -4,17 +4,15 @@ from __future__ import annotations
 
 from .cli import floats, positive
 from .cli_args import (
-    add_cpu_arg,
     add_impairment_args,
-    add_manual_args,
-    add_security_args,
+    add_service_args,
     clock_for,
     impairment_from,
     manual_max_from,
     nonneg,
-    pin_cpus,
+    serve,
+    start_service,
 )
-from .svcconfig import add_config_args
 
 
 def _plant(sub) -> None:
@@ -54,12 +52,7 @@ def _plant(sub) -> None:
                    help="run this long instead of the scenario's duration")
     p.add_argument("--ready-file", metavar="FILE",
                    help="realtime: write this file when the clock starts")
-    p.add_argument("-v", "--verbose", action="store_true")
-    add_cpu_arg(p)
-    add_manual_args(p)
-    add_impairment_args(p)
-    add_security_args(p)
-    add_config_args(p)
+    add_service_args(p)
     p.set_defaults(func=_run_plant)
 
 
@@ -67,9 +60,7 @@ def _run_plant(args) -> int:
     from plant_sim.config import DEFAULT_MAX_WRENCH, PlantConfig
     from plant_sim.service import PlantService
 
-    from .service import StopFlag, setup_logging
-    setup_logging(args.verbose)
-    pin_cpus(args.cpu)
+    start_service(args)
     cfg = PlantConfig(scenario=args.scenario, listen=args.listen,
                       clock=clock_for(args, args.profile == "ardusub"), profile=args.profile,
                       manual_max_wrench=manual_max_from(args),
@@ -82,11 +73,7 @@ def _run_plant(args) -> int:
                       wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
                       impairment=impairment_from(args), signing_key=args.signing_key,
                       insecure=args.insecure)
-    if args.check_config:
-        print(f"auv-hil plant: configuration OK: {cfg.check()}")
-        return 0
-    PlantService(cfg, StopFlag().install()).run()
-    return 0
+    return serve("plant", cfg, PlantService, args)
 
 
 def _bridge(sub) -> None:
@@ -121,21 +108,14 @@ def _bridge(sub) -> None:
     p.add_argument("--inject-slow-step", action="append", default=[],
                    type=floats(3, "--inject-slow-step"), metavar="START,DURATION,MS",
                    help="fault injection: each step takes MS longer in this window (s)")
-    p.add_argument("-v", "--verbose", action="store_true")
-    add_cpu_arg(p)
-    add_manual_args(p)
-    add_impairment_args(p)
-    add_security_args(p)
-    add_config_args(p)
+    add_service_args(p)
     p.set_defaults(func=_run_bridge)
 
 
 def _run_bridge(args) -> int:
     from bridge.service import BridgeConfig, BridgeService
 
-    from .service import StopFlag, setup_logging
-    setup_logging(args.verbose)
-    pin_cpus(args.cpu)
+    start_service(args)
     cfg = BridgeConfig(controller=args.controller, connect=args.connect,
                        target_system=args.target_system,
                        scenario=args.scenario, clock=clock_for(args, args.autopilot == "ardusub"),
@@ -148,11 +128,7 @@ def _run_bridge(args) -> int:
                        inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
                        signing_key=args.signing_key, insecure=args.insecure)
-    if args.check_config:
-        print(f"auv-hil bridge: configuration OK: {cfg.check()}")
-        return 0
-    BridgeService(cfg, StopFlag().install()).run()
-    return 0
+    return serve("bridge", cfg, BridgeService, args)
 
 
 def _sitl(sub) -> None:
