@@ -107,18 +107,25 @@ def _manual_factory(codec: Codec):
     return make
 
 
+def _random_state(rng, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """A state (eta, nu) near the origin, pitch kept off +-pi/2; for ``range`` with one position
+    component absurd (1e6 .. 1e30 m)."""
+    eta = rng.normal(0, 0.3, 6)
+    nu = rng.normal(0, 0.2, 6)
+    eta[4] = float(np.clip(eta[4], -1.4, 1.4))
+    if kind == "range":
+        eta[int(rng.integers(3))] = float(rng.choice([-1, 1])) * rng.uniform(1e6, 1e30)
+    return eta, nu
+
+
 def _telemetry_factory(codec: Codec):
     """ATTITUDE + LOCAL_POSITION_NED of one sample, in one datagram."""
     t = [0]
 
     def make(rng, kind: str) -> bytes:
         t[0] += 100
-        eta = rng.normal(0, 0.3, 6)
-        nu = rng.normal(0, 0.2, 6)
-        eta[4] = float(np.clip(eta[4], -1.4, 1.4))
+        eta, nu = _random_state(rng, kind)
         stamp = t[0] if kind != "target" else int(rng.integers(0, 1 << 32))
-        if kind == "range":
-            eta[int(rng.integers(3))] = float(rng.choice([-1, 1])) * rng.uniform(1e6, 1e30)
         att, lpn = ardusub.telemetry(stamp, eta, nu)
         if kind == "nonfinite":
             bad = [np.nan, np.inf, -np.inf][int(rng.integers(3))]
@@ -133,14 +140,10 @@ def _state_factory(codec: Codec):
 
     def make(rng, kind: str) -> bytes:
         t[0] += 100_000
-        eta = rng.normal(0, 0.3, 6)
-        nu = rng.normal(0, 0.2, 6)
+        eta, nu = _random_state(rng, kind)
         stamp = t[0]
-        if kind == "range":
-            eta[int(rng.integers(3))] = float(rng.choice([-1, 1])) * rng.uniform(1e6, 1e30)
-        elif kind == "target":
+        if kind == "target":
             stamp = int(rng.integers(0, 1 << 40))   # time anywhere: back, forward, repeated
-        eta[4] = float(np.clip(eta[4], -1.4, 1.4))
         m = M.odometry(stamp, eta, nu, np.full(12, 1e-4))
         if kind == "nonfinite":
             bad = [np.nan, np.inf, -np.inf][int(rng.integers(3))]

@@ -152,18 +152,19 @@ class PlantLink:
             self.warn.warn("malformed", f"plant: dropped {bad} malformed frame(s)")
         return cmds
 
+    def _refuse(self, kind: str, text: str) -> None:
+        """Count a refused command (``kind`` "target" also as a wrong target) and log it."""
+        self.stats.cmds_rejected_invalid += 1
+        self.stats.cmds_wrong_target += kind == "target"
+        self.warn.warn(kind, f"plant: {text}")
+
     def _validate_manual(self, m) -> Command | None:
         if m.target != self.cfg.sysid:
-            self.stats.cmds_wrong_target += 1
-            self.stats.cmds_rejected_invalid += 1
-            self.warn.warn("target", f"plant: MANUAL_CONTROL for system {m.target} refused "
-                           f"(we are {self.cfg.sysid})")
-            return None
+            return self._refuse("target", f"MANUAL_CONTROL for system {m.target} refused (we "
+                                f"are {self.cfg.sysid})")
         why = ardusub.manual_error(m)
         if why is not None:
-            self.stats.cmds_rejected_invalid += 1
-            self.warn.warn("range", f"plant: {why}: refused")
-            return None
+            return self._refuse("range", f"{why}: refused")
         self._manual_count += 1
         return Command(self._manual_count, -1, ardusub.manual_to_wrench(m, self.manual_max), 0,
                        stamped=False)
@@ -171,21 +172,14 @@ class PlantLink:
     def _validate(self, m) -> Command | None:
         if m.target_system not in (0, self.cfg.sysid) or m.target_component not in (
                 0, self.cfg.compid):
-            self.stats.cmds_wrong_target += 1
-            self.stats.cmds_rejected_invalid += 1
-            self.warn.warn("target", f"plant: wrench for {m.target_system}/{m.target_component}"
-                           f" refused (we are {self.cfg.sysid}/{self.cfg.compid})")
-            return None
+            return self._refuse("target", f"wrench for {m.target_system}/{m.target_component}"
+                                f" refused (we are {self.cfg.sysid}/{self.cfg.compid})")
         tau = msg.read_wrench(m)
         if not all(math.isfinite(v) for v in tau):
-            self.stats.cmds_rejected_invalid += 1
-            self.warn.warn("nonfinite", "plant: non-finite wrench refused")
-            return None
+            return self._refuse("nonfinite", "non-finite wrench refused")
         if np.any(np.abs(tau) > self.max_wrench):
-            self.stats.cmds_rejected_invalid += 1
-            self.warn.warn("range", f"plant: wrench {np.round(tau, 1).tolist()} beyond the "
-                           f"configured limits {self.max_wrench.tolist()} refused")
-            return None
+            return self._refuse("range", f"wrench {np.round(tau, 1).tolist()} beyond the "
+                                f"configured limits {self.max_wrench.tolist()} refused")
         if m.flags & msg.WRENCH_FALLBACK:
             self.stats.cmds_flagged_fallback += 1
         return Command(int(m.time_usec), int(m.frame), tau, int(m.flags))
