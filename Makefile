@@ -3,9 +3,6 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-export OPENBLAS_NUM_THREADS := 1
-export OMP_NUM_THREADS := 1
-export MKL_NUM_THREADS := 1
 
 .PHONY: install test sitl lint bench fuzz dialect install-systemd clean
 
@@ -42,7 +39,7 @@ UNITDIR   ?= /etc/systemd/system
 install-systemd: $(STAMP)
 	test -x $(PREFIX)/bin/python || $(PYTHON) -m venv $(PREFIX)
 	$(PREFIX)/bin/python -m pip install --quiet .
-	$(BIN)/python -m auv_hil.deploy --prefix $(PREFIX) --config-dir $(SYSCONFDIR) \
+	$(BIN)/python -m auv_hil.service.deploy --prefix $(PREFIX) --config-dir $(SYSCONFDIR) \
 		--unit-dir $(UNITDIR) --source systemd
 	! command -v systemctl >/dev/null || systemctl daemon-reload || true
 

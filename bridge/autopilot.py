@@ -1,7 +1,8 @@
 """What the bridge speaks to: the auv-hil plant (ODOMETRY in, AUV_WRENCH out) or an ArduSub
 flight controller (ATTITUDE + LOCAL_POSITION_NED in, MANUAL_CONTROL out, as a GCS).
 
-Both give :class:`auv_hil.wire.messages.State` from incoming messages and a MAVLink message for a
+Both give :class:`auv_hil.link.wire.messages.State` from incoming messages and a MAVLink message
+for a
 wrench; the ArduSub side also returns the wrench the vehicle will actually apply (clipped and
 quantised), so the controller's tau_{k-1} is what was applied (a velocity-form MPC builds each
 increment on it: feeding back the clipped value is its anti-windup).
@@ -13,11 +14,11 @@ import logging
 
 import numpy as np
 
-from auv_hil.service import RateLimitedLog
-from auv_hil.wire import ardusub
-from auv_hil.wire import dialect as d
-from auv_hil.wire import messages as msg
-from auv_hil.wire.messages import State
+from auv_hil.link.wire import ardusub
+from auv_hil.link.wire import dialect as d
+from auv_hil.link.wire import messages as msg
+from auv_hil.link.wire.messages import State
+from auv_hil.service.runtime import RateLimitedLog
 
 log = logging.getLogger("auv_hil.bridge")
 AUTOPILOTS = ("auv-hil", "ardusub")

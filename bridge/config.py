@@ -5,14 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from auv_hil.errors import ConfigError
-from auv_hil.scenario import load_scenario
-from auv_hil.transport.base import check_exposure
-from auv_hil.transport.impair import Impairment
-from auv_hil.vehicle import load_vehicle
-from auv_hil.wire import ardusub
-from auv_hil.wire.signing import load_key
-
-from .autopilot import AUTOPILOTS
+from auv_hil.link.transport.base import check_exposure
+from auv_hil.link.transport.impair import Impairment
+from auv_hil.link.wire import ardusub
+from auv_hil.link.wire.signing import load_key
+from auv_hil.model.scenario import load_scenario
+from auv_hil.model.vehicle import load_vehicle
+from bridge.autopilot import AUTOPILOTS
 
 
 @dataclass
@@ -53,8 +52,8 @@ class BridgeConfig:
 
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""
-        from auv_hil.service import check_output_dirs
-        from auv_hil.transport.base import parse_url
+        from auv_hil.link.transport.base import parse_url
+        from auv_hil.service.runtime import check_output_dirs
         self.validate()
         sc = load_scenario(self.scenario)
         load_vehicle(sc.vehicle)

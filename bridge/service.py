@@ -9,14 +9,14 @@ control instant k Ts (the newest state it has; a lost sample is replaced by the 
 keeps the vehicle's clock with TIMESYNC (offset from the minimum-RTT exchange) and, with
 ``predict`` on (the default in real time), computes for the state predicted forward by the
 estimated delay -- state age + half the round trip + half a physics step -- under the wrench the
-vehicle is still holding (``auv_hil.predictor``). A state older than ``state_timeout`` is never
+vehicle is still holding (``bridge.predictor``). A state older than ``state_timeout`` is never
 used (nothing is sent; the vehicle's failsafe takes over); a step computed from a state older than
 Ts is counted as stale; a step that overruns Ts, or a control period skipped, is a deadline miss.
 
 What it speaks to is ``bridge.autopilot``: the auv-hil plant (ODOMETRY / AUV_WRENCH), or with
 ``autopilot = "ardusub"`` an ArduSub flight controller, as its GCS (ATTITUDE + LOCAL_POSITION_NED /
 MANUAL_CONTROL, real time only). Under systemd it reports READY, WATCHDOG and STATUS from its loop
-(``auv_hil.sdnotify``).
+(``auv_hil.service.sdnotify``).
 """
 
 from __future__ import annotations
@@ -28,21 +28,20 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from auv_hil.controllers import make_controller
-from auv_hil.dynamics import Model
-from auv_hil.predictor import Predictor
-from auv_hil.scenario import load_scenario
-from auv_hil.sdnotify import Notifier
-from auv_hil.service import RateLimitedLog, StopFlag, Tlog, write_stats
-from auv_hil.transport import open_transport
-from auv_hil.transport.base import check_exposure
-from auv_hil.vehicle import load_vehicle
-from auv_hil.wire import dialect as d
-from auv_hil.wire import messages as msg
-from auv_hil.wire.codec import Codec
-from auv_hil.wire.signing import load_key
-
-from .autopilot import ArduSubLink, NativeLink
-from .config import BridgeConfig
+from auv_hil.link.transport import open_transport
+from auv_hil.link.transport.base import check_exposure
+from auv_hil.link.wire import dialect as d
+from auv_hil.link.wire import messages as msg
+from auv_hil.link.wire.codec import Codec
+from auv_hil.link.wire.signing import load_key
+from auv_hil.model.dynamics import Model
+from auv_hil.model.scenario import load_scenario
+from auv_hil.model.vehicle import load_vehicle
+from auv_hil.service.runtime import RateLimitedLog, StopFlag, Tlog, write_stats
+from auv_hil.service.sdnotify import Notifier
+from bridge.autopilot import ArduSubLink, NativeLink
+from bridge.config import BridgeConfig
+from bridge.predictor import Predictor
 
 log = logging.getLogger("auv_hil.bridge")
 # A state beyond these is refused as absurd (m, m/s, rad/s): no AUV gets there.

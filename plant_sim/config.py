@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from auv_hil.errors import ConfigError
-from auv_hil.transport.impair import Impairment
-from auv_hil.wire import ardusub
+from auv_hil.link.transport.impair import Impairment
+from auv_hil.link.wire import ardusub
 
 CLOCKS = ("lockstep", "realtime")
 PROFILES = ("auv-hil", "ardusub")
@@ -64,11 +64,11 @@ class PlantConfig:
         """Everything start-up would refuse, without opening a socket: the settings, the
         scenario and its vehicle, the addresses (and their exposure), the signing key, the
         output paths' directories. Returns a one-line summary; raises ConfigError."""
-        from auv_hil.scenario import load_scenario
-        from auv_hil.service import check_output_dirs
-        from auv_hil.transport.base import check_exposure, parse_url
-        from auv_hil.vehicle import load_vehicle
-        from auv_hil.wire.signing import load_key
+        from auv_hil.link.transport.base import check_exposure, parse_url
+        from auv_hil.link.wire.signing import load_key
+        from auv_hil.model.scenario import load_scenario
+        from auv_hil.model.vehicle import load_vehicle
+        from auv_hil.service.runtime import check_output_dirs
         self.validate()
         sc = load_scenario(self.scenario)
         load_vehicle(sc.vehicle)

@@ -8,17 +8,16 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from auv_hil.service import RateLimitedLog, Tlog
-from auv_hil.transport import open_transport
-from auv_hil.transport.base import check_exposure
-from auv_hil.transport.udp import UdpSender
-from auv_hil.wire import ardusub
-from auv_hil.wire import dialect as d
-from auv_hil.wire import messages as msg
-from auv_hil.wire.codec import Codec
-from auv_hil.wire.signing import load_key
-
-from .config import PlantConfig
+from auv_hil.link.transport import open_transport
+from auv_hil.link.transport.base import check_exposure
+from auv_hil.link.transport.udp import UdpSender
+from auv_hil.link.wire import ardusub
+from auv_hil.link.wire import dialect as d
+from auv_hil.link.wire import messages as msg
+from auv_hil.link.wire.codec import Codec
+from auv_hil.link.wire.signing import load_key
+from auv_hil.service.runtime import RateLimitedLog, Tlog
+from plant_sim.config import PlantConfig
 
 
 @dataclass

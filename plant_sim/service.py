@@ -6,7 +6,8 @@ period only when the wrench for frame k arrives. A wrench for an older frame is 
 a gap ("missed N frames", counted). With nothing for ``resend_timeout`` the last state is re-sent.
 The controller's compute delay is modelled in simulated time (``compute_delay_ms`` rounded to
 physics steps): tau_{k-1} is held that long into period k. The sequence of INS samples, the
-wire's float32 rounding and the hold are those of ``auv_hil.closed_loop``, so a lockstep run over
+wire's float32 rounding and the hold are those of ``auv_hil.offline.closed_loop``, so a lockstep
+run over
 any transport reproduces the in-process result exactly.
 
 Real time: wall-clock paced physics at its rate, INS at its rate, a zero-order hold of the newest
@@ -16,7 +17,7 @@ commands return.
 
 With ``profile = "ardusub"`` (real time only) the link is an ArduSub flight controller's:
 ATTITUDE + LOCAL_POSITION_NED out, MANUAL_CONTROL in (``plant_sim.link``). Under systemd the loops
-report READY, WATCHDOG and STATUS (``auv_hil.sdnotify``).
+report READY, WATCHDOG and STATUS (``auv_hil.service.sdnotify``).
 """
 
 from __future__ import annotations
@@ -27,19 +28,17 @@ from pathlib import Path
 
 import numpy as np
 
-from auv_hil.closed_loop import hold_and_step
-from auv_hil.dynamics import Model
-from auv_hil.kinematics import Rzyx
-from auv_hil.plant import INS, Plant
-from auv_hil.scenario import load_scenario
-from auv_hil.sdnotify import Notifier
-from auv_hil.service import StopFlag, percentiles_ms, write_stats
-from auv_hil.vehicle import load_vehicle
+from auv_hil.model.dynamics import Model
+from auv_hil.model.kinematics import Rzyx
+from auv_hil.model.scenario import load_scenario
+from auv_hil.model.vehicle import load_vehicle
+from auv_hil.service.runtime import StopFlag, percentiles_ms, write_stats
+from auv_hil.service.sdnotify import Notifier
+from plant_sim.config import PlantConfig
+from plant_sim.link import PlantLink
+from plant_sim.plant import INS, Plant, hold_and_step
 
-from .config import PlantConfig
-from .link import PlantLink
-
-log = logging.getLogger("auv_hil.plant")
+log = logging.getLogger("plant_sim.plant")
 
 
 class PlantService:

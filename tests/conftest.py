@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import os
+import pytest
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-import pytest  # noqa: E402
-
-from auv_hil.dynamics import Model  # noqa: E402
-from auv_hil.vehicle import load_vehicle  # noqa: E402
+import auv_hil  # noqa: F401  (pins BLAS threads before numpy loads)
+from auv_hil.model.dynamics import Model  # noqa: E402
+from auv_hil.model.vehicle import load_vehicle  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -25,5 +22,5 @@ def remus() -> Model:
 @pytest.fixture(scope="session")
 def comparisons():
     """compare() of all three controllers on both built-in scenarios, computed once."""
-    from auv_hil.compare import compare
+    from auv_hil.offline.compare import compare
     return {sc: compare(sc, ["mpc1", "mpc2", "mpc3"]) for sc in ("no-current", "max-current")}

@@ -16,10 +16,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavcommon
 
-from auv_hil.kinematics import Rzyx
-from auv_hil.scenario import load_scenario
-from auv_hil.sitl import SitlOptions, _cmd, free_port, run_sitl, service_env
-from auv_hil.wire import ardusub
+from auv_hil.harness.procs import free_port, service_cmd, service_env
+from auv_hil.harness.sitl import SitlOptions, run_sitl
+from auv_hil.link.wire import ardusub
+from auv_hil.model.kinematics import Rzyx
+from auv_hil.model.scenario import load_scenario
 
 W_MAX = np.array([800.0, 800.0, 800.0, 300.0, 300.0, 300.0])
 STEP = W_MAX / np.array([1000, 1000, 500, 1000, 1000, 1000])   # one count per axis
@@ -148,7 +149,7 @@ def _bridge_against_fake(tmp_path, extra: list[str], seconds: float = 4.0):
     fake = FakeArduSub([1.0, -0.5, 0.3, 0.02, -0.01, 0.2], [0.1, 0.0, 0.0, 0.0, 0.0, 0.01])
     stats, rec = tmp_path / "bridge.json", tmp_path / "bridge.npz"
     proc = subprocess.Popen(
-        _cmd("bridge", "--autopilot", "ardusub", "--controller", "mpc1-robust", "--scenario",
+        service_cmd("bridge", "--autopilot", "ardusub", "--controller", "mpc1-robust", "--scenario",
              "max-current", "--connect", f"udp://127.0.0.1:{fake.port}", "--stats-json",
              str(stats), "--record", str(rec), *extra),
         env=service_env(), stderr=subprocess.PIPE, text=True)
@@ -199,7 +200,7 @@ def test_bridge_counts_and_flags_saturation(tmp_path):
 
 
 def test_ardusub_needs_real_time():
-    r = subprocess.run(_cmd("bridge", "--autopilot", "ardusub", "--clock", "lockstep",
+    r = subprocess.run(service_cmd("bridge", "--autopilot", "ardusub", "--clock", "lockstep",
                             "--controller", "mpc1", "--scenario", "max-current", "--connect",
                             f"udp://127.0.0.1:{free_port()}"),
                        env=service_env(), capture_output=True, text=True, timeout=120)
@@ -219,7 +220,8 @@ def test_sitl_ardusub_docks_under_max_current():
 def test_plant_profile_refuses_what_an_ardusub_would_not_take(tmp_path):
     port = free_port()
     stats = tmp_path / "plant.json"
-    proc = subprocess.Popen(_cmd("plant", "--profile", "ardusub", "--scenario", "max-current",
+    proc = subprocess.Popen(service_cmd("plant", "--profile", "ardusub", "--scenario",
+                                        "max-current",
                                  "--listen", f"udp://127.0.0.1:{port}", "--duration", "1",
                                  "--stats-json", str(stats)),
                             env=service_env(), stderr=subprocess.PIPE, text=True)

@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from auv_hil.campaign import Case, campaign, noise_margin, parse_vary, run_case
 from auv_hil.errors import ConfigError
+from auv_hil.offline.campaign import Case, campaign, noise_margin, parse_vary, run_case
 
 
 def _check_schema(rep: dict, n_runs: int) -> None:

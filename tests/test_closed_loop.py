@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from auv_hil.paper import TABLE2
+from auv_hil.offline.paper import TABLE2
 
 POS = ("x_mm", "y_mm", "z_mm")
 ATT = ("phi_mrad", "theta_mrad", "psi_mrad")
@@ -96,10 +96,10 @@ def test_mpc1_docks_with_wrench_limits_in_the_qp(naminow):
     """+-300 N / +-100 N m as QP rows: the wrench saturates for a while and MPC1 still docks."""
     import numpy as np
 
-    from auv_hil.closed_loop import metrics, run_closed_loop
     from auv_hil.controllers import make_controller
     from auv_hil.controllers.tuning import Limits
-    from auv_hil.scenario import load_scenario
+    from auv_hil.model.scenario import load_scenario
+    from auv_hil.offline.closed_loop import metrics, run_closed_loop
 
     lim = (300.0, 300.0, 300.0, 100.0, 100.0, 100.0)
     ctrl = make_controller("mpc1", naminow, 0.1, limits=Limits(tau_max=lim))

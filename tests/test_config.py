@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from importlib import resources
 
 import pytest
 
 from auv_hil.errors import ConfigError
-from auv_hil.scenario import load_scenario
-from auv_hil.vehicle import load_vehicle
+from auv_hil.model.scenario import load_scenario
+from auv_hil.model.tomlcheck import data_file
+from auv_hil.model.vehicle import load_vehicle
 
 
 def _builtin(kind: str, name: str) -> str:
-    return (resources.files("auv_hil") / "data" / kind / f"{name}.toml").read_text()
+    return data_file(kind, name).read_text()
 
 
 def _sub(old: str, new: str):
@@ -71,8 +71,10 @@ def test_bad_scenario_files(tmp_path, edit, needle):
 
 
 def test_missing_files_are_named(tmp_path):
-    with pytest.raises(ConfigError, match="no such file"):
+    with pytest.raises(ConfigError, match="file not found"):
         load_scenario(tmp_path / "nope.toml")
+    with pytest.raises(ConfigError, match="no such file"):
+        load_scenario(tmp_path / "nope")
     with pytest.raises(ConfigError, match="file not found"):
         load_vehicle(tmp_path / "nope.toml")
 

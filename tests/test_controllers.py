@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auv_hil.closed_loop import run_closed_loop
 from auv_hil.controllers import make_controller
 from auv_hil.controllers.mpc1 import MPC1, augmented, velocity_form_prediction
 from auv_hil.controllers.mpc2 import kf_model, xi_prediction
 from auv_hil.controllers.qp import make_qp
 from auv_hil.controllers.tuning import MPC1_PAPER
-from auv_hil.plant import Plant
-from auv_hil.scenario import load_scenario
+from auv_hil.model.scenario import load_scenario
+from auv_hil.offline.closed_loop import run_closed_loop
+from plant_sim.plant import Plant
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -59,8 +59,8 @@ def test_mpc2_prediction_matches_rollout_of_eq5(naminow):
 def test_mpc1_prediction_first_order_accurate(naminow):
     """With the model as plant (no current) y_{k+1|k} of eq. (19) matches the plant's next output
     to first order: the error is O(Ts^2), so halving Ts cuts it about 4x."""
-    from auv_hil.current import Current
-    from auv_hil.lpv import lpv_matrices
+    from auv_hil.model.current import Current
+    from auv_hil.model.lpv import lpv_matrices
 
     tau_c = np.array([80.0, 40.0, 59.0, 2.0, 5.0, 10.0])
     dtau = np.array([50.0, -30.0, 20.0, 1.0, -3.0, 5.0])
@@ -83,7 +83,7 @@ def test_mpc1_prediction_first_order_accurate(naminow):
 
 
 def _recorded_qps(model, n=80):
-    from auv_hil.bench import record_qps
+    from auv_hil.harness.bench import record_qps
     return record_qps(load_scenario("max-current").with_(duration_s=n * 0.1), model)
 
 

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import pytest
 
-from auv_hil.deploy import CONFIGS, UNITS, install
 from auv_hil.errors import ConfigError
-from auv_hil.sdnotify import Notifier
-from auv_hil.sitl import _cmd, free_port, service_env
+from auv_hil.harness.procs import free_port, service_cmd, service_env
+from auv_hil.service.deploy import CONFIGS, UNITS, install
+from auv_hil.service.sdnotify import Notifier
 
 SRC = Path(__file__).resolve().parent.parent / "systemd"
 
@@ -81,7 +81,7 @@ def test_example_configs_check(installed):
     etc, _units, _ = installed
     for name in CONFIGS:
         svc = name.split(".")[0]
-        r = subprocess.run(_cmd(svc, "--config", str(etc / name), "--check-config",
+        r = subprocess.run(service_cmd(svc, "--config", str(etc / name), "--check-config",
                                 "--signing-key", str(etc / "signing.key"), "--stats-json",
                                 str(etc / "s.json")),
                            env=service_env(), capture_output=True, text=True, timeout=120)
@@ -161,7 +161,8 @@ def test_services_notify_and_a_hung_loop_stops_the_watchdog(tmp_path):
             (lb, ["bridge", "--controller", "mpc1-robust", "--scenario", "max-current",
                   "--clock", "realtime", "--connect", url, "--inject-slow-step", "3,1,60000"])):
         env = service_env() | {"NOTIFY_SOCKET": str(listener.path), "WATCHDOG_USEC": "2000000"}
-        procs.append(subprocess.Popen(_cmd(*args), env=env, stderr=subprocess.PIPE, text=True))
+        procs.append(subprocess.Popen(service_cmd(*args), env=env, stderr=subprocess.PIPE,
+                                      text=True))
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:       # until the plant's clock reaches 9 s

@@ -9,11 +9,11 @@ import time
 
 import numpy as np
 
-from auv_hil.sitl import _cmd, free_port, service_env
+from auv_hil.harness.procs import free_port, service_cmd, service_env
 
 
 def _spawn(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(_cmd(*args), env=service_env(), stderr=subprocess.DEVNULL)
+    return subprocess.Popen(service_cmd(*args), env=service_env(), stderr=subprocess.DEVNULL)
 
 
 def test_plant_restart_resets_the_controller_and_docks_again(tmp_path):
@@ -79,8 +79,8 @@ import json, sys
 import numpy as np
 import numba
 from auv_hil.controllers import compiled
-from auv_hil import fastplant
-from auv_hil.sitl import free_port
+from auv_hil.model import compiled as fastplant
+from auv_hil.harness.procs import free_port
 from bridge.service import BridgeConfig, BridgeService
 
 def signatures():

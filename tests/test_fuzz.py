@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from auv_hil.fuzz import fuzz_bridge, fuzz_plant
+from auv_hil.harness.fuzz import fuzz_bridge, fuzz_plant
 
 
 def test_fuzzed_plant_keeps_running_and_counts(tmp_path):

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from auv_hil.dynamics import coriolis_a, coriolis_rb, damping, restoring
 from auv_hil.errors import ModelError
-from auv_hil.kinematics import J, Rzyx
-from auv_hil.lpv import lpv_matrices
+from auv_hil.model.dynamics import coriolis_a, coriolis_rb, damping, restoring
+from auv_hil.model.kinematics import J, Rzyx
+from auv_hil.model.lpv import lpv_matrices
 
 vec6 = st.lists(st.floats(-3, 3, allow_nan=False), min_size=6, max_size=6).map(np.array)
 angle = st.floats(-math.pi, math.pi)

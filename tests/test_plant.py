@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from auv_hil.current import Current
 from auv_hil.errors import ModelError
-from auv_hil.plant import INS, Plant
+from auv_hil.model.current import Current
+from plant_sim.plant import INS, Plant
 
 
 def test_rises_at_terminal_heave_speed(naminow):

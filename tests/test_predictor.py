@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from auv_hil.current import Current
-from auv_hil.plant import Plant
-from auv_hil.predictor import Predictor
+from auv_hil.model.current import Current
+from bridge.predictor import Predictor
+from plant_sim.plant import Plant
 
 
 def test_predictor_matches_plant_without_current(naminow):

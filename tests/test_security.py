@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from auv_hil.errors import ConfigError
-from auv_hil.sitl import SitlOptions, _cmd, free_port, hello_plant, run_sitl, service_env
-from auv_hil.wire import messages as M
-from auv_hil.wire.codec import Codec
-from auv_hil.wire.signing import load_key
+from auv_hil.harness.procs import free_port, hello_plant, service_cmd, service_env
+from auv_hil.harness.sitl import SitlOptions, run_sitl
+from auv_hil.link.wire import messages as M
+from auv_hil.link.wire.codec import Codec
+from auv_hil.link.wire.signing import load_key
 
 
 @pytest.fixture
@@ -59,7 +60,7 @@ def test_signed_lockstep_sitl_equals_unsigned(key_file):
 def test_keyed_plant_refuses_unsigned_wrong_and_replayed(tmp_path, key_file):
     port = free_port()
     stats = tmp_path / "plant.json"
-    plant = subprocess.Popen(_cmd("plant", "--scenario", "no-current", "--listen",
+    plant = subprocess.Popen(service_cmd("plant", "--scenario", "no-current", "--listen",
                                   f"udp://127.0.0.1:{port}", "--stats-json", str(stats),
                                   "--signing-key", str(key_file)), env=service_env(),
                              stderr=subprocess.DEVNULL)
@@ -92,13 +93,13 @@ def test_non_loopback_without_key_refuses_to_start(service):
     url = "udp://0.0.0.0:14999" if service == "plant" else "udp://192.0.2.10:14999"
     flag = "--listen" if service == "plant" else "--connect"
     extra = [] if service == "plant" else ["--controller", "mpc1"]
-    r = subprocess.run(_cmd(service, "--scenario", "no-current", flag, url, *extra),
+    r = subprocess.run(service_cmd(service, "--scenario", "no-current", flag, url, *extra),
                        env=service_env(), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert "without --signing-key" in r.stderr and "--insecure" in r.stderr
 
 
 def test_zenoh_scouting_off_and_loopback_by_default():
-    from auv_hil.transport.zenoh_link import zenoh_config
+    from auv_hil.link.transport.zenoh_link import zenoh_config
     cfg = json.loads(zenoh_config("peer", ["tcp/127.0.0.1:7447"], []).get_json("scouting"))
     assert cfg["multicast"]["enabled"] is False

@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from auv_hil.compare import compare
-from auv_hil.sitl import SitlOptions, _cmd, free_port, hello_plant, run_sitl, service_env
-from auv_hil.transport.impair import Impairment
-from auv_hil.wire import dialect as d
-from auv_hil.wire import messages as M
-from auv_hil.wire.codec import Codec
+from auv_hil.harness.procs import free_port, hello_plant, service_cmd, service_env
+from auv_hil.harness.sitl import SitlOptions, run_sitl
+from auv_hil.link.transport.impair import Impairment
+from auv_hil.link.wire import dialect as d
+from auv_hil.link.wire import messages as M
+from auv_hil.link.wire.codec import Codec
+from auv_hil.offline.compare import compare
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +54,8 @@ def test_realtime_impaired_link_still_docks():
 
 
 def _spawn(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(_cmd(*args), env=service_env(), stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(service_cmd(*args), env=service_env(), stderr=subprocess.PIPE,
+                            text=True)
 
 
 def test_killed_bridge_sends_plant_to_failsafe_and_restart_resumes(tmp_path):

@@ -4,7 +4,7 @@ make bench)."""
 
 from __future__ import annotations
 
-from auv_hil.soak import memory_growth, run_soak
+from auv_hil.harness.soak import memory_growth, run_soak
 
 
 def test_eight_pairs_survive_a_router_restart():

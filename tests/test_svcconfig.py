@@ -10,8 +10,8 @@ import pytest
 
 from auv_hil.cli import build_parser
 from auv_hil.errors import ConfigError
-from auv_hil.sitl import _cmd, service_env
-from auv_hil.svcconfig import expand_config
+from auv_hil.harness.procs import service_cmd, service_env
+from auv_hil.service.svcconfig import expand_config
 
 BRIDGE = """
 controller = "mpc1-robust"
@@ -84,7 +84,7 @@ def test_missing_file(tmp_path):
 
 
 def _run(*args):
-    return subprocess.run(_cmd(*args), env=service_env(), capture_output=True, text=True,
+    return subprocess.run(service_cmd(*args), env=service_env(), capture_output=True, text=True,
                           timeout=120)
 
 

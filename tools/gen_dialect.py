@@ -1,4 +1,4 @@
-"""Generate auv_hil/wire/dialect.py from auv_hil/wire/auv_hil.xml with pymavlink's mavgen.
+"""Generate auv_hil/link/wire/dialect.py from auv_hil/link/wire/auv_hil.xml with pymavlink's mavgen.
 
 The pymavlink wheel ships no XML, so the message definitions (common.xml and what it includes)
 are taken from the sdist of the installed pymavlink version, fetched from PyPI.
@@ -19,8 +19,8 @@ from importlib.metadata import version
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-XML = ROOT / "auv_hil" / "wire" / "auv_hil.xml"
-OUT = ROOT / "auv_hil" / "wire" / "dialect.py"
+XML = ROOT / "auv_hil" / "link" / "wire" / "auv_hil.xml"
+OUT = ROOT / "auv_hil" / "link" / "wire" / "dialect.py"
 
 
 def fetch_definitions(dest: Path) -> None:
@@ -50,7 +50,8 @@ def main() -> int:
                         "--wire-protocol=2.0", f"--output={out}", str(d / XML.name)], check=True)
         text = out.read_text()
         header = ("# GENERATED FILE -- do not edit. Made by `make dialect` (tools/gen_dialect.py) "
-                  f"from auv_hil/wire/auv_hil.xml with pymavlink {version('pymavlink')} mavgen.\n"
+                  f"from auv_hil/link/wire/auv_hil.xml with pymavlink {version('pymavlink')} "
+                  "mavgen.\n"
                   "# ruff: noqa\n")
         OUT.write_text(header + text)
     print(f"wrote {OUT}")

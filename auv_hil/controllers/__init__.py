@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from ..dynamics import Model
-from .base import Controller, StepInfo
-from .mpc1 import MPC1
-from .mpc2 import MPC2
-from .mpc3 import MPC3
-from .tuning import PRESETS, MPCTuning
+from auv_hil.controllers.base import Controller, StepInfo
+from auv_hil.controllers.mpc1 import MPC1
+from auv_hil.controllers.mpc2 import MPC2
+from auv_hil.controllers.mpc3 import MPC3
+from auv_hil.controllers.tuning import PRESETS, MPCTuning
+from auv_hil.model.dynamics import Model
 
 ALGORITHMS = {"mpc1": MPC1, "mpc2": MPC2, "mpc3": MPC3}
 

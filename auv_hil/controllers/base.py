@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..dynamics import Model
+from auv_hil.model.dynamics import Model
 
 
 @dataclass
@@ -97,10 +97,10 @@ class PredictiveController(Controller):
 
     def __init__(self, model: Model, Ts: float, tuning, fast: bool = True,
                  input_limits: bool = True) -> None:
-        from .compiled import pack
-        from .condense import InputConstraints
-        from .qp import make_qp
-        from .tuning import diag6
+        from auv_hil.controllers.compiled import pack
+        from auv_hil.controllers.condense import InputConstraints
+        from auv_hil.controllers.qp import make_qp
+        from auv_hil.controllers.tuning import diag6
 
         super().__init__(model, Ts)
         self.fast = fast

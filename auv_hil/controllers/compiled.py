@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..dynamics import Model
+from auv_hil.model.dynamics import Model
 
 
 def pack(model: Model) -> np.ndarray:

@@ -30,12 +30,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..dynamics import Model
-from ..lpv import lpv_matrices
-from .base import PredictiveController
-from .condense import condensed_cost
-from .riccati import dare
-from .tuning import MPC1_PAPER, MPCTuning
+from auv_hil.controllers.base import PredictiveController
+from auv_hil.controllers.condense import condensed_cost
+from auv_hil.controllers.riccati import dare
+from auv_hil.controllers.tuning import MPC1_PAPER, MPCTuning
+from auv_hil.model.dynamics import Model
+from auv_hil.model.lpv import lpv_matrices
 
 
 class Prediction(NamedTuple):
@@ -143,7 +143,7 @@ class MPC1(PredictiveController):
 
     def qp_matrices_fast(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
         """The same QP as :meth:`qp_matrices`, from the compiled path of ``compiled``."""
-        from . import compiled as fm
+        from auv_hil.controllers import compiled as fm
 
         t = self.tuning
         prof = self.profile

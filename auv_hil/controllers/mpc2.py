@@ -26,11 +26,11 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from ..dynamics import Model, restoring
-from ..lpv import lpv_matrices
-from .base import PredictiveController
-from .condense import condensed_cost
-from .tuning import MPC2_PAPER, MPCTuning
+from auv_hil.controllers.base import PredictiveController
+from auv_hil.controllers.condense import condensed_cost
+from auv_hil.controllers.tuning import MPC2_PAPER, MPCTuning
+from auv_hil.model.dynamics import Model, restoring
+from auv_hil.model.lpv import lpv_matrices
 
 
 def kf_model(model: Model, eta: np.ndarray, nu: np.ndarray, Ts: float,
@@ -38,7 +38,7 @@ def kf_model(model: Model, eta: np.ndarray, nu: np.ndarray, Ts: float,
     """E_k (12x12), F (12x6) and d^n_k (12,) of eqs. (7), (8), (10). With ``packed``
     (``compiled.pack(model)``) A_k and H_k come from the compiled path."""
     if packed is not None:
-        from .compiled import lpv_AH
+        from auv_hil.controllers.compiled import lpv_AH
         A, H, ok = lpv_AH(packed, eta, nu, Ts)
         if not ok:
             return kf_model(model, eta, nu, Ts)
@@ -128,7 +128,7 @@ class MPC2(PredictiveController):
         c = F @ self.tau_prev + dn + self.d_u
         lo_u, hi_u = self.limits.bounds(self.tau_prev)
         if self.fast:
-            from .compiled import xi_build
+            from auv_hil.controllers.compiled import xi_build
             Hq, fq, thr, lo_t, hi_t = xi_build(E, F, xi, c, eta_ref, self._qd, float(tn.P),
                                                self._rd, tn.N, tn.Nu, tn.theta_max)
         else:

@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..dynamics import Model, restoring
-from ..kinematics import J
-from .base import PredictiveController
-from .condense import condensed_cost
-from .riccati import dare
-from .tuning import MPC3_PAPER, MPCTuning
+from auv_hil.controllers.base import PredictiveController
+from auv_hil.controllers.condense import condensed_cost
+from auv_hil.controllers.riccati import dare
+from auv_hil.controllers.tuning import MPC3_PAPER, MPCTuning
+from auv_hil.model.dynamics import Model, restoring
+from auv_hil.model.kinematics import J
 
 
 def partial_prediction(Hk: np.ndarray, N: int, Nu: int):
@@ -63,7 +63,7 @@ class MPC3(PredictiveController):
             Qs = np.zeros((12, 12))
             Qs[:6, :6] = self.Q
             if self._P is not None:  # warm-started Newton-Kleinman, exact to rounding
-                from .compiled import dare_newton
+                from auv_hil.controllers.compiled import dare_newton
                 P, ok = dare_newton(As, Bs, Qs, self.R, self._P)
                 if ok:
                     self._P = P
@@ -76,12 +76,12 @@ class MPC3(PredictiveController):
 
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
         tn = self.tuning
-        from .compiled import cd_matrix, lpv_AH
+        from auv_hil.controllers.compiled import cd_matrix, lpv_AH
         _A, Hk, ok = lpv_AH(self._packed, eta, self.nu_cmd, self.Ts)
         if not ok:
             Hk = J(eta, self.model.pitch_margin) * self.Ts  # raises the clear pitch error
         if self.fast:
-            from .compiled import partial_build
+            from auv_hil.controllers.compiled import partial_build
             Hq, fq, Ac, lo, hi = partial_build(
                 Hk, eta, self.nu_cmd, eta_ref, self._qd, self.terminal_weight(Hk), self._rd,
                 tn.N, tn.Nu, tn.theta_max)

@@ -1,0 +1,148 @@
+"""Subcommand registrations for ``auv-hil`` (each adds its parser and its handler)."""
+
+from __future__ import annotations
+
+import argparse
+
+from auv_hil.service.flags import floats, positive
+
+
+def _simulate(sub) -> None:
+    p = sub.add_parser(
+        "simulate", help="run the plant open loop under a constant wrench, write the true state",
+        description="Integrate the 6-DOF vehicle (RK4 at the scenario's physics rate) under the "
+        "scenario's current with a constant body-frame wrench and write the true state as CSV "
+        "(t,x,y,z,phi,theta,psi,u,v,w,p,q,r; NED m and rad, body m/s and rad/s).")
+    p.add_argument("--scenario", default="no-current",
+                   help="built-in scenario name or TOML path (current, physics rate, initial "
+                   "state); default no-current")
+    p.add_argument("--vehicle", help="built-in vehicle name or TOML path; default: the "
+                   "scenario's vehicle")
+    p.add_argument("--wrench", type=floats(6, "--wrench"), default=[0.0] * 6,
+                   metavar="X,Y,Z,K,M,N", help="body-frame wrench in N and N m; default zero")
+    p.add_argument("--duration", type=positive, metavar="S",
+                   help="simulated seconds; default: the scenario's duration")
+    p.add_argument("--out", required=True, metavar="CSV", help="output file for the true state")
+    p.set_defaults(func=_run_simulate)
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
+    from auv_hil.offline.simulate import simulate_open_loop, write_csv
+    rows = simulate_open_loop(args.scenario, args.wrench, args.duration, args.vehicle)
+    write_csv(args.out, rows)
+    t, *x = rows[-1]
+    print(f"wrote {len(rows)} rows to {args.out}; final t = {t:.2f} s, "
+          f"eta = [{', '.join(f'{v:.4f}' for v in x[:6])}], "
+          f"nu = [{', '.join(f'{v:.4f}' for v in x[6:])}]")
+    return 0
+
+
+def _controller_list(text: str) -> list[str]:
+    from auv_hil.controllers import PRESETS
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = [n for n in names if n not in PRESETS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"unknown controller {bad[0] if bad else text!r}; choose from {', '.join(PRESETS)}")
+    return names
+
+
+def _compare(sub) -> None:
+    p = sub.add_parser(
+        "compare", help="run controllers in-process against the plant and compare with Table 2",
+        description="Run each controller in the loop with the plant (physics at its rate, INS "
+        "noise seeded), print a markdown RMSE table beside the paper's Table 2, and optionally "
+        "write the JSON report and a plot of outputs and wrenches.")
+    p.add_argument("--scenario", required=True, help="built-in scenario name or TOML path")
+    p.add_argument("--controllers", type=_controller_list, default=["mpc1", "mpc2", "mpc3"],
+                   help="comma-separated presets; default mpc1,mpc2,mpc3")
+    p.add_argument("--qp", choices=("daqp", "osqp"), help="QP backend (default: daqp)")
+    p.add_argument("--seed", type=int, help="INS noise seed (default: the scenario's)")
+    p.add_argument("--json", metavar="FILE", help="write the report as JSON")
+    p.add_argument("--plot", metavar="PNG", help="write outputs and wrenches per controller")
+    p.set_defaults(func=_run_compare)
+
+
+def _run_compare(args: argparse.Namespace) -> int:
+    from auv_hil.offline.compare import compare, markdown_table, plot
+    from auv_hil.service.runtime import write_json
+    report, logs = compare(args.scenario, args.controllers, args.qp, args.seed)
+    print(markdown_table(report))
+    if args.json:
+        write_json(args.json, report)
+    if args.plot:
+        plot(logs, f"{report['scenario']} ({report['vehicle']})", args.plot)
+    return 0
+
+
+def _demo(sub) -> None:
+    p = sub.add_parser(
+        "demo", help="the SITL docking demo (what 'make sitl' runs)",
+        description="Run the lockstep SITL over UDP on loopback -- plant and bridge as two "
+        "processes -- for MPC1 and MPC2 under the max-current scenario, and print their table "
+        "beside the in-process reference.")
+    p.add_argument("--scenario", default="max-current")
+    p.add_argument("--controllers", type=_controller_list, default=["mpc1", "mpc2"])
+    p.set_defaults(func=_run_demo)
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    from auv_hil.harness.sitl import SitlOptions, print_table, run_sitl
+    from auv_hil.offline.compare import compare
+    results = [run_sitl(SitlOptions(transport="udp", clock="lockstep", controller=c,
+                                    scenario=args.scenario)) for c in args.controllers]
+    print(f"Lockstep SITL over UDP, scenario {args.scenario}:\n")
+    print_table(results)
+    ref = compare(args.scenario, args.controllers)[0]["controllers"]
+    print("\nSame seed in-process (auv-hil compare): "
+          + "; ".join(f"{c} x/y/z RMSE {ref[c]['rmse']['x_mm']:.2f} / "
+                      f"{ref[c]['rmse']['y_mm']:.2f} / {ref[c]['rmse']['z_mm']:.2f} mm"
+                      for c in args.controllers))
+    same = all(abs(r["rmse"][k] - ref[r["controller"]]["rmse"][k])
+               <= 1e-6 * abs(ref[r["controller"]]["rmse"][k]) for r in results for k in r["rmse"])
+    print("lockstep reproduces the in-process run: " + ("yes" if same else "NO"))
+    return 0 if same else 1
+
+
+def _campaign(sub) -> None:
+    p = sub.add_parser(
+        "campaign", help="grids / Monte Carlo sets of offline runs, in parallel",
+        description="Run every controller over seeds and a grid of varied quantities "
+        "(noise, V_c, beta_c, d_c, added_mass, damping, mismatch, ref_x, ref_y, ref_psi), on "
+        "the local cores or an existing Dask cluster, and write per-run results, summary "
+        "statistics (median and p95 of RMSE and final error, divergence rate) and, when noise "
+        "is varied, each controller's noise margin.")
+    p.add_argument("--scenario", required=True)
+    p.add_argument("--controllers", type=_controller_list, default=["mpc1"])
+    p.add_argument("--seeds", type=int, default=5, help="runs per grid point (seeds)")
+    p.add_argument("--vary", action="append", default=[], metavar="KEY=a:b:n",
+                   help="vary KEY over n values from a to b (repeatable: a grid)")
+    p.add_argument("--workers", type=int, help="local processes (default: all cores)")
+    p.add_argument("--dask-scheduler", metavar="tcp://HOST:PORT",
+                   help="run on an existing Dask distributed cluster instead")
+    p.add_argument("--json", metavar="FILE", required=True)
+    p.add_argument("--plot", metavar="PNG")
+    p.set_defaults(func=_run_campaign)
+
+
+def _run_campaign(args: argparse.Namespace) -> int:
+    from auv_hil.offline.campaign import campaign, parse_vary, plot
+    from auv_hil.service.runtime import write_json
+    vary = [parse_vary(v) for v in args.vary]
+    rep = campaign(args.scenario, args.controllers, args.seeds, vary, args.workers,
+                   args.dask_scheduler)
+    write_json(args.json, rep)
+    for s in rep["summary"]:
+        fe = s["final_error"]
+        worst = max((fe[a]["median"] or 0.0) for a in ("x_mm", "y_mm", "z_mm")) if fe else 0.0
+        print(f"{s['controller']:>12} {s['params']}: diverged {s['divergence_rate']:.0%}, "
+              f"median final position error {worst:.2f} mm")
+    if "noise_margin" in rep:
+        print("noise margin (largest factor with >= 95 % of seeds stable):",
+              rep["noise_margin"])
+    if args.plot:
+        plot(rep, args.plot)
+    return 0
+
+
+REGISTRY = [_simulate, _compare, _demo, _campaign]

@@ -1,0 +1,294 @@
+"""``auv-hil plant``, ``auv-hil bridge`` and ``auv-hil sitl``: the networked services."""
+
+from __future__ import annotations
+
+from auv_hil.service.flags import (
+    add_impairment_args,
+    add_service_args,
+    clock_for,
+    floats,
+    impairment_from,
+    manual_max_from,
+    nonneg,
+    positive,
+    serve,
+    start_service,
+)
+
+
+def _plant(sub) -> None:
+    p = sub.add_parser(
+        "plant", help="run the simulated vehicle as a MAVLink service",
+        description="Run the 6-DOF plant of a scenario behind a MAVLink 2 link: publishes "
+        "HEARTBEAT (SUBMARINE) and ODOMETRY (LOCAL_NED / BODY_FRD) to its peer, applies the "
+        "newest valid AUV_WRENCH with a zero-order hold, and falls back to the failsafe wrench "
+        "when commands stop. Stats are written on exit (SIGINT/SIGTERM or end of scenario).")
+    p.add_argument("--scenario", required=True, help="built-in scenario or TOML path")
+    p.add_argument("--clock", choices=("lockstep", "realtime"),
+                   help="default lockstep (realtime with --profile ardusub)")
+    p.add_argument("--profile", choices=("auv-hil", "ardusub"), default="auv-hil",
+                   help="ardusub: behave like an ArduSub flight controller (ATTITUDE + "
+                   "LOCAL_POSITION_NED out, MANUAL_CONTROL in; real time)")
+    p.add_argument("--listen", required=True, metavar="URL",
+                   help="udp://HOST:PORT or zenoh://HOST:PORT to serve the controller on")
+    p.add_argument("--gcs", metavar="udp://HOST:PORT", help="also stream to a ground station")
+    p.add_argument("--zenoh-connect", metavar="tcp/HOST:PORT",
+                   help="join an existing Zenoh router instead of listening")
+    p.add_argument("--tlog", metavar="FILE", help="record every frame both ways (tlog)")
+    p.add_argument("--stats-json", metavar="FILE", help="write counters on exit")
+    p.add_argument("--record", metavar="NPZ", help="write the true trajectory on exit")
+    p.add_argument("--command-timeout", type=positive, default=0.5, metavar="S",
+                   help="failsafe after this long without a valid command (default 0.5 s)")
+    p.add_argument("--failsafe-wrench", type=floats(6, "--failsafe-wrench"),
+                   default=[0.0] * 6, metavar="X,Y,Z,K,M,N",
+                   help="wrench applied in failsafe (default zero: the buoyant hull rises)")
+    p.add_argument("--max-wrench", type=floats(6, "--max-wrench"), metavar="X,Y,Z,K,M,N",
+                   help="refuse commands beyond these magnitudes (default 2000 N, 1000 N m)")
+    p.add_argument("--compute-delay-ms", type=nonneg, default=0.0,
+                   help="lockstep: controller compute delay modelled in simulated time")
+    p.add_argument("--no-wait", action="store_true",
+                   help="realtime: start the clock at once instead of at the first command")
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id of the vehicle")
+    p.add_argument("--duration", type=positive, metavar="S",
+                   help="run this long instead of the scenario's duration")
+    p.add_argument("--ready-file", metavar="FILE",
+                   help="realtime: write this file when the clock starts")
+    add_service_args(p)
+    p.set_defaults(func=_run_plant)
+
+
+def _run_plant(args) -> int:
+    from plant_sim.config import DEFAULT_MAX_WRENCH, PlantConfig
+    from plant_sim.service import PlantService
+
+    start_service(args)
+    cfg = PlantConfig(scenario=args.scenario, listen=args.listen,
+                      clock=clock_for(args, args.profile == "ardusub"), profile=args.profile,
+                      manual_max_wrench=manual_max_from(args),
+                      sysid=args.sysid, duration=args.duration, ready_file=args.ready_file,
+                      gcs=args.gcs, tlog=args.tlog, stats_json=args.stats_json,
+                      record=args.record, command_timeout=args.command_timeout,
+                      failsafe_wrench=tuple(args.failsafe_wrench),
+                      max_wrench=tuple(args.max_wrench or DEFAULT_MAX_WRENCH),
+                      compute_delay_ms=args.compute_delay_ms,
+                      wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
+                      impairment=impairment_from(args), signing_key=args.signing_key,
+                      insecure=args.insecure)
+    return serve("plant", cfg, PlantService, args)
+
+
+def _bridge(sub) -> None:
+    from auv_hil.controllers import PRESETS
+    p = sub.add_parser(
+        "bridge", help="run a controller as a MAVLink service",
+        description="Receive the vehicle's ODOMETRY, run the controller (at each new state in "
+        "lockstep, every Ts in real time on the newest state) and send AUV_WRENCH back. "
+        "Stats are written on exit (SIGINT/SIGTERM).")
+    p.add_argument("--controller", choices=sorted(PRESETS), required=True)
+    p.add_argument("--connect", required=True, metavar="URL",
+                   help="udp://HOST:PORT or zenoh://HOST:PORT of the vehicle")
+    p.add_argument("--scenario", required=True,
+                   help="scenario giving the vehicle model, Ts and the reference schedule")
+    p.add_argument("--clock", choices=("lockstep", "realtime"),
+                   help="default lockstep (realtime with --autopilot ardusub)")
+    p.add_argument("--autopilot", choices=("auv-hil", "ardusub"), default="auv-hil",
+                   help="ardusub: talk to an ArduSub flight controller as a GCS (sysid 255): "
+                   "state from ATTITUDE + LOCAL_POSITION_NED, wrench as MANUAL_CONTROL")
+    p.add_argument("--qp", choices=("daqp", "osqp"))
+    p.add_argument("--target-system", type=int, default=1,
+                   help="MAVLink system id of the vehicle to control")
+    p.add_argument("--zenoh-connect", metavar="tcp/HOST:PORT")
+    p.add_argument("--tlog", metavar="FILE")
+    p.add_argument("--stats-json", metavar="FILE")
+    p.add_argument("--record", metavar="NPZ",
+                   help="write per step t, eta, nu (as received), tau (controller) and applied "
+                   "(as the vehicle decodes it) on exit")
+    p.add_argument("--inject-qp-failure", action="append", default=[],
+                   type=floats(2, "--inject-qp-failure"), metavar="START,DURATION",
+                   help="fault injection: every QP fails in this window of vehicle time (s)")
+    p.add_argument("--inject-slow-step", action="append", default=[],
+                   type=floats(3, "--inject-slow-step"), metavar="START,DURATION,MS",
+                   help="fault injection: each step takes MS longer in this window (s)")
+    add_service_args(p)
+    p.set_defaults(func=_run_bridge)
+
+
+def _run_bridge(args) -> int:
+    from bridge.service import BridgeConfig, BridgeService
+
+    start_service(args)
+    cfg = BridgeConfig(controller=args.controller, connect=args.connect,
+                       target_system=args.target_system,
+                       scenario=args.scenario, clock=clock_for(args, args.autopilot == "ardusub"),
+                       autopilot=args.autopilot,
+                       manual_max_wrench=manual_max_from(args),
+                       stats_json=args.stats_json,
+                       tlog=args.tlog, record=args.record, qp=args.qp,
+                       zenoh_connect=args.zenoh_connect,
+                       impairment=impairment_from(args),
+                       inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
+                       inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
+                       signing_key=args.signing_key, insecure=args.insecure)
+    return serve("bridge", cfg, BridgeService, args)
+
+
+def _sitl(sub) -> None:
+    from auv_hil.controllers import PRESETS
+    p = sub.add_parser(
+        "sitl", help="start plant and bridge on loopback and run a scenario end to end",
+        description="Start 'auv-hil plant' and 'auv-hil bridge' as two processes on 127.0.0.1, "
+        "run the scenario, and report RMSE, final error, real-time factor, message counts, "
+        "lost commands, deadline misses and latency.")
+    p.add_argument("--transport", choices=("udp", "zenoh"), default="udp")
+    p.add_argument("--clock", choices=("lockstep", "realtime"),
+                   help="default lockstep (realtime with --autopilot ardusub)")
+    p.add_argument("--autopilot", choices=("auv-hil", "ardusub"), default="auv-hil",
+                   help="ardusub: the plant plays an ArduSub (--profile ardusub), the bridge "
+                   "its GCS (MANUAL_CONTROL)")
+    p.add_argument("--controller", choices=sorted(PRESETS), default="mpc1")
+    p.add_argument("--scenario", default="max-current")
+    p.add_argument("--compute-delay-ms", type=nonneg, default=0.0)
+    p.add_argument("--no-pin", action="store_true",
+                   help="lockstep: do not put plant and bridge on one CPU (by default they share "
+                   "one: the frames alternate, so the CPU never idles between them)")
+    p.add_argument("--json", metavar="FILE")
+    p.add_argument("--tlog", metavar="FILE", help="plant-side tlog of both directions")
+    p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--signing-key", metavar="FILE", help="sign the link both ways with this key")
+    add_impairment_args(p)
+    p.set_defaults(func=_run_sitl)
+
+
+def _run_sitl(args) -> int:
+    from auv_hil.harness.sitl import SitlOptions, print_table, run_sitl
+    from auv_hil.service.runtime import write_json
+    res = run_sitl(SitlOptions(transport=args.transport,
+                               clock=clock_for(args, args.autopilot == "ardusub"),
+                               autopilot=args.autopilot, pin=not args.no_pin,
+                               controller=args.controller, scenario=args.scenario,
+                               compute_delay_ms=args.compute_delay_ms, tlog=args.tlog,
+                               plot=args.plot, impairment=impairment_from(args),
+                               signing_key=args.signing_key))
+    print_table([res])
+    if args.json:
+        write_json(args.json, res)
+    return 0
+
+
+def _bench(sub) -> None:
+    p = sub.add_parser(
+        "bench", help="measure controller, QP, plant and SITL timing on this machine",
+        description="Benchmarks with BLAS pinned to one thread: controller step times over "
+        "max-current (MPC1 broken down), QP backends with accuracy, plant physics step, "
+        "lockstep SITL real-time factor over UDP and Zenoh, real-time loopback latency.")
+    p.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    p.add_argument("--no-sitl", action="store_true", help="skip the networked runs")
+    p.set_defaults(func=_run_bench)
+
+
+def _run_bench(args) -> int:
+    from auv_hil.harness.bench import print_report, run_bench
+    from auv_hil.service.runtime import write_json
+    res = run_bench(with_sitl=not args.no_sitl)
+    print_report(res)
+    if args.json:
+        write_json(args.json, res)
+    return 0
+
+
+def _fuzz(sub) -> None:
+    p = sub.add_parser(
+        "fuzz", help="throw hostile datagrams at a running plant and a running bridge",
+        description="Start a plant and a bridge on loopback and send each N seeded hostile "
+        "datagrams (random bytes, truncation, bit flips, bad CRC and length, unknown ids, "
+        "NaN/inf fields, out-of-range wrenches and states, wrong targets, replays); report "
+        "their counters and check that neither stopped or emitted a non-finite value.")
+    p.add_argument("--cases", type=int, default=100_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", choices=("auv-hil", "ardusub"), default="auv-hil",
+                   help="ardusub: MANUAL_CONTROL to a plant --profile ardusub and ArduSub "
+                   "telemetry to a bridge --autopilot ardusub (both real time)")
+    p.add_argument("--json", metavar="FILE")
+    p.set_defaults(func=_run_fuzz)
+
+
+def _run_fuzz(args) -> int:
+    from auv_hil.harness.fuzz import run_fuzz
+    from auv_hil.service.runtime import write_json
+    r = run_fuzz(args.cases, args.seed, args.profile)
+    p, b = r["plant"], r["bridge"]
+    ps, bs = p["stats"], b["stats"]
+    print(f"plant : {args.cases} cases in {r['plant_wall_s']:.1f} s, alive {p['alive_during']}, "
+          f"exit {p['exit_code']}; malformed {ps['frames_malformed']}, rejected invalid "
+          f"{ps['cmds_rejected_invalid']} (wrong target {ps['cmds_wrong_target']}), accepted "
+          f"{ps['cmds_accepted']}, duplicates {ps['cmds_duplicate']}, gaps "
+          f"{ps['frames_gap']}; applied wrenches finite {p['applied_finite']}")
+    print(f"bridge: {args.cases} cases in {r['bridge_wall_s']:.1f} s, alive {b['alive_during']}, "
+          f"exit {b['exit_code']}; malformed {bs['frames_malformed']}, states rejected "
+          f"{bs['state_rejected_invalid']}, stale {bs['states_stale']}, duplicate "
+          f"{bs['states_duplicate']}, plant resets {bs['plant_resets']}, fallbacks "
+          f"{bs['fallbacks']}; wrenches seen {b['wrenches_seen']}, non-finite "
+          f"{b['wrenches_nonfinite']}")
+    print("cases per kind (plant):", p["cases"])
+    print("malformed by kind: plant", ps["frames_malformed_by_kind"], "bridge",
+          bs["frames_malformed_by_kind"])
+    if args.json:
+        write_json(args.json, r)
+    ok = (p["alive_during"] and b["alive_during"] and p["exit_code"] == 0
+          and b["exit_code"] == 0 and p["applied_finite"] and b["wrenches_nonfinite"] == 0)
+    return 0 if ok else 1
+
+
+def _router(sub) -> None:
+    p = sub.add_parser(
+        "zenoh-router", help="run a Zenoh router (the rendezvous of a multi-host deployment)",
+        description="Run Eclipse Zenoh in router mode on the given endpoint until SIGINT/SIGTERM; "
+        "plants and bridges join it with --zenoh-connect.")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="tcp/HOST:PORT")
+    p.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback endpoint (the router does not check signatures)")
+    p.set_defaults(func=_run_router)
+
+
+def _run_router(args) -> int:
+    from auv_hil.link.transport.base import check_exposure
+    from auv_hil.link.transport.zenoh_link import run_router
+    from auv_hil.service.runtime import StopFlag
+    check_exposure([args.listen], False, args.insecure, "zenoh-router")
+    run_router(args.listen, StopFlag().install())
+    return 0
+
+
+def _soak(sub) -> None:
+    p = sub.add_parser(
+        "soak", help="N vehicle/controller pairs as clients of one Zenoh router, real time",
+        description="Start a Zenoh router and N plant/bridge pairs on loopback, run them in real "
+        "time (optionally killing and restarting the router mid-run) and report per pair the "
+        "commands sent/received/lost, latency p50/p99, deadline misses and memory.")
+    p.add_argument("--pairs", type=int, default=8)
+    p.add_argument("--duration", type=positive, default=300.0, metavar="S")
+    p.add_argument("--router-restart-at", type=positive, metavar="S")
+    p.add_argument("--json", metavar="FILE")
+    p.set_defaults(func=_run_soak)
+
+
+def _run_soak(args) -> int:
+    from auv_hil.harness.soak import memory_growth, run_soak
+    from auv_hil.service.runtime import write_json
+    r = run_soak(args.pairs, args.duration, args.router_restart_at)
+    print("| sysid | sent | received | lost | latency p50 / p99 ms | deadline misses | "
+          "failsafes | plant RSS MiB start/end | bridge RSS MiB start/end |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for q in r["per_pair"]:
+        lat, m = q["latency_ms"], q["rss_kib"]
+        print(f"| {q['sysid']} | {q['cmds_sent']} | {q['cmds_received']} | {q['cmds_lost']} | "
+              f"{lat['median']:.2f} / {lat['p99']:.2f} | {q['deadline_misses']} | "
+              f"{q['failsafe_events']} | {m['plant'][0] / 1024:.0f} / {m['plant'][1] / 1024:.0f}"
+              f" | {m['bridge'][0] / 1024:.0f} / {m['bridge'][1] / 1024:.0f} |")
+    print(f"largest memory growth: {memory_growth(r):.1%}")
+    if args.json:
+        write_json(args.json, r)
+    return 0
+
+
+REGISTRY = [_plant, _bridge, _sitl, _bench, _fuzz, _router, _soak]

@@ -1,0 +1,1 @@
+"""Multi-process harnesses: process helpers, SITL, fuzzing, soak, benchmarks."""

@@ -1,0 +1,134 @@
+"""``auv-hil sitl``: plant and bridge as two processes on loopback, one scenario end to end."""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from auv_hil.errors import ConfigError
+from auv_hil.harness.procs import free_port, lockstep_cpu, service_cmd, service_env
+from auv_hil.link.transport.impair import Impairment
+from auv_hil.model.scenario import load_scenario
+from auv_hil.offline.closed_loop import RunLog, metrics
+
+
+@dataclass
+class SitlOptions:
+    transport: str = "udp"
+    clock: str = "lockstep"
+    controller: str = "mpc1"
+    scenario: str = "max-current"
+    compute_delay_ms: float = 0.0
+    tlog: str | None = None
+    plot: str | None = None
+    impairment: Impairment = field(default_factory=Impairment)
+    extra_plant_args: list[str] = field(default_factory=list)
+    signing_key: str | None = None
+    autopilot: str = "auv-hil"
+    pin: bool = True   # lockstep: both services on one CPU (see lockstep_cpu)
+
+
+def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
+    if not im.active:
+        return []
+    return ["--latency-ms", str(im.latency_ms), "--jitter-ms", str(im.jitter_ms),
+            "--loss", str(im.loss), "--reorder", str(im.reorder),
+            "--impair-seed", str(im.seed + seed_offset)]
+
+
+def run_sitl(opt: SitlOptions) -> dict:
+    """Run one SITL session; returns the report dict (see README 'SITL')."""
+    sc = load_scenario(opt.scenario)
+    port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)
+    url = f"{opt.transport}://127.0.0.1:{port}"
+    pin = ["--cpu", str(lockstep_cpu())] if opt.pin and opt.clock == "lockstep" else []
+    with tempfile.TemporaryDirectory(prefix="auv-hil-sitl-") as tmp:
+        d = Path(tmp)
+        plant_cmd = service_cmd("plant", "--scenario", opt.scenario, "--clock", opt.clock,
+                                "--listen",
+                         url, "--stats-json", str(d / "plant.json"), "--record",
+                         str(d / "rec.npz"), "--compute-delay-ms", str(opt.compute_delay_ms),
+                         *(["--tlog", opt.tlog] if opt.tlog else []),
+                         *_impair_args(opt.impairment, 0), *opt.extra_plant_args,
+                         *(["--signing-key", opt.signing_key] if opt.signing_key else []),
+                         *(["--profile", "ardusub"] if opt.autopilot == "ardusub" else []), *pin)
+        bridge_cmd = service_cmd("bridge", "--controller", opt.controller, "--connect", url,
+                          "--scenario", opt.scenario, "--clock", opt.clock, "--stats-json",
+                          str(d / "bridge.json"), *_impair_args(opt.impairment, 1000),
+                          *(["--signing-key", opt.signing_key] if opt.signing_key else []),
+                          *(["--autopilot", "ardusub"] if opt.autopilot == "ardusub" else []),
+                          *pin)
+        env = service_env()
+        t0 = time.monotonic()
+        plant = subprocess.Popen(plant_cmd, env=env, stderr=subprocess.PIPE, text=True)
+        bridge = subprocess.Popen(bridge_cmd, env=env, stderr=subprocess.PIPE, text=True)
+        limit = 600.0 if opt.clock == "lockstep" else sc.duration_s + 60.0
+        try:
+            while plant.poll() is None:  # a bridge that dies early ends the session at once
+                if bridge.poll() is not None:
+                    plant.kill()
+                    raise ConfigError("sitl: the bridge exited early "
+                                      f"({bridge.returncode}): {bridge.stderr.read().strip()}")
+                if time.monotonic() - t0 > limit:
+                    plant.kill()
+                    bridge.kill()
+                    raise ConfigError(f"sitl: the plant did not finish within {limit:.0f} s")
+                time.sleep(0.05)
+            _, plant_err = plant.communicate()
+        finally:
+            if bridge.poll() is None:
+                bridge.send_signal(signal.SIGTERM)
+            try:
+                _, bridge_err = bridge.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                bridge.kill()
+                _, bridge_err = bridge.communicate()
+        wall = time.monotonic() - t0
+        if plant.returncode != 0:
+            raise ConfigError(f"sitl: plant exited with {plant.returncode}: {plant_err.strip()}")
+        if not (d / "bridge.json").exists():
+            raise ConfigError(f"sitl: bridge wrote no stats: {bridge_err.strip()}")
+        ps = json.loads((d / "plant.json").read_text())
+        bs = json.loads((d / "bridge.json").read_text())
+        rec = np.load(d / "rec.npz")
+        log = RunLog(rec["t"], rec["x"], rec["ref"], rec["tau"], np.zeros(0))
+    if int(rec["frames"]) < sc.n_control:
+        raise ConfigError(f"sitl: only {int(rec['frames'])} of {sc.n_control} frames ran")
+    sent = bs["cmds_sent"] + bs["cmd_resends"]
+    out = {"transport": opt.transport, "clock": opt.clock, "controller": opt.controller,
+           "autopilot": opt.autopilot,
+           "scenario": sc.name, **metrics(log), "duration_s": sc.duration_s,
+           "wall_s": ps["loop_wall_s"], "session_wall_s": wall,
+           "real_time_factor": ps["real_time_factor"], "state_msgs": ps["state_msgs_sent"],
+           "cmd_msgs": sent, "cmds_lost": max(0, sent - ps["cmds_received"]),
+           "cmds_lost_fraction": (max(0, sent - ps["cmds_received"]) / sent) if sent else 0.0,
+           "deadline_misses": bs["deadline_misses"], "latency_ms": ps["latency_ms"],
+           "services": {"plant": ps, "bridge": bs}}
+    if opt.plot:
+        from auv_hil.offline.compare import plot
+        plot({opt.controller: log}, f"sitl {opt.transport}/{opt.clock}: {sc.name}", opt.plot)
+    return out
+
+
+def print_table(results: list[dict]) -> None:
+    """Markdown table of SITL results."""
+    print("| controller | transport/clock | x / y / z RMSE mm | final pos. error mm | RTF | "
+          "states | cmds | lost | deadline misses | latency ms p50/p99 |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in results:
+        rm, fe, lat = r["rmse"], r["final_error"], r["latency_ms"]
+        fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
+        lat_s = "-" if lat["median"] is None else f"{lat['median']:.1f} / {lat['p99']:.1f}"
+        ap = "" if r.get("autopilot", "auv-hil") == "auv-hil" else f" ({r['autopilot']})"
+        print(f"| {r['controller']} | {r['transport']}/{r['clock']}{ap} | {rm['x_mm']:.2f} / "
+              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {r['real_time_factor']:.1f} "
+              f"| {r['state_msgs']} | {r['cmd_msgs']} | {r['cmds_lost']} | "
+              f"{r['deadline_misses']} | {lat_s} |")

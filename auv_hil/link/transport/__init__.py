@@ -1,0 +1,22 @@
+"""Transports behind one interface, chosen by URL (``udp://HOST:PORT``, ``zenoh://HOST:PORT``).
+
+A transport moves opaque datagrams (raw MAVLink 2 frames); it never sees a matrix. Waiting is
+event-driven: ``recv(timeout)`` blocks on the socket or the subscriber queue, never spins.
+"""
+
+from auv_hil.link.transport.base import SIDES, Transport, parse_url
+
+
+def open_transport(url: str, side: str, sysid: int = 1,
+                   zenoh_connect: str | None = None) -> Transport:
+    """Open the transport named by ``url`` for the vehicle or the controller side."""
+    if side not in SIDES:
+        raise ValueError(f"side must be one of {SIDES}")
+    scheme, host, port = parse_url(url)
+    if scheme == "udp":
+        from auv_hil.link.transport.udp import UdpTransport
+        return UdpTransport(host, port, listen=(side == "vehicle"))
+    from auv_hil.link.transport.zenoh_link import ZenohTransport
+    return ZenohTransport(host, port, side, sysid, zenoh_connect)
+
+__all__ = ["Transport", "open_transport", "parse_url"]

@@ -1,0 +1,72 @@
+"""Transport interface and the URL factory."""
+
+from __future__ import annotations
+
+import ipaddress
+from abc import ABC, abstractmethod
+from urllib.parse import urlsplit
+
+from auv_hil.errors import ConfigError
+
+SIDES = ("vehicle", "controller")
+
+
+class Transport(ABC):
+    """A bidirectional datagram link. ``vehicle`` side listens, ``controller`` side connects."""
+
+    url: str = ""
+
+    @abstractmethod
+    def send(self, data: bytes) -> bool:
+        """Send one datagram; False if it could not go out (no peer yet, link down)."""
+
+    @abstractmethod
+    def recv(self, timeout: float | None) -> bytes | None:
+        """Next datagram, or None after ``timeout`` seconds."""
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    @property
+    def has_peer(self) -> bool:
+        return True
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """(scheme, host, port) of ``udp://HOST:PORT`` or ``zenoh://HOST:PORT``."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("udp", "zenoh"):
+        raise ConfigError(f"transport URL {url!r}: scheme must be udp:// or zenoh://")
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise ConfigError(f"transport URL {url!r}: {exc}") from None
+    if not host or port is None or not (0 < port < 65536):
+        raise ConfigError(f"transport URL {url!r}: expected {parts.scheme}://HOST:PORT")
+    return parts.scheme, host, port
+
+
+def is_loopback(host: str) -> bool:
+    """True for 127.0.0.0/8, ::1 and 'localhost'."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_exposure(urls: list[str | None], keyed: bool, insecure: bool, what: str) -> None:
+    """Refuse to bind or connect beyond loopback without a signing key unless ``insecure``."""
+    if keyed or insecure:
+        return
+    for url in urls:
+        if not url:
+            continue
+        host = url.split("/", 1)[1].rsplit(":", 1)[0] if url.startswith("tcp/") else \
+            parse_url(url)[1]
+        if not is_loopback(host):
+            raise ConfigError(
+                f"{what}: refusing to use {url} without --signing-key: beyond loopback anyone "
+                "on that network could send unsigned commands or states. Give a key, or pass "
+                "--insecure to accept that risk.")

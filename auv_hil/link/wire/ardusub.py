@@ -1,0 +1,164 @@
+"""The ArduSub link: body wrench <-> MANUAL_CONTROL, and the state from ArduSub's telemetry.
+
+Wrench to MANUAL_CONTROL (#69), per axis scaled by a configured maximum wrench
+``w_max = [X Y Z K M N]_max`` (N, N m), body frame FRD:
+
+=====  ===============================  =================================================
+axis   field                            mapping (rounded to the nearest integer)
+=====  ===============================  =================================================
+X      ``x`` in [-1000, 1000]           x = 1000 X / X_max
+Y      ``y`` in [-1000, 1000]           y = 1000 Y / Y_max
+Z      ``z`` in [0, 1000], 500 neutral  z = 500 - 500 Z / Z_max (ArduSub: z > 500 ascends,
+                                        and +Z is down in FRD)
+K      ``t`` (roll, extension bit 1)    t = 1000 K / K_max
+M      ``s`` (pitch, extension bit 0)   s = 1000 M / M_max
+N      ``r`` in [-1000, 1000]           r = 1000 N / N_max (r > 0 turns to starboard)
+=====  ===============================  =================================================
+
+A component beyond its maximum (by more than 1e-6 relative) is clipped to it; the axes clipped
+are returned so the caller can count and flag saturation. The quantisation step is X_max/1000
+(Z_max/500 for heave): a round trip wrench -> MANUAL_CONTROL -> wrench is exact to half a step
+per axis.
+
+State from ArduSub's standard telemetry: ``ATTITUDE`` (#30: roll, pitch, yaw in rad; body rates
+p, q, r in rad/s) and ``LOCAL_POSITION_NED`` (#32: position and velocity in NED, m and m/s). The
+body velocity is nu_1 = R(Theta)^T v_NED (Fossen eq. 2.18). Both carry ``time_boot_ms``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from auv_hil.errors import ConfigError
+from auv_hil.link.wire import dialect as d
+from auv_hil.link.wire.messages import State
+
+AXES = "XYZKMN"
+EXT_PITCH_ROLL = 0b11          # enabled_extensions: s (bit 0) and t (bit 1) carry data
+ARDUSUB_MODE_MANUAL = 19       # ArduSub custom_mode of MANUAL (pilot input to the mixer)
+DEFAULT_MANUAL_MAX = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
+
+
+def require_realtime(clock: str) -> None:
+    """ConfigError unless ``clock`` is realtime: MANUAL_CONTROL has no frame stamp to step on."""
+    if clock != "realtime":
+        raise ConfigError("ardusub runs in real time only: MANUAL_CONTROL carries no frame "
+                          "stamp to step on (use clock realtime, or leave it unset)")
+
+
+def check_scale(w_max) -> None:
+    """ConfigError unless the MANUAL_CONTROL scale is 6 values > 0."""
+    if len(w_max) != 6 or any(not v > 0 for v in w_max):
+        raise ConfigError("manual_max_wrench needs 6 values > 0 [X Y Z K M N]")
+
+
+def wrench_to_manual(tau: np.ndarray, w_max: np.ndarray) -> tuple[dict[str, int], np.ndarray]:
+    """MANUAL_CONTROL axis values of tau, and a boolean mask of the axes that were clipped."""
+    tau = np.asarray(tau, float)
+    w_max = np.asarray(w_max, float)
+    u = tau / w_max
+    # beyond full deflection by more than a solver's tolerance: a controller limited to exactly
+    # w_max (mpc1-robust's QP rows) sits on the bound without being clipped
+    clipped = np.abs(u) > 1.0 + 1e-6
+    u = np.clip(u, -1.0, 1.0)
+    axes = {"x": round(1000 * u[0]), "y": round(1000 * u[1]), "z": round(500 - 500 * u[2]),
+            "t": round(1000 * u[3]), "s": round(1000 * u[4]), "r": round(1000 * u[5])}
+    return axes, clipped
+
+
+def manual_to_wrench(m, w_max: np.ndarray) -> np.ndarray:
+    """Body wrench of a MANUAL_CONTROL message (an axis marked invalid, INT16_MAX, or a pitch/roll
+    extension not enabled, gives zero on that axis). Not clipped: check :func:`manual_error`."""
+    w_max = np.asarray(w_max, float)
+
+    def axis(v: int, scale: float, centre: float = 0.0) -> float:
+        return 0.0 if v == 32767 else (v - centre) / scale
+
+    ext = int(getattr(m, "enabled_extensions", 0) or 0)
+    u = np.array([axis(m.x, 1000), axis(m.y, 1000), -axis(m.z, 500, 500),
+                  axis(m.t, 1000) if ext & 0b10 else 0.0,
+                  axis(m.s, 1000) if ext & 0b01 else 0.0, axis(m.r, 1000)])
+    return u * w_max
+
+
+def manual_error(m) -> str | None:
+    """Why a MANUAL_CONTROL is out of its documented ranges, or None if it is not."""
+    for name, lo, hi in (("x", -1000, 1000), ("y", -1000, 1000), ("z", 0, 1000),
+                         ("r", -1000, 1000), ("s", -1000, 1000), ("t", -1000, 1000)):
+        v = int(getattr(m, name))
+        if v != 32767 and not lo <= v <= hi:
+            return f"MANUAL_CONTROL {name} = {v} outside [{lo}, {hi}]"
+    return None
+
+
+def manual_control(target: int, axes: dict[str, int]) -> d.MAVLink_manual_control_message:
+    """MANUAL_CONTROL with all six axes (pitch and roll through the extension fields)."""
+    return d.MAVLink_manual_control_message(target, axes["x"], axes["y"], axes["z"], axes["r"],
+                                            0, 0, EXT_PITCH_ROLL, axes["s"], axes["t"])
+
+
+def body_from_ned(euler: np.ndarray, v_ned: np.ndarray) -> np.ndarray:
+    """nu_1 = R(phi, theta, psi)^T v_NED (zyx Euler angles, rad)."""
+    from auv_hil.model.kinematics import Rzyx
+    return Rzyx(*euler).T @ np.asarray(v_ned, float)
+
+
+def telemetry(t_boot_ms: int, eta: np.ndarray, nu: np.ndarray) -> list:
+    """ATTITUDE then LOCAL_POSITION_NED of (eta, nu), as ArduSub streams them."""
+    from auv_hil.model.kinematics import Rzyx
+    v = Rzyx(*eta[3:6]) @ nu[:3]
+    return [d.MAVLink_attitude_message(int(t_boot_ms), *(float(x) for x in eta[3:6]),
+                                       *(float(x) for x in nu[3:6])),
+            d.MAVLink_local_position_ned_message(int(t_boot_ms), *(float(x) for x in eta[:3]),
+                                                 *(float(x) for x in v))]
+
+
+class StateAssembler:
+    """Pairs ATTITUDE with LOCAL_POSITION_NED into a :class:`State`.
+
+    A state is emitted on each LOCAL_POSITION_NED, with the newest ATTITUDE no more than
+    ``max_skew_ms`` apart (ArduSub streams the two at their own rates, and a link reorders
+    them). Its time is the newer of the two stamps; the older half is carried forward to it
+    with its own rates (position with v_NED, angles with T(Theta) omega), so a 20 ms old
+    attitude does not act as 20 ms of unmodelled delay. ValueError for non-finite fields."""
+
+    def __init__(self, max_skew_ms: int = 100) -> None:
+        self.max_skew_ms = max_skew_ms
+        self.att = None
+        self.unpaired = 0
+        self.skewed = 0        # states whose halves had different stamps
+
+    def add(self, m) -> State | None:
+        kind = m.get_type()
+        if kind == "ATTITUDE":
+            vals = [m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed]
+            if not all(math.isfinite(v) for v in vals):
+                raise ValueError("ATTITUDE has non-finite fields")
+            self.att = m
+            return None
+        if kind != "LOCAL_POSITION_NED":
+            return None
+        vals = [m.x, m.y, m.z, m.vx, m.vy, m.vz]
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError("LOCAL_POSITION_NED has non-finite fields")
+        a = self.att
+        if a is None or abs(int(a.time_boot_ms) - int(m.time_boot_ms)) > self.max_skew_ms:
+            self.unpaired += 1
+            return None
+        from auv_hil.model.kinematics import Tzyx
+        # bring the older half forward to the newer one's time (Fossen eq. 2.40 for the angles)
+        skew = (int(a.time_boot_ms) - int(m.time_boot_ms)) / 1e3
+        pos = np.array([m.x, m.y, m.z], float)
+        v_ned = np.array([m.vx, m.vy, m.vz], float)
+        euler = np.array([a.roll, a.pitch, a.yaw], float)
+        rates = np.array([a.rollspeed, a.pitchspeed, a.yawspeed], float)
+        if skew < 0:
+            euler = euler + Tzyx(euler[0], euler[1]) @ rates * -skew
+        elif skew > 0:
+            pos = pos + v_ned * skew
+        self.skewed += skew != 0
+        t_ms = max(int(a.time_boot_ms), int(m.time_boot_ms))
+        nu = np.concatenate((body_from_ned(euler, v_ned), rates))
+        return State(t_ms * 1000, np.concatenate((pos, euler)), nu, 0)

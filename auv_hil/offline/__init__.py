@@ -1,0 +1,1 @@
+"""Offline tools: in-process closed loop, open-loop simulation, comparison, campaigns."""

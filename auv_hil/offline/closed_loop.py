@@ -1,0 +1,85 @@
+"""In-process closed loop: plant + INS + controller, one control period at a time.
+
+This is the reference run that every transport must reproduce in lockstep: at each control
+instant t_k = k Ts the INS samples the true state (seeded noise), the sample crosses the link
+model (the float32 fields of ODOMETRY), the controller computes tau_k, which crosses the link as
+float32 too, and the plant integrates Ts under the zero-order hold: the first ``delay_steps``
+physics steps still hold tau_{k-1} (the controller's compute delay in simulated time), the rest
+hold tau_k.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from auv_hil.controllers.base import Controller
+from auv_hil.link.wire.messages import state_on_wire, wrench_on_wire
+from auv_hil.model.dynamics import Model
+from auv_hil.model.scenario import Scenario
+from plant_sim.plant import INS, Plant, hold_and_step
+
+AXES = ("x_mm", "y_mm", "z_mm", "phi_mrad", "theta_mrad", "psi_mrad")
+_SCALE = 1000.0  # m -> mm, rad -> mrad
+
+
+@dataclass
+class RunLog:
+    """Time series of one run: control instants t (s), true state x (n+1 x 12), reference,
+    applied wrench tau (n x 6), per-step controller wall time (us) and flags."""
+
+    t: np.ndarray
+    x: np.ndarray
+    ref: np.ndarray
+    tau: np.ndarray
+    step_us: np.ndarray
+    qp_failures: int = 0
+    fallbacks: int = 0
+    saturated_steps: int = 0
+    wall_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+def metrics(log: RunLog, final_window_s: float = 5.0) -> dict[str, dict[str, float]]:
+    """RMSE of true output minus reference over the run, and final error: the mean |error| over
+    the last ``final_window_s`` seconds. Keys x_mm ... psi_mrad."""
+    err = log.x[:, :6] - log.ref
+    rmse = np.sqrt(np.mean(err ** 2, axis=0)) * _SCALE
+    tail = log.t >= log.t[-1] - final_window_s - 1e-9
+    final = np.mean(np.abs(err[tail]), axis=0) * _SCALE
+    return {"rmse": {k: float(v) for k, v in zip(AXES, rmse, strict=True)},
+            "final_error": {k: float(v) for k, v in zip(AXES, final, strict=True)}}
+
+
+def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
+                    seed: int | None = None, delay_steps: int = 0) -> RunLog:
+    """Simulate the scenario with ``controller`` in the loop; INS seeded by ``seed`` (default
+    the scenario's); ``delay_steps`` physics steps of compute delay per period."""
+    plant = Plant(model, sc.current, sc.dt, sc.eta0, sc.nu0)
+    ins = INS(sc.ins_sigma, sc.seed if seed is None else seed, sc.ins_noise)
+    controller.reset()
+    n = sc.n_control
+    xs = np.empty((n + 1, 12))
+    refs = np.empty((n + 1, 6))
+    taus = np.empty((n, 6))
+    step_us = np.empty(n)
+    fallbacks = sat = 0
+    applied = np.zeros(6)
+    t0 = time.perf_counter()
+    for k in range(n):
+        tk = k * sc.Ts
+        xs[k], refs[k] = plant.x, sc.eta_ref(tk)
+        meas = ins.measure(plant.x)
+        eta_m, nu_m = state_on_wire(meas[:6], meas[6:])
+        tau = wrench_on_wire(controller.step(tk, eta_m, nu_m, refs[k]))
+        taus[k], step_us[k] = tau, controller.info.step_us
+        fallbacks += controller.info.fallback
+        sat += controller.info.saturated
+        hold_and_step(plant, applied, tau, sc.substeps, delay_steps)
+        applied = tau
+    xs[n], refs[n] = plant.x, sc.eta_ref(n * sc.Ts)
+    wall = time.perf_counter() - t0
+    return RunLog(np.arange(n + 1) * sc.Ts, xs, refs, taus, step_us, controller.qp_failures,
+                  fallbacks, sat, wall)

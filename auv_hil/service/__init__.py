@@ -1,0 +1,1 @@
+"""Service plumbing: run-time helpers, config files, flags, sd_notify, deployment."""

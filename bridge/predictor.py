@@ -1,0 +1,49 @@
+"""Delay compensation for a networked controller (a state predictor, Smith-predictor style).
+
+A wrench computed from the state stamped t reaches the vehicle at t + delta (state age at the
+controller + the return trip + the plant's physics-step quantisation). Until then the vehicle
+holds the previous wrench tau_{k-1}, which the controller knows. Predicting the measured state
+forward by delta with the nominal model (paper eq. 2 without current, RK4) under tau_{k-1}, and
+computing the wrench for that predicted state, removes the delay from the loop seen by the
+controller. Without it MPC1 at the paper's tuning loses stability at about one physics step
+(10 ms) of delay (README 'Timing').
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from auv_hil.model.current import Current
+from auv_hil.model.dynamics import Model
+from auv_hil.model.rk4 import rk4_step
+
+_NO_CURRENT = Current()
+
+
+class Predictor:
+    """Predicts (eta, nu) forward with the nominal model (no current) of one vehicle."""
+
+    def __init__(self, model: Model, max_step: float = 0.01, compiled: bool = True) -> None:
+        self.model, self.max_step, self.compiled = model, max_step, compiled
+        if compiled:
+            from auv_hil.model.compiled import pack_current, pack_model
+            self._p, self._c = pack_model(model), pack_current(_NO_CURRENT)
+            self._out = np.empty(12)
+
+    def __call__(self, eta: np.ndarray, nu: np.ndarray, tau: np.ndarray,
+                 delta: float) -> tuple[np.ndarray, np.ndarray]:
+        """(eta, nu) after ``delta`` seconds (>= 0) under the wrench tau; unchanged if the
+        prediction fails (pitch singularity, non-finite)."""
+        if delta <= 0:
+            return eta, nu
+        n = max(1, int(np.ceil(delta / self.max_step)))
+        h = delta / n
+        x = np.concatenate((eta, nu))
+        if self.compiled:
+            from auv_hil.model.compiled import rk4_steps
+            if rk4_steps(self._p, self._c, x, np.asarray(tau, float), 0.0, h, n, self._out) < n:
+                return eta, nu
+            return self._out[:6].copy(), self._out[6:].copy()
+        for i in range(n):
+            x = rk4_step(self.model, x, tau, _NO_CURRENT, i * h, h)
+        return x[:6], x[6:]

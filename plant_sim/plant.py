@@ -1,0 +1,101 @@
+"""The simulated vehicle: RK4 integration of eqs. (1)-(2) with a zero-order hold on tau, and the
+INS measurement model (seeded additive Gaussian noise per channel).
+
+State x = [eta; nu] (NED m, rad; body FRD m/s, rad/s). Non-finite states or wrenches raise
+:class:`~auv_hil.errors.ModelError` and are never integrated.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from auv_hil.errors import ModelError
+from auv_hil.model.current import Current
+from auv_hil.model.dynamics import Model
+from auv_hil.model.rk4 import rk4_step
+
+
+class Plant:
+    """The vehicle's true state advanced at the physics step ``dt`` under a current.
+
+    ``compiled`` (default) integrates with the numba kernel of ``fastplant`` (same equations,
+    checked against :func:`rk4_step` in the tests); ``compiled=False`` uses the numpy reference.
+    """
+
+    def __init__(self, model: Model, current: Current, dt: float, eta0: np.ndarray,
+                 nu0: np.ndarray, compiled: bool = True) -> None:
+        if not dt > 0:
+            raise ValueError(f"physics step must be > 0, got {dt}")
+        self.model, self.current, self.dt = model, current, dt
+        self._x0 = np.concatenate((np.asarray(eta0, float), np.asarray(nu0, float)))
+        self.compiled = compiled
+        if compiled:
+            from auv_hil.model.compiled import pack_current, pack_model
+            self._p, self._c = pack_model(model), pack_current(current)
+            self._out = np.empty(12)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state at t = 0."""
+        self.x = self._x0.copy()
+        self.t = 0.0
+        self.steps = 0
+
+    @property
+    def eta(self) -> np.ndarray:
+        return self.x[:6]
+
+    @property
+    def nu(self) -> np.ndarray:
+        return self.x[6:]
+
+    def step(self, tau: np.ndarray, n: int = 1) -> None:
+        """Advance n physics steps holding the wrench tau = [X Y Z K M N] (N, N m)."""
+        tau = np.asarray(tau, float)
+        if tau.shape != (6,) or not np.all(np.isfinite(tau)):
+            raise ModelError(f"wrench must be 6 finite numbers, got {tau!r}")
+        if self.compiled:
+            from auv_hil.model.compiled import rk4_steps
+            done = rk4_steps(self._p, self._c, self.x, tau, self.t, self.dt, n, self._out)
+            self.x = self._out.copy()
+            self.steps += done
+            self.t = self.steps * self.dt
+            if done < n:  # replay the failing step in the reference to raise its error
+                x = rk4_step(self.model, self.x, tau, self.current, self.t, self.dt)
+                raise ModelError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
+            return
+        for _ in range(n):
+            x = rk4_step(self.model, self.x, tau, self.current, self.t, self.dt)
+            if not np.all(np.isfinite(x)):
+                raise ModelError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
+            self.x = x
+            self.steps += 1
+            self.t = self.steps * self.dt
+
+
+class INS:
+    """INS measurement: true [eta; nu] plus seeded white Gaussian noise, sigma per channel."""
+
+    def __init__(self, sigma: np.ndarray, seed: int, enabled: bool = True) -> None:
+        self.sigma = np.asarray(sigma, float)
+        if self.sigma.shape != (12,) or np.any(self.sigma < 0) or not np.all(
+                np.isfinite(self.sigma)):
+            raise ValueError(f"INS sigma must be 12 finite non-negative numbers, got {sigma!r}")
+        self.enabled = enabled and bool(np.any(self.sigma > 0))
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    def measure(self, x: np.ndarray) -> np.ndarray:
+        """A noisy copy of the 12-state x."""
+        if not self.enabled:
+            return np.array(x, float)
+        return x + self.sigma * self.rng.standard_normal(12)
+
+
+def hold_and_step(plant: Plant, tau_prev: np.ndarray, tau: np.ndarray, substeps: int,
+                  delay_steps: int) -> None:
+    """Advance one control period: ``delay_steps`` physics steps of tau_prev, then tau."""
+    d = min(max(delay_steps, 0), substeps)
+    if d:
+        plant.step(tau_prev, d)
+    plant.step(tau, substeps - d)
