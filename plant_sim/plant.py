@@ -2,14 +2,14 @@
 INS measurement model (seeded additive Gaussian noise per channel).
 
 State x = [eta; nu] (NED m, rad; body FRD m/s, rad/s). Non-finite states or wrenches raise
-:class:`~auv_hil.errors.ModelError` and are never integrated.
+:class:`~auv_hil.errors.NumericalError` and are never integrated.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from auv_hil.errors import ModelError
+from auv_hil.errors import NumericalError
 from auv_hil.model.current import Current
 from auv_hil.model.dynamics import Model
 from auv_hil.model.rk4 import rk4_step
@@ -53,7 +53,7 @@ class Plant:
         """Advance n physics steps holding the wrench tau = [X Y Z K M N] (N, N m)."""
         tau = np.asarray(tau, float)
         if tau.shape != (6,) or not np.all(np.isfinite(tau)):
-            raise ModelError(f"wrench must be 6 finite numbers, got {tau!r}")
+            raise NumericalError(f"wrench must be 6 finite numbers, got {tau!r}")
         if self.compiled:
             from auv_hil.model.compiled import rk4_steps
             done = rk4_steps(self._p, self._c, self.x, tau, self.t, self.dt, n, self._out)
@@ -62,12 +62,12 @@ class Plant:
             self.t = self.steps * self.dt
             if done < n:  # replay the failing step in the reference to raise its error
                 x = rk4_step(self.model, self.x, tau, self.current, self.t, self.dt)
-                raise ModelError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
+                raise NumericalError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
             return
         for _ in range(n):
             x = rk4_step(self.model, self.x, tau, self.current, self.t, self.dt)
             if not np.all(np.isfinite(x)):
-                raise ModelError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
+                raise NumericalError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
             self.x = x
             self.steps += 1
             self.t = self.steps * self.dt

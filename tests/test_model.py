@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from auv_hil.errors import ModelError
+from auv_hil.errors import NumericalError
 from auv_hil.model.dynamics import coriolis_a, coriolis_rb, damping, restoring
 from auv_hil.model.kinematics import J, Rzyx
 from auv_hil.model.lpv import lpv_matrices
@@ -66,7 +66,7 @@ def test_rotation_orthonormal(phi, theta, psi):
 
 
 def test_J_refuses_pitch_near_singularity():
-    with pytest.raises(ModelError, match="pitch"):
+    with pytest.raises(NumericalError, match="pitch"):
         J(np.array([0, 0, 0, 0, math.pi / 2 - 1e-3, 0]), margin=0.01)
     J(np.array([0, 0, 0, 0, math.pi / 2 - 0.02, 0]), margin=0.01)  # outside the margin: fine
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from auv_hil.errors import ModelError
+from auv_hil.errors import NumericalError
 from auv_hil.model.current import Current
 from plant_sim.plant import INS, Plant
 
@@ -45,7 +45,7 @@ def test_rk4_error_falls_16x_when_step_halved(naminow):
 
 def test_non_finite_wrench_is_refused(naminow):
     p = Plant(naminow, Current(), 0.01, np.zeros(6), np.zeros(6))
-    with pytest.raises(ModelError, match="finite"):
+    with pytest.raises(NumericalError, match="finite"):
         p.step(np.array([np.nan, 0, 0, 0, 0, 0]))
     assert p.steps == 0 and np.all(p.x == 0)
 
@@ -83,6 +83,6 @@ def test_compiled_plant_matches_reference(remus, naminow):
 def test_compiled_plant_refuses_pitch_singularity(naminow):
     p = Plant(naminow, Current(), 0.01, np.array([0, 0, 0, 0, 1.55, 0]),
               np.array([0, 0, 0, 0, 1.0, 0]))
-    with pytest.raises(ModelError):
+    with pytest.raises(NumericalError):
         p.step(np.zeros(6), 100)
     assert np.all(np.isfinite(p.x)) and abs(p.x[4]) < math.pi / 2

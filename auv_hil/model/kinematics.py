@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from auv_hil.errors import ModelError
+from auv_hil.errors import NumericalError
 
 DEFAULT_PITCH_MARGIN = 0.01
 """rad: J(eta) refuses |theta| closer than this to pi/2 (T(Theta) is singular there)."""
@@ -30,11 +30,11 @@ def Rzyx(phi: float, theta: float, psi: float) -> np.ndarray:
 def Tzyx(phi: float, theta: float, margin: float = DEFAULT_PITCH_MARGIN) -> np.ndarray:
     """Angular-velocity transformation Theta_dot = T(Theta) [p q r] (Fossen 2011, eq. 2.29).
 
-    Raises :class:`ModelError` when |theta| is within ``margin`` (rad) of pi/2.
+    Raises :class:`NumericalError` when |theta| is within ``margin`` (rad) of pi/2.
     """
     cth = math.cos(theta)
     if abs(cth) < math.sin(margin):
-        raise ModelError(f"pitch theta = {theta:.6f} rad is within {margin} rad of +-pi/2: "
+        raise NumericalError(f"pitch theta = {theta:.6f} rad is within {margin} rad of +-pi/2: "
                          "the Euler-angle kinematics J(eta) is singular there")
     sphi, cphi, tth = math.sin(phi), math.cos(phi), math.tan(theta)
     return np.array([
