@@ -14,6 +14,7 @@ import logging
 
 import numpy as np
 
+from auv_hil.link import ardusub as ardusub_state
 from auv_hil.link.wire import ardusub
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
@@ -58,7 +59,7 @@ class ArduSubLink:
     def __init__(self, target_system: int, manual_max: tuple[float, ...]) -> None:
         self.target_system = target_system
         self.w_max = np.asarray(manual_max, float)
-        self.assembler = ardusub.StateAssembler()
+        self.assembler = ardusub_state.StateAssembler()
         self.warn = RateLimitedLog()
         self.saturated_cmds = 0
         self.saturated_by_axis = dict.fromkeys(ardusub.AXES, 0)

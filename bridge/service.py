@@ -28,18 +28,15 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from auv_hil.controllers import make_controller
-from auv_hil.link.transport import open_transport
-from auv_hil.link.transport.base import check_exposure
-from auv_hil.link.wire import dialect as d
+from auv_hil.link.endpoint import Endpoint, EndpointSpec
 from auv_hil.link.wire import messages as msg
-from auv_hil.link.wire.codec import Codec
-from auv_hil.link.wire.signing import load_key
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
-from auv_hil.service.runtime import RateLimitedLog, StopFlag, Tlog, write_stats
+from auv_hil.service.runtime import StopFlag, write_stats
 from auv_hil.service.sdnotify import Notifier
 from bridge.autopilot import ArduSubLink, NativeLink
+from bridge.clock import VehicleClock
 from bridge.config import BridgeConfig
 from bridge.predictor import Predictor
 
@@ -48,34 +45,18 @@ log = logging.getLogger("auv_hil.bridge")
 MAX_POSITION, MAX_SPEED, MAX_RATE = 1.0e5, 50.0, 50.0
 
 
-class _FailingQP:
-    """Fault injection: the wrapped QP backend fails while ``active()`` is true."""
-
-    def __init__(self, inner, active) -> None:
-        self.inner, self.active, self.name = inner, active, inner.name
-
-    def solve(self, H, f, A, lo, hi):
-        from auv_hil.controllers.qp import QPResult
-        if self.active():
-            return QPResult(None, "injected failure", 0, False)
-        return self.inner.solve(H, f, A, lo, hi)
-
-
 @dataclass
 class BridgeStats:
     states_received: int = 0
     states_duplicate: int = 0
     states_stale: int = 0
     state_rejected_invalid: int = 0
-    state_rejected_signature: int = 0
-    frames_malformed: int = 0
     plant_resets: int = 0
     cmds_sent: int = 0
     cmd_resends: int = 0
     stale_ticks: int = 0
     state_timeouts: int = 0
     deadline_misses: int = 0
-    timesync_samples: int = 0
     delay_estimates_rejected: int = 0
     qp_failures: int = 0
     fallbacks: int = 0
@@ -100,64 +81,30 @@ class BridgeService:
             self.ctrl.step(k * self.sc.Ts, self.sc.eta0 + off, self.sc.nu0, self.sc.eta_ref(0.0))
         self.ctrl.reset()
         self._t_now = 0.0   # vehicle time of the state being served (for fault windows)
-        if cfg.inject_qp_failure and hasattr(self.ctrl, "qp"):
-            self.ctrl.qp = _FailingQP(self.ctrl.qp, lambda: any(
+        if cfg.inject_qp_failure:
+            self.ctrl.inject_qp_failure(lambda: any(
                 a <= self._t_now < a + dur for a, dur in cfg.inject_qp_failure))
         self.predict = Predictor(model)
         self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
-        check_exposure([cfg.connect, cfg.zenoh_connect], cfg.signing_key is not None,
-                       cfg.insecure, "bridge")
-        self.codec = Codec(self.link.sysid, self.link.compid)
-        if cfg.signing_key:
-            self.codec.setup_signing(load_key(cfg.signing_key))
-        t = open_transport(cfg.connect, "controller", cfg.target_system, cfg.zenoh_connect)
-        self.transport = cfg.impairment.wrap(t)
-        self.tlog = Tlog(cfg.tlog)
+        self.ep = Endpoint(EndpointSpec(
+            "bridge", cfg.connect, "controller", self.link.sysid, self.link.compid,
+            cfg.target_system, cfg.zenoh_connect, cfg.signing_key, cfg.insecure, cfg.impairment,
+            cfg.tlog))
+        self.clock = VehicleClock()
         self.stats = BridgeStats()
         self.stop = stop if stop is not None else StopFlag()
         self.notify = notifier if notifier is not None else Notifier()
-        self.warn = RateLimitedLog()
+        self.warn = self.ep.warn
         self.step_us: list[float] = []
         self.rec: list[np.ndarray] = []   # per step: t, eta (6), nu (6), tau (6), applied (6)
-        self._last_hb = -1e9
+        self._applied = np.zeros(6)        # the wrench the vehicle holds (what we last sent)
         self._last_t: int | None = None
         self._cached: bytes | None = None
-        self._ts_sent = -1e9
-        self._sync: list[tuple[float, float]] = []  # (rtt_s, offset_s) of recent exchanges
         self.delays: list[float] = []
-
-    def _send(self, frame: bytes) -> None:
-        self.tlog.write(frame)
-        self.transport.send(frame)
-
-    def _heartbeat(self) -> None:
-        now = time.monotonic()
-        if now - self._last_hb >= 1.0:
-            self._send(self.codec.pack(self.link.heartbeat()))
-            self._last_hb = now
-
-    def _timesync(self) -> None:
-        now = time.monotonic()
-        if now - self._ts_sent >= 1.0:
-            self._send(self.codec.pack(d.MAVLink_timesync_message(0, time.monotonic_ns())))
-            self._ts_sent = now
-
-    def _on_timesync(self, m) -> None:
-        if m.tc1 == 0:
-            return
-        now = time.monotonic_ns()
-        rtt = (now - m.ts1) / 1e9
-        if not (0 <= rtt < 5.0):
-            return
-        self._sync = [*self._sync[-9:], (rtt, m.tc1 / 1e9 - (m.ts1 / 1e9 + rtt / 2))]
-        self.stats.timesync_samples += 1
 
     def vehicle_time(self) -> float | None:
         """The vehicle's clock now (s), from the minimum-RTT TIMESYNC exchange."""
-        if not self._sync:
-            return None
-        _rtt, off = min(self._sync)
-        return time.monotonic() + off
+        return self.clock.now()
 
     def _delay(self, st: msg.State) -> float:
         """Expected time from the state's stamp until a wrench sent now is applied (s)."""
@@ -166,11 +113,10 @@ class BridgeService:
             return 0.0
         if self.cfg.predict not in ("auto", "on"):
             return float(self.cfg.predict) / 1e3
-        vt = self.vehicle_time()
+        vt = self.clock.now()
         if vt is None:
             return 0.0
-        rtt = min(self._sync)[0]
-        delay = vt - st.t_usec / 1e6 + rtt / 2 + self.sc.dt / 2
+        delay = vt - st.t_usec / 1e6 + self.clock.rtt / 2 + self.sc.dt / 2
         if not (0.0 <= delay <= self.cfg.max_predict):  # the clock estimate is not credible
             self.stats.delay_estimates_rejected += 1
             self.warn.warn("delay", f"bridge: delay estimate {delay * 1e3:.1f} ms outside "
@@ -179,15 +125,12 @@ class BridgeService:
         return delay
 
     def _states(self, timeout: float) -> list[msg.State]:
-        data = self.transport.recv(timeout)
-        if data is None:
-            return []
-        self.tlog.write(data)
-        before, before_sig = self.codec.bad_frames, self.codec.bad_signatures
+        """The vehicle's states in one datagram (TIMESYNC replies go to the clock); a state
+        from another system is ignored, an absurd or malformed one refused and counted."""
         out = []
-        for m in self.codec.parse(data):
+        for m in self.ep.receive(timeout):
             if m.get_type() == "TIMESYNC":
-                self._on_timesync(m)
+                self.clock.on_timesync(m)
                 continue
             if m.get_srcSystem() != self.cfg.target_system:
                 continue
@@ -202,8 +145,6 @@ class BridgeService:
             except ValueError as exc:
                 self.stats.state_rejected_invalid += 1
                 self.warn.warn("state", f"bridge: state refused: {exc}")
-        self.stats.frames_malformed += self.codec.bad_frames - before
-        self.stats.state_rejected_signature += self.codec.bad_signatures - before_sig
         return out
 
     def _compute(self, st: msg.State, delay: float = 0.0) -> bytes:
@@ -215,9 +156,10 @@ class BridgeService:
                 time.sleep(ms / 1e3)
         eta, nu = st.eta, st.nu
         if delay > 0:
-            eta, nu = self.predict(eta, nu, self.ctrl.tau_prev, delay)
+            eta, nu = self.predict(eta, nu, self._applied, delay)
             self.delays.append(delay)
-        tau = self.ctrl.step(t + delay, eta, nu, self.sc.eta_ref(t + delay))
+        tau = self.ctrl.step(t + delay, eta, nu, self.sc.eta_ref(t + delay),
+                             tau_applied=self._applied)
         self.step_us.append((time.perf_counter() - t0) * 1e6)
         flags = (msg.WRENCH_FALLBACK if self.ctrl.info.fallback else 0) | (
             msg.WRENCH_SATURATED if self.ctrl.info.saturated else 0)
@@ -225,10 +167,10 @@ class BridgeService:
         self.stats.qp_failures = self.ctrl.qp_failures
         frame = int(round(t / self.sc.Ts))
         m, applied = self.link.command(st, frame, tau, flags)
-        self.ctrl.tau_prev = applied = np.asarray(applied, float)
+        self._applied = applied = np.asarray(applied, float)
         if self.cfg.record:
             self.rec.append(np.concatenate(([t], st.eta, st.nu, tau, applied)))
-        return self.codec.pack(m)
+        return self.ep.codec.pack(m)
 
     def _accept(self, st: msg.State) -> str:
         """Classify a state against the last one: 'new', 'dup', 'stale' (reordered: older by
@@ -247,6 +189,7 @@ class BridgeService:
             log.warning("bridge: state time went back (%d -> %d us): plant restarted, "
                         "controller reset", self._last_t, st.t_usec)
             self.ctrl.reset()
+            self._applied = np.zeros(6)
             kind = "reset"
         self._last_t = st.t_usec
         return kind
@@ -254,18 +197,18 @@ class BridgeService:
     def run_lockstep(self) -> None:
         while not self.stop:
             self.notify.tick(self.status_line)
-            self._heartbeat()
+            self.ep.heartbeat(self.link.heartbeat)
             for st in self._states(0.2):
                 kind = self._accept(st)
                 if kind == "stale":
                     continue
                 if kind == "dup":
                     if self._cached is not None:
-                        self._send(self._cached)
+                        self.ep.send_frame(self._cached)
                         self.stats.cmd_resends += 1
                     continue
                 self._cached = self._compute(st)
-                self._send(self._cached)
+                self.ep.send_frame(self._cached)
                 self.stats.cmds_sent += 1
 
     def run_realtime(self) -> None:
@@ -276,8 +219,9 @@ class BridgeService:
         last_compute = None
         while not self.stop:
             self.notify.tick(self.status_line)
-            self._heartbeat()
-            self._timesync()
+            self.ep.heartbeat(self.link.heartbeat)
+            if (req := self.clock.request()) is not None:
+                self.ep.send(req)
             for st in self._states(0.05):
                 kind = self._accept(st)
                 if kind not in ("new", "reset"):
@@ -296,7 +240,7 @@ class BridgeService:
                 vt = self.vehicle_time()
                 if vt is not None and vt - st.t_usec / 1e6 > self.sc.Ts:
                     self.stats.stale_ticks += 1
-                self._send(self._compute(st, delay))
+                self.ep.send_frame(self._compute(st, delay))
                 self.stats.cmds_sent += 1
                 if time.monotonic() - now > self.sc.Ts:
                     self.stats.deadline_misses += 1
@@ -322,8 +266,7 @@ class BridgeService:
                 r = np.array(self.rec).reshape(-1, 25)
                 np.savez(self.cfg.record, t=r[:, 0], eta=r[:, 1:7], nu=r[:, 7:13],
                          tau=r[:, 13:19], applied=r[:, 19:25])
-            self.transport.close()
-            self.tlog.close()
+            self.ep.close()
             self.notify.close()
         return out
 
@@ -335,7 +278,7 @@ class BridgeService:
                 f"{st.states_received}, cmds sent {st.cmds_sent}, fallbacks {st.fallbacks}, "
                 f"qp failures {st.qp_failures}, deadline misses {st.deadline_misses}, "
                 f"state timeouts {st.state_timeouts}, refused {st.state_rejected_invalid} "
-                f"invalid / {st.state_rejected_signature} signature")
+                f"invalid / {self.ep.bad_signature} signature")
 
     def summary(self) -> dict:
         s = asdict(self.stats)
@@ -344,10 +287,13 @@ class BridgeService:
         s["controller"] = self.cfg.controller
         s["autopilot"] = self.cfg.autopilot
         s.update(self.link.counters())
-        s["frames_malformed_by_kind"] = dict(self.codec.bad_by_kind)
-        s["impair_dropped"] = getattr(self.transport, "dropped", 0) + getattr(
-            self.transport, "outage_dropped", 0)
-        s["impair_sent"] = getattr(self.transport, "sent", 0)
+        s["state_rejected_signature"] = self.ep.bad_signature
+        s["frames_malformed"] = self.ep.malformed
+        s["frames_malformed_by_kind"] = self.ep.malformed_by_kind
+        s["timesync_samples"] = self.clock.replies
+        tr = self.ep.transport
+        s["impair_dropped"] = getattr(tr, "dropped", 0) + getattr(tr, "outage_dropped", 0)
+        s["impair_sent"] = getattr(tr, "sent", 0)
         s["predicted_delay_ms"] = ({"median": float(np.median(self.delays)) * 1e3,
                                     "p99": float(np.percentile(self.delays, 99)) * 1e3}
                                    if self.delays else None)

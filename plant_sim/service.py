@@ -35,10 +35,23 @@ from auv_hil.model.vehicle import load_vehicle
 from auv_hil.service.runtime import StopFlag, percentiles_ms, write_stats
 from auv_hil.service.sdnotify import Notifier
 from plant_sim.config import PlantConfig
-from plant_sim.link import PlantLink
+from plant_sim.link import Command, PlantLink
 from plant_sim.plant import INS, Plant, hold_and_step
 
 log = logging.getLogger("plant_sim.plant")
+
+
+class _Held:
+    """The wrench being held (zero-order hold of the newest valid command) and when it came."""
+
+    def __init__(self, tau: np.ndarray) -> None:
+        self.tau, self.t_usec = tau, -1
+        self.wall = time.monotonic()   # monotonic time it arrived
+        self.sim_s = 0.0               # its arrival on the simulation clock (s)
+
+    def take(self, c: Command, sim_s: float) -> None:
+        self.tau, self.t_usec = c.tau, c.t_usec
+        self.wall, self.sim_s = time.monotonic(), sim_s
 
 
 class PlantService:
@@ -70,18 +83,11 @@ class PlantService:
         self._t_last: float | None = None
         Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0).step(
             np.zeros(6), 1)  # load the compiled kernel before the clock starts
-        self._last_hb = -1e9
 
     # -- helpers ------------------------------------------------------------------------------
     def _record(self, k: int) -> None:
         self.rec_x[k] = self.plant.x
         self.rec_ref[k] = self.sc.eta_ref(k * self.sc.Ts)
-
-    def _heartbeat(self) -> None:
-        now = time.monotonic()
-        if now - self._last_hb >= 1.0:
-            self.link.send_heartbeat()
-            self._last_hb = now
 
     def _gcs(self) -> None:
         x = self.plant.x
@@ -99,10 +105,10 @@ class PlantService:
         sent_at = -1e9
         while k < n and not self.stop:
             self.notify.tick(self.status_line)
-            self._heartbeat()
+            link.send_heartbeat()
             now = time.monotonic()
             if now - sent_at >= self.cfg.resend_timeout:
-                if link.transport.has_peer:
+                if link.has_peer:
                     link.send_state(k * Ts, meas, resend=sent_at > -1e9)
                     sent_at = now
                 else:  # UDP: no controller has written to us yet
@@ -139,79 +145,90 @@ class PlantService:
         self._t_last = time.monotonic()
 
     # -- real time ----------------------------------------------------------------------------
+    def _wait_for_controller(self) -> Command | None:
+        """Hold at t = 0, sending the state at the INS rate (not once per datagram that comes
+        in), until the controller answers; its first command, or None if stopped first."""
+        link = self.link
+        period = 1.0 / self.sc.ins_rate_hz
+        sent = 0.0   # monotonic time of the last state sent (0: none yet)
+        while not self.stop:
+            self.notify.tick(self.status_line)
+            link.send_heartbeat()
+            now = time.monotonic()
+            if link.has_peer and (sent == 0.0 or now - sent >= period):
+                link.send_state(0.0, self.ins.measure(self.plant.x))
+                sent = now
+            wait = sent + period - time.monotonic() if sent > 0 else period
+            cmds = link.poll(max(0.0, wait))
+            if cmds:
+                link.stats.cmds_accepted += len(cmds)
+                return cmds[-1]
+        return None
+
+    def _receive_until(self, due: float, t0: float, s: int, held: _Held) -> None:
+        """Take commands until the monotonic time ``due``: the newest valid one is held
+        (older or repeated ones are stale or duplicates, counted); at physics step s."""
+        link, dt = self.link, self.sc.dt
+        while (now := time.monotonic()) < due:
+            for c in link.poll(due - now, now - t0):
+                if c.stamped:
+                    self.rx_latencies.append(time.monotonic() - t0 - c.t_usec / 1e6)
+                if c.t_usec > held.t_usec:
+                    held.take(c, time.monotonic() - t0)
+                    link.stats.cmds_accepted += 1
+                    if c.stamped:  # applied at the next physics step, at sim time s * dt
+                        self.latencies.append(max(0.0, s * dt - c.t_usec / 1e6))
+                elif c.t_usec == held.t_usec:
+                    link.stats.cmds_duplicate += 1
+                else:
+                    link.stats.cmds_stale += 1
+
+    def _failsafe_update(self, t: float, silent_for: float, last_cmd_s: float) -> None:
+        """Enter the failsafe after ``command_timeout`` s without a valid command, leave it as
+        soon as one comes; said in the log and recorded as a period."""
+        silent = silent_for > self.cfg.command_timeout
+        if silent and not self.failsafe:
+            self.failsafe = True
+            self.link.stats.failsafe_events += 1
+            self.failsafe_periods.append({"enter_s": t, "last_cmd_s": last_cmd_s,
+                                          "exit_s": None})
+            log.warning("plant: no valid command for %.2f s at t = %.2f s: failsafe wrench",
+                        self.cfg.command_timeout, t)
+        elif not silent and self.failsafe:
+            self.failsafe = False
+            self.failsafe_periods[-1]["exit_s"] = t
+            log.warning("plant: commands are back at t = %.2f s: leaving failsafe", t)
+
     def run_realtime(self) -> None:
         sc, link, cfg = self.sc, self.link, self.cfg
         dt = sc.dt
         n_steps = sc.n_control * sc.substeps
         ins_every = max(1, int(round(sc.physics_rate_hz / sc.ins_rate_hz)))
         gcs_every = max(1, int(round(sc.physics_rate_hz / cfg.gcs_rate_hz)))
-        tau = np.array(cfg.failsafe_wrench, float)
-        last_cmd_t = -1
-        if cfg.wait_for_controller:  # hold at t = 0 until the controller answers
-            period = 1.0 / sc.ins_rate_hz
-            sent = 0.0   # monotonic time of the last state sent (0: none yet)
-            while not self.stop:
-                self.notify.tick(self.status_line)
-                self._heartbeat()
-                now = time.monotonic()
-                # at the INS rate, not once per datagram that comes in
-                if link.transport.has_peer and (sent == 0.0 or now - sent >= period):
-                    link.send_state(0.0, self.ins.measure(self.plant.x))
-                    sent = now
-                wait = sent + period - time.monotonic() if sent > 0 else period
-                cmds = link.poll(max(0.0, wait))
-                if cmds:
-                    tau, last_cmd_t = cmds[-1].tau, cmds[-1].t_usec
-                    link.stats.cmds_accepted += len(cmds)
-                    break
+        failsafe_tau = np.array(cfg.failsafe_wrench, float)
+        held = _Held(failsafe_tau)
+        first = self._wait_for_controller() if cfg.wait_for_controller else None
+        if first is not None:
+            held.take(first, 0.0)
         t0 = time.monotonic()
+        held.wall = t0
         if cfg.ready_file:  # the clock runs: orchestrators may start measuring
             Path(cfg.ready_file).write_text(f"{time.time():.6f}\n")
-        last_cmd_wall = t0
-        last_cmd_sim = 0.0
-        failsafe = False
         s = 0
         while s < n_steps and not self.stop:
             self.notify.tick(self.status_line)
-            due = t0 + s * dt
-            now = time.monotonic()
-            if now < due:
-                for c in link.poll(due - now, time.monotonic() - t0):
-                    if c.stamped:
-                        self.rx_latencies.append(time.monotonic() - t0 - c.t_usec / 1e6)
-                    if c.t_usec > last_cmd_t:
-                        tau, last_cmd_t = c.tau, c.t_usec
-                        last_cmd_wall = time.monotonic()
-                        last_cmd_sim = last_cmd_wall - t0
-                        link.stats.cmds_accepted += 1
-                        if c.stamped:  # applied at the next physics step, at sim time s * dt
-                            self.latencies.append(max(0.0, s * dt - c.t_usec / 1e6))
-                    elif c.t_usec == last_cmd_t:
-                        link.stats.cmds_duplicate += 1
-                    else:
-                        link.stats.cmds_stale += 1
-                continue
-            self._heartbeat()
+            self._receive_until(t0 + s * dt, t0, s, held)
+            if self.stop:
+                break
+            link.send_heartbeat()
             t = s * dt
             if s % ins_every == 0:
                 link.send_state(t, self.ins.measure(self.plant.x))
             if s % gcs_every == 0:
                 self._gcs()
-            silent = time.monotonic() - last_cmd_wall > cfg.command_timeout
-            if silent and not failsafe:
-                failsafe = True
-                link.stats.failsafe_events += 1
-                self.failsafe_periods.append({"enter_s": t, "last_cmd_s": last_cmd_sim,
-                                              "exit_s": None})
-                log.warning("plant: no valid command for %.2f s at t = %.2f s: failsafe wrench",
-                            cfg.command_timeout, t)
-            elif not silent and failsafe:
-                failsafe = False
-                self.failsafe_periods[-1]["exit_s"] = t
-                log.warning("plant: commands are back at t = %.2f s: leaving failsafe", t)
-            self.failsafe = failsafe
-            applied = np.array(cfg.failsafe_wrench, float) if failsafe else tau
-            link.stats.failsafe_s += dt if failsafe else 0.0
+            self._failsafe_update(t, time.monotonic() - held.wall, held.sim_s)
+            applied = failsafe_tau if self.failsafe else held.tau
+            link.stats.failsafe_s += dt if self.failsafe else 0.0
             if s % sc.substeps == 0:
                 k = s // sc.substeps
                 self._record(k)
@@ -245,11 +262,11 @@ class PlantService:
 
     def status_line(self) -> str:
         """One line of counters for systemd's STATUS= (``systemctl status``)."""
-        st = self.link.stats
+        st, ep = self.link.stats, self.link.ep
         return (f"{self.cfg.clock} t={self.plant.t:.1f}s{' FAILSAFE' if self.failsafe else ''}; "
                 f"states {st.state_msgs_sent}, cmds accepted {st.cmds_accepted}, refused "
-                f"{st.cmds_rejected_invalid} invalid / {st.cmds_rejected_signature} signature, "
-                f"stale {st.cmds_stale}, malformed {st.frames_malformed}, "
+                f"{st.cmds_rejected_invalid} invalid / {ep.bad_signature} signature, "
+                f"stale {st.cmds_stale}, malformed {ep.malformed}, "
                 f"failsafes {st.failsafe_events}")
 
     def stats(self) -> dict:
@@ -257,7 +274,7 @@ class PlantService:
         the controller's first answer (peer start-up excluded) to the last frame, and the
         real-time factor is simulated time over it."""
         sim = self.frames_done * self.sc.Ts
-        out = self.link.stats.as_dict()
+        out = self.link.as_dict()
         loop = self.wall_s
         if self.cfg.clock == "lockstep" and self._t_first is not None and self._t_last:
             loop = self._t_last - self._t_first
@@ -267,6 +284,5 @@ class PlantService:
                     "real_time_factor": sim / loop if loop > 0 else None,
                     "latency_ms": percentiles_ms(self.latencies),
                     "rx_latency_ms": percentiles_ms(self.rx_latencies),
-                    "frames_malformed_by_kind": dict(self.link.codec.bad_by_kind),
                     "failsafe_periods": self.failsafe_periods})
         return out

@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import common as mavcommon
 
 from auv_hil.harness.procs import free_port, service_cmd, service_env
 from auv_hil.harness.sitl import SitlOptions, run_sitl
+from auv_hil.link import ardusub as ardusub_state
 from auv_hil.link.wire import ardusub
 from auv_hil.model.kinematics import Rzyx
 from auv_hil.model.scenario import load_scenario
@@ -75,8 +76,8 @@ def test_out_of_range_and_disabled_axes():
 def test_state_from_attitude_and_local_position():
     eta = np.array([1.0, -2.0, 3.0, 0.1, -0.2, 2.5])
     nu = np.array([0.3, -0.1, 0.05, 0.01, 0.02, -0.03])
-    asm = ardusub.StateAssembler()
-    att, lpn = (_through_pymavlink(m) for m in ardusub.telemetry(1234, eta, nu))
+    asm = ardusub_state.StateAssembler()
+    att, lpn = (_through_pymavlink(m) for m in ardusub_state.telemetry(1234, eta, nu))
     assert asm.add(att) is None
     s = asm.add(lpn)
     assert s.t_usec == 1_234_000

@@ -10,7 +10,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from auv_hil.errors import ConfigError, NumericalError
+from auv_hil.errors import ConfigError, NumericalError, ServiceError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -47,7 +47,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, NumericalError) as exc:
+    except (ConfigError, ServiceError, NumericalError) as exc:
         print(f"auv-hil {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

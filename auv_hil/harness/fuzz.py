@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from auv_hil.errors import ServiceError
 from auv_hil.harness.procs import free_port, hello_plant, service_cmd, service_env
+from auv_hil.link import ardusub as ardusub_state
 from auv_hil.link.wire import ardusub
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as M
@@ -126,7 +128,7 @@ def _telemetry_factory(codec: Codec):
         t[0] += 100
         eta, nu = _random_state(rng, kind)
         stamp = t[0] if kind != "target" else int(rng.integers(0, 1 << 32))
-        att, lpn = ardusub.telemetry(stamp, eta, nu)
+        att, lpn = ardusub_state.telemetry(stamp, eta, nu)
         if kind == "nonfinite":
             bad = [np.nan, np.inf, -np.inf][int(rng.integers(3))]
             m = (att, lpn)[int(rng.integers(2))]
@@ -164,8 +166,8 @@ def fuzz_plant(n: int, seed: int, workdir: Path, profile: str = "auv-hil") -> di
     port = free_port()
     stats, rec = workdir / "plant.json", workdir / "rec.npz"
     plant = subprocess.Popen(service_cmd("plant", "--scenario", "no-current", "--listen",
-                                  f"udp://127.0.0.1:{port}", "--stats-json", str(stats),
-                                  "--record", str(rec), "--profile", profile),
+                                         f"udp://127.0.0.1:{port}", "--stats-json", str(stats),
+                                         "--record", str(rec), "--profile", profile),
                              env=service_env(), stderr=subprocess.DEVNULL)
     if profile == "ardusub":
         codec = Codec(255, d.MAV_COMP_ID_MISSIONPLANNER)
@@ -177,7 +179,7 @@ def fuzz_plant(n: int, seed: int, workdir: Path, profile: str = "auv-hil") -> di
     sock.settimeout(0.2)
     try:
         if not hello_plant(sock, codec, port):
-            raise RuntimeError("fuzz: the plant never answered")
+            raise ServiceError("fuzz: the plant never answered")
         sock.setblocking(False)
         for i in range(n):
             sock.sendto(mut.case(), ("127.0.0.1", port))
@@ -202,6 +204,33 @@ def fuzz_plant(n: int, seed: int, workdir: Path, profile: str = "auv-hil") -> di
             "applied_max_abs": float(np.abs(applied).max()) if len(applied) else 0.0}
 
 
+class _CommandWatch:
+    """Reads what the bridge sends back and counts its commands, and the non-finite or (for
+    MANUAL_CONTROL) out-of-range ones."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.codec = Codec(1, 1)
+        self.w_max = np.array(ardusub.DEFAULT_MANUAL_MAX)
+        self.wrenches = self.nonfinite = 0
+
+    def drain(self) -> None:
+        """Everything waiting on the (non-blocking) socket."""
+        try:
+            while True:
+                for m in self.codec.parse(self.sock.recv(65535)):
+                    kind = m.get_type()
+                    if kind == "AUV_WRENCH":
+                        self.wrenches += 1
+                        self.nonfinite += not np.all(np.isfinite(M.read_wrench(m)))
+                    elif kind == "MANUAL_CONTROL":
+                        self.wrenches += 1
+                        self.nonfinite += ardusub.manual_error(m) is not None or not np.all(
+                            np.isfinite(ardusub.manual_to_wrench(m, self.w_max)))
+        except BlockingIOError:
+            pass
+
+
 def fuzz_bridge(n: int, seed: int, workdir: Path, autopilot: str = "auv-hil") -> dict:
     """Act as the vehicle for a running bridge (lockstep; real time for an ArduSub) and throw n
     state cases at it. Every command it sends must be finite (and, for ArduSub, in range)."""
@@ -211,51 +240,35 @@ def fuzz_bridge(n: int, seed: int, workdir: Path, autopilot: str = "auv-hil") ->
     stats = workdir / "bridge.json"
     ctrl = "mpc1-robust" if autopilot == "ardusub" else "mpc1"
     bridge = subprocess.Popen(service_cmd("bridge", "--controller", ctrl, "--connect",
-                                   f"udp://127.0.0.1:{port}", "--scenario", "no-current",
-                                   "--stats-json", str(stats), "--autopilot", autopilot),
+                                          f"udp://127.0.0.1:{port}", "--scenario", "no-current",
+                                          "--stats-json", str(stats), "--autopilot", autopilot),
                               env=service_env(), stderr=subprocess.DEVNULL)
     codec = Codec(1, 1)
     mut = Mutator(seed, _telemetry_factory(codec) if autopilot == "ardusub"
                   else _state_factory(codec))
-    listen = Codec(1, 1)
-    w_max = np.array(ardusub.DEFAULT_MANUAL_MAX)
-    wrenches = nonfinite = 0
-    peer = None
+    watch = _CommandWatch(sock)
     sock.settimeout(60)
     try:
-        _, peer = sock.recvfrom(4096)   # the bridge's first heartbeat
+        try:
+            _, peer = sock.recvfrom(4096)   # the bridge's first heartbeat
+        except TimeoutError:
+            raise ServiceError("fuzz: the bridge sent no heartbeat within 60 s") from None
         sock.setblocking(False)
-
-        def drain() -> None:
-            nonlocal wrenches, nonfinite
-            try:
-                while True:
-                    data = sock.recv(65535)
-                    for m in listen.parse(data):
-                        if m.get_type() == "AUV_WRENCH":
-                            wrenches += 1
-                            nonfinite += not np.all(np.isfinite(M.read_wrench(m)))
-                        elif m.get_type() == "MANUAL_CONTROL":
-                            wrenches += 1
-                            nonfinite += ardusub.manual_error(m) is not None or not np.all(
-                                np.isfinite(ardusub.manual_to_wrench(m, w_max)))
-            except BlockingIOError:
-                pass
-
         for i in range(n):
             sock.sendto(mut.case(), peer)
             if i % 20 == 0:   # paced so the bridge's socket buffer never overflows
                 time.sleep(0.002)
-                drain()
+                watch.drain()
         time.sleep(1.0)
-        drain()
+        watch.drain()
         alive = bridge.poll() is None
     finally:
         bridge.send_signal(signal.SIGTERM)
         code = bridge.wait(timeout=30)
         sock.close()
     return {"stats": json.loads(stats.read_text()), "alive_during": alive, "exit_code": code,
-            "cases": mut.counts, "wrenches_seen": wrenches, "wrenches_nonfinite": nonfinite}
+            "cases": mut.counts, "wrenches_seen": watch.wrenches,
+            "wrenches_nonfinite": watch.nonfinite}
 
 
 def run_fuzz(cases: int, seed: int, profile: str = "auv-hil") -> dict:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from auv_hil.errors import ConfigError
+from auv_hil.errors import ServiceError
 from auv_hil.harness.procs import free_port, lockstep_cpu, service_cmd, service_env
 from auv_hil.link.transport.impair import Impairment
 from auv_hil.model.scenario import load_scenario
@@ -44,72 +44,86 @@ def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
             "--impair-seed", str(im.seed + seed_offset)]
 
 
+def _commands(opt: SitlOptions, url: str, d: Path) -> tuple[list[str], list[str]]:
+    """The plant's and the bridge's command lines for one session writing into ``d``."""
+    pin = ["--cpu", str(lockstep_cpu())] if opt.pin and opt.clock == "lockstep" else []
+    key = ["--signing-key", opt.signing_key] if opt.signing_key else []
+    ardusub = opt.autopilot == "ardusub"
+    plant = service_cmd("plant", "--scenario", opt.scenario, "--clock", opt.clock, "--listen",
+                        url, "--stats-json", str(d / "plant.json"), "--record",
+                        str(d / "rec.npz"), "--compute-delay-ms", str(opt.compute_delay_ms),
+                        *(["--tlog", opt.tlog] if opt.tlog else []),
+                        *_impair_args(opt.impairment, 0), *opt.extra_plant_args, *key,
+                        *(["--profile", "ardusub"] if ardusub else []), *pin)
+    bridge = service_cmd("bridge", "--controller", opt.controller, "--connect", url,
+                         "--scenario", opt.scenario, "--clock", opt.clock, "--stats-json",
+                         str(d / "bridge.json"), *_impair_args(opt.impairment, 1000), *key,
+                         *(["--autopilot", "ardusub"] if ardusub else []), *pin)
+    return plant, bridge
+
+
+def _supervise(plant: subprocess.Popen, bridge: subprocess.Popen, limit: float) -> tuple[str, str]:
+    """Wait for the plant to finish its scenario, then stop the bridge; (plant's, bridge's)
+    stderr. A bridge that dies early or a plant past ``limit`` s ends the session at once, with
+    both processes ended."""
+    t0 = time.monotonic()
+    try:
+        while plant.poll() is None:
+            if bridge.poll() is not None:
+                plant.kill()
+                raise ServiceError("sitl: the bridge exited early "
+                                   f"({bridge.returncode}): {bridge.stderr.read().strip()}")
+            if time.monotonic() - t0 > limit:
+                plant.kill()
+                bridge.kill()
+                raise ServiceError(f"sitl: the plant did not finish within {limit:.0f} s")
+            time.sleep(0.05)
+        _, plant_err = plant.communicate()
+    finally:
+        if bridge.poll() is None:
+            bridge.send_signal(signal.SIGTERM)
+        try:
+            _, bridge_err = bridge.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            bridge.kill()
+            _, bridge_err = bridge.communicate()
+    if plant.returncode != 0:
+        raise ServiceError(f"sitl: plant exited with {plant.returncode}: {plant_err.strip()}")
+    return plant_err, bridge_err
+
+
 def run_sitl(opt: SitlOptions) -> dict:
     """Run one SITL session; returns the report dict (see README 'SITL')."""
     sc = load_scenario(opt.scenario)
     port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)
     url = f"{opt.transport}://127.0.0.1:{port}"
-    pin = ["--cpu", str(lockstep_cpu())] if opt.pin and opt.clock == "lockstep" else []
     with tempfile.TemporaryDirectory(prefix="auv-hil-sitl-") as tmp:
         d = Path(tmp)
-        plant_cmd = service_cmd("plant", "--scenario", opt.scenario, "--clock", opt.clock,
-                                "--listen",
-                         url, "--stats-json", str(d / "plant.json"), "--record",
-                         str(d / "rec.npz"), "--compute-delay-ms", str(opt.compute_delay_ms),
-                         *(["--tlog", opt.tlog] if opt.tlog else []),
-                         *_impair_args(opt.impairment, 0), *opt.extra_plant_args,
-                         *(["--signing-key", opt.signing_key] if opt.signing_key else []),
-                         *(["--profile", "ardusub"] if opt.autopilot == "ardusub" else []), *pin)
-        bridge_cmd = service_cmd("bridge", "--controller", opt.controller, "--connect", url,
-                          "--scenario", opt.scenario, "--clock", opt.clock, "--stats-json",
-                          str(d / "bridge.json"), *_impair_args(opt.impairment, 1000),
-                          *(["--signing-key", opt.signing_key] if opt.signing_key else []),
-                          *(["--autopilot", "ardusub"] if opt.autopilot == "ardusub" else []),
-                          *pin)
+        plant_cmd, bridge_cmd = _commands(opt, url, d)
         env = service_env()
         t0 = time.monotonic()
         plant = subprocess.Popen(plant_cmd, env=env, stderr=subprocess.PIPE, text=True)
         bridge = subprocess.Popen(bridge_cmd, env=env, stderr=subprocess.PIPE, text=True)
         limit = 600.0 if opt.clock == "lockstep" else sc.duration_s + 60.0
-        try:
-            while plant.poll() is None:  # a bridge that dies early ends the session at once
-                if bridge.poll() is not None:
-                    plant.kill()
-                    raise ConfigError("sitl: the bridge exited early "
-                                      f"({bridge.returncode}): {bridge.stderr.read().strip()}")
-                if time.monotonic() - t0 > limit:
-                    plant.kill()
-                    bridge.kill()
-                    raise ConfigError(f"sitl: the plant did not finish within {limit:.0f} s")
-                time.sleep(0.05)
-            _, plant_err = plant.communicate()
-        finally:
-            if bridge.poll() is None:
-                bridge.send_signal(signal.SIGTERM)
-            try:
-                _, bridge_err = bridge.communicate(timeout=20)
-            except subprocess.TimeoutExpired:
-                bridge.kill()
-                _, bridge_err = bridge.communicate()
+        _, bridge_err = _supervise(plant, bridge, limit)
         wall = time.monotonic() - t0
-        if plant.returncode != 0:
-            raise ConfigError(f"sitl: plant exited with {plant.returncode}: {plant_err.strip()}")
         if not (d / "bridge.json").exists():
-            raise ConfigError(f"sitl: bridge wrote no stats: {bridge_err.strip()}")
+            raise ServiceError(f"sitl: bridge wrote no stats: {bridge_err.strip()}")
         ps = json.loads((d / "plant.json").read_text())
         bs = json.loads((d / "bridge.json").read_text())
         rec = np.load(d / "rec.npz")
         log = RunLog(rec["t"], rec["x"], rec["ref"], rec["tau"], np.zeros(0))
     if int(rec["frames"]) < sc.n_control:
-        raise ConfigError(f"sitl: only {int(rec['frames'])} of {sc.n_control} frames ran")
+        raise ServiceError(f"sitl: only {int(rec['frames'])} of {sc.n_control} frames ran")
     sent = bs["cmds_sent"] + bs["cmd_resends"]
+    lost = max(0, sent - ps["cmds_received"])
     out = {"transport": opt.transport, "clock": opt.clock, "controller": opt.controller,
            "autopilot": opt.autopilot,
            "scenario": sc.name, **metrics(log), "duration_s": sc.duration_s,
            "wall_s": ps["loop_wall_s"], "session_wall_s": wall,
            "real_time_factor": ps["real_time_factor"], "state_msgs": ps["state_msgs_sent"],
-           "cmd_msgs": sent, "cmds_lost": max(0, sent - ps["cmds_received"]),
-           "cmds_lost_fraction": (max(0, sent - ps["cmds_received"]) / sent) if sent else 0.0,
+           "cmd_msgs": sent, "cmds_lost": lost,
+           "cmds_lost_fraction": lost / sent if sent else 0.0,
            "deadline_misses": bs["deadline_misses"], "latency_ms": ps["latency_ms"],
            "services": {"plant": ps, "bridge": bs}}
     if opt.plot:

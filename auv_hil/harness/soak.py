@@ -17,6 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from auv_hil.errors import ServiceError
 from auv_hil.harness.procs import free_port, service_cmd, service_env
 
 
@@ -60,7 +61,7 @@ def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | 
         deadline = time.monotonic() + 120.0
         while not all((d / f"ready{i}").exists() for i in range(pairs)):
             if time.monotonic() > deadline or any(p.poll() is not None for p in plants):
-                raise RuntimeError("soak: not every pair started")
+                raise ServiceError("soak: not every pair started")
             time.sleep(0.1)
         t0 = time.monotonic()                              # every vehicle's clock runs
         time.sleep(min(3.0, duration / 4))
@@ -70,7 +71,7 @@ def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | 
         restarted = False
         while any(p.poll() is None for p in plants):
             if time.monotonic() - t0 > duration + 120:
-                raise RuntimeError("soak: the vehicles did not finish")
+                raise ServiceError("soak: the vehicles did not finish")
             if (router_restart_at is not None and not restarted
                     and time.monotonic() - t0 >= router_restart_at):
                 router.send_signal(signal.SIGKILL)

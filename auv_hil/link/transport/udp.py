@@ -7,7 +7,7 @@ from __future__ import annotations
 import select
 import socket
 
-from auv_hil.errors import ConfigError
+from auv_hil.errors import ConfigError, ServiceError
 from auv_hil.link.transport.base import Transport
 
 MAX_DATAGRAM = 65535
@@ -54,25 +54,29 @@ class UdpTransport(Transport):
             return False
 
     def recv(self, timeout: float | None) -> bytes | None:
+        """The next datagram, or None after ``timeout`` s. A closed or failed socket is a
+        :class:`~auv_hil.errors.ServiceError`, not a timeout."""
         # select() takes the timeout to the microsecond (a socket timeout rounds to whole ms,
         # which would make a paced loop late by up to 1 ms per wait)
+        if self.sock.fileno() < 0:
+            raise ServiceError(f"{self.url}: receive on a closed socket")
         self.sock.setblocking(False)
         while True:
             try:
                 ready, _, _ = select.select([self.sock], [], [],
                                             None if timeout is None else max(timeout, 0.0))
-            except (OSError, ValueError):
-                return None
+            except (OSError, ValueError) as exc:
+                raise ServiceError(f"{self.url}: cannot wait on the socket: {exc}") from None
             if not ready:
                 return None
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
-            except (TimeoutError, BlockingIOError):
+            except (TimeoutError, BlockingIOError, InterruptedError):
                 return None
             except ConnectionRefusedError:  # ICMP from a not-yet-listening peer: ignore
                 continue
-            except OSError:
-                return None
+            except OSError as exc:
+                raise ServiceError(f"{self.url}: receive failed: {exc}") from None
             if self.listen:
                 self.peer = addr
             return data

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import queue
 
-from auv_hil.errors import ConfigError
+from auv_hil.errors import ConfigError, ServiceError
 from auv_hil.link.transport.base import Transport
 
 
@@ -58,6 +58,7 @@ class ZenohTransport(Transport):
             raise ConfigError(f"{self.url}: cannot open Zenoh session: {exc}") from None
         out, inn = ("state", "cmd") if side == "vehicle" else ("cmd", "state")
         self._q: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self._closed = False
         self.pub = self.session.declare_publisher(
             key(sysid, out), express=True, congestion_control=zenoh.CongestionControl.DROP)
         self.sub = self.session.declare_subscriber(
@@ -71,6 +72,9 @@ class ZenohTransport(Transport):
             return False
 
     def recv(self, timeout: float | None) -> bytes | None:
+        """The next sample's payload, or None after ``timeout`` s; ServiceError once closed."""
+        if self._closed:
+            raise ServiceError(f"{self.url}: receive on a closed session")
         try:
             return self._q.get(timeout=timeout)
         except queue.Empty:
@@ -80,6 +84,8 @@ class ZenohTransport(Transport):
         """Close the session, waiting at most ``timeout`` s: a session whose router just went
         away can block in close, and a service must still exit promptly on SIGTERM."""
         import threading
+
+        self._closed = True
 
         def _close() -> None:
             try:

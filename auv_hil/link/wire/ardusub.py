@@ -20,20 +20,16 @@ are returned so the caller can count and flag saturation. The quantisation step 
 (Z_max/500 for heave): a round trip wrench -> MANUAL_CONTROL -> wrench is exact to half a step
 per axis.
 
-State from ArduSub's standard telemetry: ``ATTITUDE`` (#30: roll, pitch, yaw in rad; body rates
-p, q, r in rad/s) and ``LOCAL_POSITION_NED`` (#32: position and velocity in NED, m and m/s). The
-body velocity is nu_1 = R(Theta)^T v_NED (Fossen eq. 2.18). Both carry ``time_boot_ms``.
+The state carried by ArduSub's telemetry (ATTITUDE + LOCAL_POSITION_NED), which needs the
+kinematics, is ``auv_hil.link.ardusub``: this module is the wire format only.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 from auv_hil.errors import ConfigError
 from auv_hil.link.wire import dialect as d
-from auv_hil.link.wire.messages import State
 
 AXES = "XYZKMN"
 EXT_PITCH_ROLL = 0b11          # enabled_extensions: s (bit 0) and t (bit 1) carry data
@@ -97,68 +93,3 @@ def manual_control(target: int, axes: dict[str, int]) -> d.MAVLink_manual_contro
     """MANUAL_CONTROL with all six axes (pitch and roll through the extension fields)."""
     return d.MAVLink_manual_control_message(target, axes["x"], axes["y"], axes["z"], axes["r"],
                                             0, 0, EXT_PITCH_ROLL, axes["s"], axes["t"])
-
-
-def body_from_ned(euler: np.ndarray, v_ned: np.ndarray) -> np.ndarray:
-    """nu_1 = R(phi, theta, psi)^T v_NED (zyx Euler angles, rad)."""
-    from auv_hil.model.kinematics import Rzyx
-    return Rzyx(*euler).T @ np.asarray(v_ned, float)
-
-
-def telemetry(t_boot_ms: int, eta: np.ndarray, nu: np.ndarray) -> list:
-    """ATTITUDE then LOCAL_POSITION_NED of (eta, nu), as ArduSub streams them."""
-    from auv_hil.model.kinematics import Rzyx
-    v = Rzyx(*eta[3:6]) @ nu[:3]
-    return [d.MAVLink_attitude_message(int(t_boot_ms), *(float(x) for x in eta[3:6]),
-                                       *(float(x) for x in nu[3:6])),
-            d.MAVLink_local_position_ned_message(int(t_boot_ms), *(float(x) for x in eta[:3]),
-                                                 *(float(x) for x in v))]
-
-
-class StateAssembler:
-    """Pairs ATTITUDE with LOCAL_POSITION_NED into a :class:`State`.
-
-    A state is emitted on each LOCAL_POSITION_NED, with the newest ATTITUDE no more than
-    ``max_skew_ms`` apart (ArduSub streams the two at their own rates, and a link reorders
-    them). Its time is the newer of the two stamps; the older half is carried forward to it
-    with its own rates (position with v_NED, angles with T(Theta) omega), so a 20 ms old
-    attitude does not act as 20 ms of unmodelled delay. ValueError for non-finite fields."""
-
-    def __init__(self, max_skew_ms: int = 100) -> None:
-        self.max_skew_ms = max_skew_ms
-        self.att = None
-        self.unpaired = 0
-        self.skewed = 0        # states whose halves had different stamps
-
-    def add(self, m) -> State | None:
-        kind = m.get_type()
-        if kind == "ATTITUDE":
-            vals = [m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed]
-            if not all(math.isfinite(v) for v in vals):
-                raise ValueError("ATTITUDE has non-finite fields")
-            self.att = m
-            return None
-        if kind != "LOCAL_POSITION_NED":
-            return None
-        vals = [m.x, m.y, m.z, m.vx, m.vy, m.vz]
-        if not all(math.isfinite(v) for v in vals):
-            raise ValueError("LOCAL_POSITION_NED has non-finite fields")
-        a = self.att
-        if a is None or abs(int(a.time_boot_ms) - int(m.time_boot_ms)) > self.max_skew_ms:
-            self.unpaired += 1
-            return None
-        from auv_hil.model.kinematics import Tzyx
-        # bring the older half forward to the newer one's time (Fossen eq. 2.40 for the angles)
-        skew = (int(a.time_boot_ms) - int(m.time_boot_ms)) / 1e3
-        pos = np.array([m.x, m.y, m.z], float)
-        v_ned = np.array([m.vx, m.vy, m.vz], float)
-        euler = np.array([a.roll, a.pitch, a.yaw], float)
-        rates = np.array([a.rollspeed, a.pitchspeed, a.yawspeed], float)
-        if skew < 0:
-            euler = euler + Tzyx(euler[0], euler[1]) @ rates * -skew
-        elif skew > 0:
-            pos = pos + v_ned * skew
-        self.skewed += skew != 0
-        t_ms = max(int(a.time_boot_ms), int(m.time_boot_ms))
-        nu = np.concatenate((body_from_ned(euler, v_ned), rates))
-        return State(t_ms * 1000, np.concatenate((pos, euler)), nu, 0)
