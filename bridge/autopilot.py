@@ -30,6 +30,7 @@ class NativeLink:
 
     sysid, compid, mav_type = 254, d.MAV_COMP_ID_ONBOARD_COMPUTER, d.MAV_TYPE_ONBOARD_CONTROLLER
     name = "auv-hil"
+    state_ids = (d.MAVLINK_MSG_ID_ODOMETRY,)
 
     def __init__(self, target_system: int, target_component: int) -> None:
         self.target_system, self.target_component = target_system, target_component
@@ -55,6 +56,7 @@ class ArduSubLink:
 
     sysid, compid, mav_type = 255, d.MAV_COMP_ID_MISSIONPLANNER, d.MAV_TYPE_GCS
     name = "ardusub"
+    state_ids = (d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 
     def __init__(self, target_system: int, manual_max: tuple[float, ...]) -> None:
         self.target_system = target_system

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from auv_hil.errors import ConfigError
+from auv_hil.link.endpoint import MAX_BUSY_POLL_US
 from auv_hil.link.transport.base import check_exposure
 from auv_hil.link.transport.impair import Impairment
 from auv_hil.link.wire import ardusub
@@ -42,8 +43,12 @@ class BridgeConfig:
     inject_slow_step: tuple[tuple[float, float, float], ...] = ()
     signing_key: str | None = None
     insecure: bool = False
+    busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
 
     def validate(self) -> None:
+        if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
+            raise ConfigError(f"busy_poll_us must be in [0, {MAX_BUSY_POLL_US}] us, got "
+                              f"{self.busy_poll_us}")
         if self.autopilot not in AUTOPILOTS:
             raise ConfigError(f"autopilot must be one of {AUTOPILOTS}, got {self.autopilot!r}")
         if self.autopilot == "ardusub":

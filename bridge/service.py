@@ -29,6 +29,8 @@ import numpy as np
 
 from auv_hil.controllers import make_controller
 from auv_hil.link.endpoint import Endpoint, EndpointSpec
+from auv_hil.link.screen import FrameScreen
+from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import load_scenario
@@ -86,10 +88,12 @@ class BridgeService:
                 a <= self._t_now < a + dur for a, dur in cfg.inject_qp_failure))
         self.predict = Predictor(model)
         self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
+        screen = FrameScreen((d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_TIMESYNC,
+                              *self.link.state_ids), source=cfg.target_system)
         self.ep = Endpoint(EndpointSpec(
             "bridge", cfg.connect, "controller", self.link.sysid, self.link.compid,
             cfg.target_system, cfg.zenoh_connect, cfg.signing_key, cfg.insecure, cfg.impairment,
-            cfg.tlog))
+            cfg.tlog, busy_poll_us=cfg.busy_poll_us), screen)
         self.clock = VehicleClock()
         self.stats = BridgeStats()
         self.stop = stop if stop is not None else StopFlag()
@@ -131,8 +135,6 @@ class BridgeService:
         for m in self.ep.receive(timeout):
             if m.get_type() == "TIMESYNC":
                 self.clock.on_timesync(m)
-                continue
-            if m.get_srcSystem() != self.cfg.target_system:
                 continue
             try:
                 st = self.link.state(m)
@@ -278,7 +280,8 @@ class BridgeService:
                 f"{st.states_received}, cmds sent {st.cmds_sent}, fallbacks {st.fallbacks}, "
                 f"qp failures {st.qp_failures}, deadline misses {st.deadline_misses}, "
                 f"state timeouts {st.state_timeouts}, refused {st.state_rejected_invalid} "
-                f"invalid / {self.ep.bad_signature} signature")
+                f"invalid / {self.ep.bad_signature} signature, malformed {self.ep.malformed} "
+                f"({self.ep.rates()['refused_per_s']:.0f}/s refused)")
 
     def summary(self) -> dict:
         s = asdict(self.stats)
@@ -290,6 +293,10 @@ class BridgeService:
         s["state_rejected_signature"] = self.ep.bad_signature
         s["frames_malformed"] = self.ep.malformed
         s["frames_malformed_by_kind"] = self.ep.malformed_by_kind
+        s["frames_wrong_source"] = self.ep.wrong_source
+        s["frames_rate_limited"] = self.ep.rate_limited
+        s["datagrams_received"] = self.ep.datagrams
+        s.update(self.ep.rates())
         s["timesync_samples"] = self.clock.replies
         tr = self.ep.transport
         s["impair_dropped"] = getattr(tr, "dropped", 0) + getattr(tr, "outage_dropped", 0)

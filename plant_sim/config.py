@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from auv_hil.errors import ConfigError
+from auv_hil.link.endpoint import MAX_BUSY_POLL_US
 from auv_hil.link.transport.impair import Impairment
 from auv_hil.link.wire import ardusub
 
@@ -41,9 +42,13 @@ class PlantConfig:
     duration: float | None = None
     ready_file: str | None = None
     profile: str = "auv-hil"
+    busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
     manual_max_wrench: tuple[float, ...] = ardusub.DEFAULT_MANUAL_MAX
 
     def validate(self) -> None:
+        if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
+            raise ConfigError(f"busy_poll_us must be in [0, {MAX_BUSY_POLL_US}] us, got "
+                              f"{self.busy_poll_us}")
         if self.profile not in PROFILES:
             raise ConfigError(f"profile must be one of {PROFILES}, got {self.profile!r}")
         if self.profile == "ardusub":

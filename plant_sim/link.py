@@ -16,6 +16,7 @@ import numpy as np
 
 from auv_hil.link import ardusub as ardusub_state
 from auv_hil.link.endpoint import Endpoint, EndpointSpec
+from auv_hil.link.screen import FrameScreen, field_offset
 from auv_hil.link.wire import ardusub
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
@@ -64,6 +65,8 @@ class NativeVehicle:
     """The auv-hil plant: ODOMETRY out, AUV_WRENCH in."""
 
     command_type = "AUV_WRENCH"
+    command_cls = d.MAVLink_auv_wrench_message
+    target_field = "target_system"
 
     def __init__(self, cfg: PlantConfig, sigma: np.ndarray) -> None:
         self.sysid, self.compid = cfg.sysid, cfg.compid
@@ -94,6 +97,8 @@ class ArduSubVehicle:
     simulation time), MANUAL_CONTROL in, scaled by ``manual_max_wrench``."""
 
     command_type = "MANUAL_CONTROL"
+    command_cls = d.MAVLink_manual_control_message
+    target_field = "target"
 
     def __init__(self, cfg: PlantConfig) -> None:
         self.sysid = cfg.sysid
@@ -128,9 +133,14 @@ class PlantLink:
         self.stats = PlantStats()
         self.profile = (ArduSubVehicle(cfg) if cfg.profile == "ardusub"
                         else NativeVehicle(cfg, sigma))
+        cmd = self.profile.command_cls
+        screen = FrameScreen(
+            (d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_TIMESYNC, cmd.id),
+            {cmd.id: field_offset(cmd, self.profile.target_field)}, (cfg.sysid,))
         self.ep = Endpoint(EndpointSpec(
             "plant", cfg.listen, "vehicle", cfg.sysid, cfg.compid, cfg.sysid, cfg.zenoh_connect,
-            cfg.signing_key, cfg.insecure, cfg.impairment, cfg.tlog, cfg.gcs))
+            cfg.signing_key, cfg.insecure, cfg.impairment, cfg.tlog, cfg.gcs,
+            cfg.busy_poll_us), screen)
         self.warn = self.ep.warn
 
     @property
@@ -138,10 +148,17 @@ class PlantLink:
         return self.ep.has_peer
 
     def as_dict(self) -> dict:
-        """The counters, the link's refusals included."""
-        return {**asdict(self.stats), "cmds_rejected_signature": self.ep.bad_signature,
-                "frames_malformed": self.ep.malformed, "gcs_msgs_sent": self.ep.gcs_sent,
-                "frames_malformed_by_kind": self.ep.malformed_by_kind}
+        """The counters, the link's refusals included (a command for another system refused
+        by the screen counts as received, refused and wrong target, as one the profile
+        refuses)."""
+        ep = self.ep
+        out = asdict(self.stats)
+        for k in ("cmds_received", "cmds_rejected_invalid", "cmds_wrong_target"):
+            out[k] += ep.wrong_target
+        return {**out, "cmds_rejected_signature": ep.bad_signature,
+                "frames_malformed": ep.malformed, "frames_malformed_by_kind": ep.malformed_by_kind,
+                "frames_rate_limited": ep.rate_limited, "datagrams_received": ep.datagrams,
+                **ep.rates(), "gcs_msgs_sent": ep.gcs_sent}
 
     # -- outgoing ---------------------------------------------------------------------------
     def send_state(self, t: float, meas: np.ndarray, resend: bool = False) -> None:

@@ -167,16 +167,17 @@ class PlantService:
 
     def _receive_until(self, due: float, t0: float, s: int, held: _Held) -> None:
         """Take commands until the monotonic time ``due``: the newest valid one is held
-        (older or repeated ones are stale or duplicates, counted); at physics step s."""
+        (older or repeated ones are stale or duplicates, counted); at physics step s. Latency
+        samples are taken from accepted commands only."""
         link, dt = self.link, self.sc.dt
         while (now := time.monotonic()) < due:
             for c in link.poll(due - now, now - t0):
-                if c.stamped:
-                    self.rx_latencies.append(time.monotonic() - t0 - c.t_usec / 1e6)
                 if c.t_usec > held.t_usec:
                     held.take(c, time.monotonic() - t0)
                     link.stats.cmds_accepted += 1
-                    if c.stamped:  # applied at the next physics step, at sim time s * dt
+                    if c.stamped:  # over accepted commands only: a replayed one is no sample
+                        self.rx_latencies.append(held.sim_s - c.t_usec / 1e6)
+                        # applied at the next physics step, at sim time s * dt
                         self.latencies.append(max(0.0, s * dt - c.t_usec / 1e6))
                 elif c.t_usec == held.t_usec:
                     link.stats.cmds_duplicate += 1
@@ -266,8 +267,8 @@ class PlantService:
         return (f"{self.cfg.clock} t={self.plant.t:.1f}s{' FAILSAFE' if self.failsafe else ''}; "
                 f"states {st.state_msgs_sent}, cmds accepted {st.cmds_accepted}, refused "
                 f"{st.cmds_rejected_invalid} invalid / {ep.bad_signature} signature, "
-                f"stale {st.cmds_stale}, malformed {ep.malformed}, "
-                f"failsafes {st.failsafe_events}")
+                f"stale {st.cmds_stale}, malformed {ep.malformed} "
+                f"({ep.rates()['refused_per_s']:.0f}/s refused), failsafes {st.failsafe_events}")
 
     def stats(self) -> dict:
         """Counters and timing. ``wall_s`` is the whole run; in lockstep ``loop_wall_s`` runs from

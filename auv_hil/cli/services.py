@@ -73,7 +73,7 @@ def _run_plant(args) -> int:
                       compute_delay_ms=args.compute_delay_ms,
                       wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
                       impairment=impairment_from(args), signing_key=args.signing_key,
-                      insecure=args.insecure)
+                      insecure=args.insecure, busy_poll_us=args.busy_poll_us)
     return serve("plant", cfg, PlantService, args)
 
 
@@ -128,7 +128,8 @@ def _run_bridge(args) -> int:
                        impairment=impairment_from(args),
                        inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
-                       signing_key=args.signing_key, insecure=args.insecure)
+                       signing_key=args.signing_key, insecure=args.insecure,
+                       busy_poll_us=args.busy_poll_us)
     return serve("bridge", cfg, BridgeService, args)
 
 

@@ -42,8 +42,8 @@ def lockstep_cpu() -> int:
 
     Lockstep frames alternate strictly (the plant waits while the bridge computes, and the other
     way round), so two cores buy no parallelism. On one core, each hand-over finds the other
-    process runnable at once: no cross-core wake-up, and the CPU never idles, where a VM loses
-    its caches. (Figures: docs/performance.md.)"""
+    process runnable at once: no cross-core wake-up, and the CPU never idles (an idle virtual
+    CPU tends to lose its caches). Figures: docs/performance.md."""
     return max(os.sched_getaffinity(0))
 
 

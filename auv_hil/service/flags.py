@@ -134,10 +134,15 @@ def impairment_from(args: argparse.Namespace):
 
 
 def add_service_args(p: argparse.ArgumentParser) -> None:
-    """The flags ``plant`` and ``bridge`` share: logging, CPUs, the ArduSub scale, impairment,
-    signing, and the configuration file."""
+    """The flags ``plant`` and ``bridge`` share: logging, CPUs, busy-poll, the ArduSub scale,
+    impairment, signing, and the configuration file."""
+    from auv_hil.link.endpoint import MAX_BUSY_POLL_US
     p.add_argument("-v", "--verbose", action="store_true")
     add_cpu_arg(p)
+    p.add_argument("--busy-poll-us", type=number(0.0, MAX_BUSY_POLL_US), default=0.0,
+                   metavar="US", help="before each blocking wait on the link, poll it without "
+                   "sleeping for up to US microseconds (default 0: never spin). For a service "
+                   "that owns a core (--cpu): it trades that core for a shorter wake-up")
     add_manual_args(p)
     add_impairment_args(p)
     add_security_args(p)

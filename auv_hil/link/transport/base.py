@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ipaddress
+import time
 from abc import ABC, abstractmethod
 from urllib.parse import urlsplit
 
@@ -26,6 +27,33 @@ class Transport(ABC):
 
     @abstractmethod
     def close(self) -> None: ...
+
+    def recv_many(self, timeout: float | None, limit: int,
+                  spin: float = 0.0) -> list[tuple[bytes, object]]:
+        """Up to ``limit`` datagrams with their source (None where the transport has no
+        addresses): the first waits up to ``timeout`` s, the rest only if already there. With
+        ``spin`` > 0 the first wait polls without sleeping for up to ``spin`` s (busy-poll)."""
+        out: list[tuple[bytes, object]] = []
+        deadline = time.monotonic() + min(spin, timeout if timeout is not None else spin)
+        data = None
+        while spin > 0 and data is None and time.monotonic() < deadline:
+            data = self.recv(0.0)
+        if data is None:
+            rest = None if timeout is None else max(0.0, timeout - spin) if spin else timeout
+            data = self.recv(rest)
+        while data is not None:
+            out.append((data, None))
+            if len(out) >= limit:
+                break
+            data = self.recv(0.0)
+        return out
+
+    def confirm_peer(self, source: object) -> None:  # noqa: B027 -- optional, no-op here
+        """``source`` sent a valid frame: a listening transport answers it from now on."""
+
+    def is_peer(self, source: object) -> bool:
+        """Whether ``source`` is the confirmed peer (always, where there are no addresses)."""
+        return True
 
     @property
     def has_peer(self) -> bool:

@@ -121,6 +121,16 @@ class Impaired(Transport):
     def recv(self, timeout: float | None) -> bytes | None:
         return self.inner.recv(timeout)
 
+    def recv_many(self, timeout: float | None, limit: int,
+                  spin: float = 0.0) -> list[tuple[bytes, object]]:
+        return self.inner.recv_many(timeout, limit, spin)
+
+    def confirm_peer(self, source: object) -> None:
+        self.inner.confirm_peer(source)
+
+    def is_peer(self, source: object) -> bool:
+        return self.inner.is_peer(source)
+
     def close(self) -> None:
         with self._cv:
             self._stop = True

@@ -1,16 +1,32 @@
-"""UDP transport: the vehicle side binds HOST:PORT and answers the last peer that wrote to it
-(like pymavlink's ``udpin:``); the controller side sends to HOST:PORT from an ephemeral port and
-accepts datagrams only from there (like ``udpout:``)."""
+"""UDP transport: the vehicle side binds HOST:PORT and answers the last peer that sent it a valid
+frame (like pymavlink's ``udpin:``, but garbage from elsewhere cannot take the link over); the
+controller side sends to HOST:PORT from an ephemeral port and accepts datagrams only from there
+(like ``udpout:``)."""
 
 from __future__ import annotations
 
 import select
 import socket
+import time
 
 from auv_hil.errors import ConfigError, ServiceError
 from auv_hil.link.transport.base import Transport
 
 MAX_DATAGRAM = 65535
+RCVBUF_BYTES = 4 << 20   # bursts: ~30 000 small frames, over a second of a 20 000/s flood
+
+
+def set_rcvbuf(sock: socket.socket, size: int) -> int:
+    """Ask for a receive buffer of ``size`` bytes (beyond net.core.rmem_max where we are
+    allowed to, SO_RCVBUFFORCE); returns what the kernel granted."""
+    force = getattr(socket, "SO_RCVBUFFORCE", None)
+    try:
+        if force is None:
+            raise PermissionError
+        sock.setsockopt(socket.SOL_SOCKET, force, size)
+    except OSError:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
 class UdpTransport(Transport):
@@ -31,7 +47,7 @@ class UdpTransport(Transport):
             self.sock.close()
             raise ConfigError(f"{self.url}: cannot {'bind' if listen else 'connect'}: "
                               f"{exc}") from None
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.rcvbuf = set_rcvbuf(self.sock, RCVBUF_BYTES)
 
     @property
     def local_port(self) -> int:
@@ -56,30 +72,65 @@ class UdpTransport(Transport):
     def recv(self, timeout: float | None) -> bytes | None:
         """The next datagram, or None after ``timeout`` s. A closed or failed socket is a
         :class:`~auv_hil.errors.ServiceError`, not a timeout."""
+        got = self.recv_many(timeout, 1)
+        return got[0][0] if got else None
+
+    def _wait(self, timeout: float | None) -> bool:
         # select() takes the timeout to the microsecond (a socket timeout rounds to whole ms,
         # which would make a paced loop late by up to 1 ms per wait)
-        if self.sock.fileno() < 0:
-            raise ServiceError(f"{self.url}: receive on a closed socket")
-        self.sock.setblocking(False)
+        try:
+            ready, _, _ = select.select([self.sock], [], [],
+                                        None if timeout is None else max(timeout, 0.0))
+        except (OSError, ValueError) as exc:
+            raise ServiceError(f"{self.url}: cannot wait on the socket: {exc}") from None
+        return bool(ready)
+
+    def _read(self) -> tuple[bytes, tuple[str, int]] | None:
+        """One datagram if one is waiting (the socket is non-blocking), else None."""
         while True:
             try:
-                ready, _, _ = select.select([self.sock], [], [],
-                                            None if timeout is None else max(timeout, 0.0))
-            except (OSError, ValueError) as exc:
-                raise ServiceError(f"{self.url}: cannot wait on the socket: {exc}") from None
-            if not ready:
-                return None
-            try:
-                data, addr = self.sock.recvfrom(MAX_DATAGRAM)
-            except (TimeoutError, BlockingIOError, InterruptedError):
+                return self.sock.recvfrom(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError, TimeoutError):
                 return None
             except ConnectionRefusedError:  # ICMP from a not-yet-listening peer: ignore
                 continue
             except OSError as exc:
                 raise ServiceError(f"{self.url}: receive failed: {exc}") from None
-            if self.listen:
-                self.peer = addr
-            return data
+
+    def recv_many(self, timeout: float | None, limit: int,
+                  spin: float = 0.0) -> list[tuple[bytes, object]]:
+        """Up to ``limit`` datagrams with their source address, in one drain of the socket:
+        the first waits up to ``timeout`` s (polling without sleep for the first ``spin`` s),
+        the rest are taken only if already queued. The vehicle side answers a source only once
+        :meth:`confirm_peer` is called for it (a valid frame came from there), so garbage from
+        another address cannot turn the link away from the controller."""
+        if self.sock.fileno() < 0:
+            raise ServiceError(f"{self.url}: receive on a closed socket")
+        self.sock.setblocking(False)
+        got = self._read()
+        if got is None and spin > 0:
+            end = time.monotonic() + (spin if timeout is None else min(spin, timeout))
+            while got is None and time.monotonic() < end:
+                got = self._read()
+        if got is None:
+            wait = timeout if timeout is None or not spin else max(0.0, timeout - spin)
+            if not self._wait(wait):
+                return []
+            got = self._read()
+        out: list[tuple[bytes, object]] = []
+        while got is not None:
+            out.append(got)
+            if len(out) >= limit:
+                break
+            got = self._read()
+        return out
+
+    def confirm_peer(self, source: object) -> None:
+        if self.listen and source is not None:
+            self.peer = source  # type: ignore[assignment]
+
+    def is_peer(self, source: object) -> bool:
+        return not self.listen or source == self.peer
 
     def close(self) -> None:
         self.sock.close()

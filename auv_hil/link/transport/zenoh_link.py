@@ -5,9 +5,9 @@ The vehicle side listens on tcp/HOST:PORT, the controller side connects to it; m
 scouting is off, so nothing leaves loopback unless configured. ``zenoh_connect`` (e.g.
 ``tcp/10.0.0.2:7447``) instead joins an existing Zenoh router, as a multi-host deployment does.
 Received samples land in a queue from Zenoh's callback thread; ``recv`` blocks on that queue.
-In peer mode both ends are ours, so they use Zenoh's low-latency unicast transport (measured on
-this machine: ping-pong RTT 300 -> 220 us median, lockstep SITL 70-73x -> 86-92x real time);
-through a router (client mode) the default transport is kept, as the router's is unknown.
+In peer mode both ends are ours, so they use Zenoh's low-latency unicast transport (no batching
+pipeline: a shorter round trip, figures in docs/performance.md); through a router (client mode)
+the default transport is kept, as the router's is unknown.
 """
 
 from __future__ import annotations
