@@ -211,7 +211,7 @@ class PlantService:
         first = self._wait_for_controller() if cfg.wait_for_controller else None
         if first is not None:
             held.take(first, 0.0)
-        t0 = time.monotonic()
+        t0 = self._t_first = time.monotonic()
         held.wall = t0
         if cfg.ready_file:  # the clock runs: orchestrators may start measuring
             Path(cfg.ready_file).write_text(f"{time.time():.6f}\n")
@@ -236,6 +236,7 @@ class PlantService:
                 self.rec_tau[k] = applied
             self.plant.step(applied)
             s += 1
+        self._t_last = time.monotonic()
         self.frames_done = s // sc.substeps
         self._record(self.frames_done)
 
@@ -271,15 +272,18 @@ class PlantService:
                 f"({ep.rates()['refused_per_s']:.0f}/s refused), failsafes {st.failsafe_events}")
 
     def stats(self) -> dict:
-        """Counters and timing. ``wall_s`` is the whole run; in lockstep ``loop_wall_s`` runs from
-        the controller's first answer (peer start-up excluded) to the last frame, and the
-        real-time factor is simulated time over it."""
+        """Counters and timing. ``wall_s`` is the whole run; ``loop_wall_s`` runs while the
+        simulation clock does (peer start-up and the wait for the controller excluded): in
+        lockstep from the controller's first answer to the last frame, in real time from the
+        clock's start to the last physics step. The real-time factor is simulated time over
+        it."""
         sim = self.frames_done * self.sc.Ts
         out = self.link.as_dict()
         loop = self.wall_s
-        if self.cfg.clock == "lockstep" and self._t_first is not None and self._t_last:
+        if self._t_first is not None and self._t_last:
             loop = self._t_last - self._t_first
-            sim = max(self.frames_done - 1, 0) * self.sc.Ts
+            if self.cfg.clock == "lockstep":
+                sim = max(self.frames_done - 1, 0) * self.sc.Ts
         out.update({"clock": self.cfg.clock, "frames": self.frames_done, "sim_s": sim,
                     "wall_s": self.wall_s, "loop_wall_s": loop,
                     "real_time_factor": sim / loop if loop > 0 else None,

@@ -292,4 +292,44 @@ def _run_soak(args) -> int:
     return 0
 
 
-REGISTRY = [_plant, _bridge, _sitl, _bench, _fuzz, _router, _soak]
+def _flood(sub) -> None:
+    from auv_hil.controllers import PRESETS
+    p = sub.add_parser(
+        "flood", help="a real-time docking run with both services flooded by garbage",
+        description="Run a real-time plant and bridge on loopback through a relay that adds, "
+        "towards each, RATE datagrams/s of random bytes behind a MAVLink 2 magic byte and "
+        "well-formed frames for another system; report whether the vehicle still docks.")
+    p.add_argument("--rate", type=positive, default=20000.0, metavar="N",
+                   help="hostile datagrams per second towards each service (default 20000)")
+    p.add_argument("--controller", choices=sorted(PRESETS), default="mpc1-robust")
+    p.add_argument("--scenario", default="max-current")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--signing-key", metavar="FILE", help="both services sign and verify")
+    p.add_argument("--json", metavar="FILE")
+    p.set_defaults(func=_run_flood)
+
+
+def _run_flood(args) -> int:
+    from auv_hil.harness.flood import FloodOptions, run_flood
+    from auv_hil.service.runtime import write_json
+    r = run_flood(FloodOptions(args.rate, args.controller, args.scenario, args.seed,
+                               args.signing_key))
+    print(flood_line(r))
+    if args.json:
+        write_json(args.json, r)
+    return 0
+
+
+def flood_line(r: dict) -> str:
+    """One line of a flood run's outcome."""
+    fe, ps, bs = r["final_error"], r["services"]["plant"], r["services"]["bridge"]
+    return (f"flood {r['relay']['flood_rate_each']:.0f}/s each{' signed' if r['signed'] else ''}"
+            f": final error {max(fe['x_mm'], fe['y_mm'], fe['z_mm']):.2f} mm, RTF "
+            f"{r['real_time_factor']:.3f}, failsafes {r['failsafe_events']}, state timeouts "
+            f"{r['state_timeouts']}, cmds accepted {ps['cmds_accepted']}, plant refused "
+            f"{ps['frames_malformed']} malformed + {ps['cmds_wrong_target']} wrong target "
+            f"(peak {ps['refused_per_s_peak']:.0f}/s), bridge refused {bs['frames_malformed']} "
+            f"malformed + {bs['frames_wrong_source']} wrong source")
+
+
+REGISTRY = [_plant, _bridge, _sitl, _bench, _fuzz, _flood, _router, _soak]
