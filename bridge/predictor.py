@@ -6,7 +6,7 @@ holds the previous wrench tau_{k-1}, which the controller knows. Predicting the 
 forward by delta with the nominal model (paper eq. 2 without current, RK4) under tau_{k-1}, and
 computing the wrench for that predicted state, removes the delay from the loop seen by the
 controller. Without it MPC1 at the paper's tuning loses stability at about one physics step
-(10 ms) of delay (README 'Timing').
+(10 ms) of delay (docs/robustness.md, delay compensation).
 """
 
 from __future__ import annotations

@@ -93,7 +93,7 @@ def _supervise(plant: subprocess.Popen, bridge: subprocess.Popen, limit: float) 
 
 
 def run_sitl(opt: SitlOptions) -> dict:
-    """Run one SITL session; returns the report dict (see README 'SITL')."""
+    """Run one SITL session; returns the report dict (keys: docs/reproduction.md, SITL)."""
     sc = load_scenario(opt.scenario)
     port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)
     url = f"{opt.transport}://127.0.0.1:{port}"
