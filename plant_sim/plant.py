@@ -18,8 +18,9 @@ from auv_hil.model.rk4 import rk4_step
 class Plant:
     """The vehicle's true state advanced at the physics step ``dt`` under a current.
 
-    ``compiled`` (default) integrates with the numba kernel of ``fastplant`` (same equations,
-    checked against :func:`rk4_step` in the tests); ``compiled=False`` uses the numpy reference.
+    ``compiled`` (default) integrates with the numba kernel ``auv_hil.model.compiled.rk4_steps``
+    (same equations, checked against :func:`rk4_step` in the tests); ``compiled=False`` uses the
+    numpy reference. ``dt`` in s.
     """
 
     def __init__(self, model: Model, current: Current, dt: float, eta0: np.ndarray,

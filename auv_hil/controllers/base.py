@@ -97,10 +97,10 @@ class PredictiveController(Controller):
 
     def __init__(self, model: Model, Ts: float, tuning, fast: bool = True,
                  input_limits: bool = True) -> None:
-        from auv_hil.controllers.compiled import pack
         from auv_hil.controllers.condense import InputConstraints
         from auv_hil.controllers.qp import make_qp
         from auv_hil.controllers.tuning import diag6
+        from auv_hil.model.compiled import pack_model
 
         super().__init__(model, Ts)
         self.fast = fast
@@ -114,6 +114,6 @@ class PredictiveController(Controller):
         self.limits = InputConstraints(t.Nu, lim.tau_max if lim else None,
                                        lim.dtau_max if lim else None)
         self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
-        self._packed = pack(model)
+        self._packed = pack_model(model)
         self._qd = np.ascontiguousarray(np.diag(self.Q))
         self._rd = np.ascontiguousarray(np.diag(self.R))

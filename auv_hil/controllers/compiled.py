@@ -2,7 +2,9 @@
 
 What the reference does with general matrices, this does with the structure of the model:
 
-* A_k from C(nu) + D(nu) written out (no 6x6 skew products), H_k = J(eta) Ts;
+* A_k = I - M^-1 (C(nu) + D(nu)) Ts and H_k = J(eta) Ts from the model kernels of
+  ``auv_hil.model.compiled`` (the ones the plant integrates; C, D and J written out entry by
+  entry, no 6x6 skew products), on the packed model ``pack_model(model)``;
 * At^i = [[A^i, 0], [H S_i, I]] with S_i = sum_{j<i} A^j: N small products, no matrix powers;
 * the stage weight is diagonal, so the condensed Hessian is a sum of weighted block products;
 * the state-dependent DARE is solved by Newton-Kleinman (Hewer) iterations warm-started from the
@@ -14,94 +16,31 @@ What the reference does with general matrices, this does with the structure of t
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
-from auv_hil.model.dynamics import Model
-
-
-def pack(model: Model) -> np.ndarray:
-    """Flat parameters: M_RB + M_A (6x6), M^-1 (6x6), damping coefficients, pitch margin."""
-    d = model.dmp
-    damp = [d[k] for k in ("Xuu", "Yvv", "Zww", "Kpp", "Mqq", "Nrr", "Yrr", "Zqq", "Mww",
-                           "Nvv")]
-    return np.concatenate((model.M_RB.ravel(), model.M_A.ravel(), model.Minv.ravel(), damp,
-                           [math.sin(model.pitch_margin)]))
-
-
-@njit(cache=True)
-def _m2c_add(M, v, C):
-    """C += m2c(M, v) (Fossen eq. 3.46)."""
-    a = np.zeros(3)
-    b = np.zeros(3)
-    for i in range(3):
-        for j in range(6):
-            a[i] += 0.5 * (M[i, j] + M[j, i]) * v[j]
-            b[i] += 0.5 * (M[3 + i, j] + M[j, 3 + i]) * v[j]
-    # C[:3,3:] = C[3:,:3] = -S(a), C[3:,3:] = -S(b)
-    # with S(a) = [[0, -a2, a1], [a2, 0, -a0], [-a1, a0, 0]]
-    for (r0, c0, z) in ((0, 3, a), (3, 0, a), (3, 3, b)):
-        C[r0 + 0, c0 + 1] += z[2]
-        C[r0 + 0, c0 + 2] -= z[1]
-        C[r0 + 1, c0 + 0] -= z[2]
-        C[r0 + 1, c0 + 2] += z[0]
-        C[r0 + 2, c0 + 0] += z[1]
-        C[r0 + 2, c0 + 1] -= z[0]
+from auv_hil.model.compiled import M_A, M_RB, MINV, coriolis_add, damping_add, kinematics
 
 
 @njit(cache=True)
 def cd_matrix(p, nu):
-    """C_RB(nu) + C_A(nu) + D(nu), the controller's model matrices at nu (6x6)."""
-    MRB = p[0:36].reshape(6, 6)
-    MA = p[36:72].reshape(6, 6)
-    Xuu, Yvv, Zww, Kpp, Mqq, Nrr, Yrr, Zqq, Mww, Nvv = p[108:118]
+    """C_RB(nu) + C_A(nu) + D(nu) (6x6) at one velocity nu, from the packed model p
+    (``auv_hil.model.compiled.pack_model``): the controllers do not know the current."""
     CD = np.zeros((6, 6))
-    _m2c_add(MRB, nu, CD)
-    _m2c_add(MA, nu, CD)
-    u, v, w, pp, q, r = abs(nu[0]), abs(nu[1]), abs(nu[2]), abs(nu[3]), abs(nu[4]), abs(nu[5])
-    CD[0, 0] -= Xuu * u
-    CD[1, 1] -= Yvv * v
-    CD[1, 5] -= Yrr * r
-    CD[2, 2] -= Zww * w
-    CD[2, 4] -= Zqq * q
-    CD[3, 3] -= Kpp * pp
-    CD[4, 2] -= Mww * w
-    CD[4, 4] -= Mqq * q
-    CD[5, 1] -= Nvv * v
-    CD[5, 5] -= Nrr * r
+    coriolis_add(p[M_RB].reshape(6, 6), nu, CD)
+    coriolis_add(p[M_A].reshape(6, 6), nu, CD)
+    damping_add(p, nu, CD)
     return CD
 
 
 @njit(cache=True)
 def lpv_AH(p, eta, nu, Ts):
-    """A_k = I - M^-1 (C(nu) + D(nu)) Ts and H_k = J(eta) Ts (paper eqs. 13-14).
-    Returns (A, H, ok); ok is False near the pitch singularity."""
-    Minv = p[72:108].reshape(6, 6)
-    A = np.eye(6) - (Minv @ cd_matrix(p, nu)) * Ts
-    phi, th, psi = eta[3], eta[4], eta[5]
-    cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
+    """A_k = I - M^-1 (C(nu) + D(nu)) Ts and H_k = J(eta) Ts (paper eqs. 13-14), Ts in s.
+    Returns (A, H, ok); ok is False near the pitch singularity (H is then zero)."""
+    A = np.eye(6) - (p[MINV].reshape(6, 6) @ cd_matrix(p, nu)) * Ts
     H = np.zeros((6, 6))
-    if abs(cth) < p[118]:
-        return A, H, False
-    H[0, 0] = cpsi * cth
-    H[0, 1] = -spsi * cphi + cpsi * sth * sphi
-    H[0, 2] = spsi * sphi + cpsi * cphi * sth
-    H[1, 0] = spsi * cth
-    H[1, 1] = cpsi * cphi + sphi * sth * spsi
-    H[1, 2] = -cpsi * sphi + sth * spsi * cphi
-    H[2, 0] = -sth
-    H[2, 1] = cth * sphi
-    H[2, 2] = cth * cphi
-    H[3, 3] = 1.0
-    H[3, 4] = sphi * sth / cth
-    H[3, 5] = cphi * sth / cth
-    H[4, 4] = cphi
-    H[4, 5] = -sphi
-    H[5, 4] = sphi / cth
-    H[5, 5] = cphi / cth
+    if not kinematics(p, eta, H):
+        return A, np.zeros((6, 6)), False
     return A, H * Ts, True
 
 

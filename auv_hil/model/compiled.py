@@ -1,10 +1,19 @@
-"""Compiled (numba) RK4 integration of paper eqs. (1)-(2): the plant's hot loop.
+"""Compiled (numba) model: the packed parameter layout, one kernel per model term, and the
+plant's RK4 integration of paper eqs. (1)-(2).
 
-Same equations as ``dynamics.state_derivative`` (the readable reference, which the tests compare
-this against to 1e-12), written out component by component so numba can compile them:
-C(nu) nu = [-a x nu2, -a x nu1 - b x nu2] with a = M11 nu1 + M12 nu2, b = M21 nu1 + M22 nu2
-(Fossen 2011 eq. 3.46), D(nu_r) nu_r and g(eta) (eq. 4.6) as in ``dynamics``.
-Integrating n steps in one call removes the per-step Python and small-matrix overhead.
+The numpy code in ``kinematics``, ``dynamics`` and ``rk4`` is the readable reference; the tests
+compare these kernels against it to 1e-12. Every compiled user of the model (the plant's
+:func:`rk4_steps`, the delay predictor, the controllers' kernels in
+``auv_hil.controllers.compiled``) reads one flat float64 vector made by :func:`pack_model`,
+through the named slices below, and evaluates the model through the same four kernels:
+
+* :func:`coriolis_add`: C(nu) from a symmetric inertia (Fossen 2011, eq. 3.46 / 6.43);
+* :func:`damping_add`: the quadratic damping D(nu) of ``dynamics.damping``;
+* :func:`kinematics`: J(eta) = blkdiag(R(Theta), T(Theta)) (Fossen 2011, eqs. 2.18, 2.29, 2.40);
+* :func:`restoring`: g(eta) for a submerged body (Fossen 2011, eq. 4.6).
+
+Frames and units as in ``dynamics``: eta in NED (m, rad); nu, nu_c and tau in body FRD
+(m/s, rad/s; N, N m); body origin at the CB.
 """
 
 from __future__ import annotations
@@ -17,27 +26,136 @@ from numba import njit
 from auv_hil.model.current import Current
 from auv_hil.model.dynamics import Model
 
+# Packed model layout: p = pack_model(model), float64, SIZE entries; 6x6 blocks row-major.
+MINV = slice(0, 36)        # M^-1 = (M_RB + M_A)^-1
+M_RB = slice(36, 72)       # rigid-body inertia about the body origin (kg, kg m, kg m^2)
+M_A = slice(72, 108)       # added mass, M_A = -[derivatives] (Fossen's sign convention)
+W = 108                    # weight (N)
+B = 109                    # buoyancy (N)
+R_G = slice(110, 113)      # centre of gravity in body FRD (m)
+R_B = slice(113, 116)      # centre of buoyancy in body FRD (m)
+DAMP = slice(116, 126)     # quadratic damping derivatives, in DAMPING_KEYS order
+SIN_MARGIN = 126           # sin(pitch margin): |cos theta| below it is refused
+SIZE = 127
+
+DAMPING_KEYS = ("Xuu", "Yvv", "Zww", "Kpp", "Mqq", "Nrr", "Yrr", "Zqq", "Mww", "Nvv")
+"""Order of the damping coefficients in ``p[DAMP]`` (SNAME names; N s^2/m^2, N m s^2, ...)."""
+
 _KIND = {"none": 0, "constant": 1, "paper": 2}
 
 
 def pack_model(model: Model) -> np.ndarray:
-    """Flat float64 parameter vector of a model for the compiled kernel."""
-    d = model.dmp
-    damp = [d[k] for k in ("Xuu", "Yvv", "Zww", "Kpp", "Mqq", "Nrr", "Yrr", "Zqq", "Mww",
-                           "Nvv")]
-    return np.concatenate((model.Minv.ravel(), model.M_RB.ravel(), model.M_A.ravel(),
-                           [model.W, model.B], model.r_g, model.r_b, damp,
-                           [math.sin(model.pitch_margin)]))
+    """The flat float64 parameter vector of a model, laid out as the slices above."""
+    p = np.empty(SIZE)
+    p[MINV] = model.Minv.ravel()
+    p[M_RB] = model.M_RB.ravel()
+    p[M_A] = model.M_A.ravel()
+    p[W], p[B] = model.W, model.B
+    p[R_G] = model.r_g
+    p[R_B] = model.r_b
+    p[DAMP] = [model.dmp[k] for k in DAMPING_KEYS]
+    p[SIN_MARGIN] = math.sin(model.pitch_margin)
+    return p
 
 
 def pack_current(cur: Current) -> np.ndarray:
-    """Flat parameter vector of a current model."""
+    """Flat parameter vector of a current model: kind, V_c, beta_c, d_c, offset flag, nu_c."""
     return np.array([_KIND[cur.kind], cur.V_c, cur.beta_c, cur.d_c,
                      1.0 if cur.offset_on_heave else 0.0, *cur.velocity])
 
 
 @njit(cache=True)
+def coriolis_add(M, v, C):
+    """C += C(v) for the symmetric inertia M (6x6), Fossen 2011 eq. 3.46 / 6.43:
+
+    C(v) = [[0, -S(a)], [-S(a), -S(b)]],  a = M11 v1 + M12 v2,  b = M21 v1 + M22 v2,
+
+    with M symmetrised first; skew-symmetric, so v^T C(v) v = 0. As ``dynamics.m2c``."""
+    a = np.zeros(3)
+    b = np.zeros(3)
+    for i in range(3):
+        for j in range(6):
+            a[i] += 0.5 * (M[i, j] + M[j, i]) * v[j]
+            b[i] += 0.5 * (M[3 + i, j] + M[j, 3 + i]) * v[j]
+    # -S(z) with S(z) = [[0, -z2, z1], [z2, 0, -z0], [-z1, z0, 0]] into the three blocks
+    for (r0, c0, z) in ((0, 3, a), (3, 0, a), (3, 3, b)):
+        C[r0 + 0, c0 + 1] += z[2]
+        C[r0 + 0, c0 + 2] -= z[1]
+        C[r0 + 1, c0 + 0] -= z[2]
+        C[r0 + 1, c0 + 2] += z[0]
+        C[r0 + 2, c0 + 0] += z[1]
+        C[r0 + 2, c0 + 1] -= z[0]
+
+
+@njit(cache=True)
+def damping_add(p, v, C):
+    """C += D(v), the quadratic damping of ``dynamics.damping``: D(v) v = -[X_uu |u| u, ...]
+    with the cross terms Y_rr, Z_qq, M_ww, N_vv; roll on |p|. Coefficients from ``p[DAMP]``."""
+    Xuu, Yvv, Zww, Kpp, Mqq, Nrr, Yrr, Zqq, Mww, Nvv = p[DAMP]
+    u, vv, w, pp, q, r = abs(v[0]), abs(v[1]), abs(v[2]), abs(v[3]), abs(v[4]), abs(v[5])
+    C[0, 0] -= Xuu * u
+    C[1, 1] -= Yvv * vv
+    C[1, 5] -= Yrr * r
+    C[2, 2] -= Zww * w
+    C[2, 4] -= Zqq * q
+    C[3, 3] -= Kpp * pp
+    C[4, 2] -= Mww * w
+    C[4, 4] -= Mqq * q
+    C[5, 1] -= Nvv * vv
+    C[5, 5] -= Nrr * r
+
+
+@njit(cache=True)
+def kinematics(p, eta, Jm):
+    """Jm = J(eta) = blkdiag(R_zyx(Theta), T(Theta)) (6x6, NED <- body; Fossen 2011, eqs. 2.18,
+    2.29, 2.40), entry for entry as ``kinematics.J``. Returns False, leaving Jm unspecified, when
+    |cos theta| < ``p[SIN_MARGIN]`` (T is singular at theta = +-pi/2)."""
+    phi, th, psi = eta[3], eta[4], eta[5]
+    cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
+    if abs(cth) < p[SIN_MARGIN]:
+        return False
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    tth = math.tan(th)
+    Jm[:, :] = 0.0
+    Jm[0, 0] = cpsi * cth
+    Jm[0, 1] = -spsi * cphi + cpsi * sth * sphi
+    Jm[0, 2] = spsi * sphi + cpsi * cphi * sth
+    Jm[1, 0] = spsi * cth
+    Jm[1, 1] = cpsi * cphi + sphi * sth * spsi
+    Jm[1, 2] = -cpsi * sphi + sth * spsi * cphi
+    Jm[2, 0] = -sth
+    Jm[2, 1] = cth * sphi
+    Jm[2, 2] = cth * cphi
+    Jm[3, 3] = 1.0
+    Jm[3, 4] = sphi * tth
+    Jm[3, 5] = cphi * tth
+    Jm[4, 4] = cphi
+    Jm[4, 5] = -sphi
+    Jm[5, 4] = sphi / cth
+    Jm[5, 5] = cphi / cth
+    return True
+
+
+@njit(cache=True)
+def restoring(p, eta, g):
+    """g = g(eta), restoring forces and moments of a submerged body (Fossen 2011, eq. 4.6;
+    body FRD, N and N m); heave row -(W - B) cos(theta) cos(phi). As ``dynamics.restoring``."""
+    Wt, Bt = p[W], p[B]
+    xg, yg, zg = p[R_G]
+    xb, yb, zb = p[R_B]
+    phi, th = eta[3], eta[4]
+    sphi, cphi, sth, cth = math.sin(phi), math.cos(phi), math.sin(th), math.cos(th)
+    g[0] = (Wt - Bt) * sth
+    g[1] = -(Wt - Bt) * cth * sphi
+    g[2] = -(Wt - Bt) * cth * cphi
+    g[3] = -(yg * Wt - yb * Bt) * cth * cphi + (zg * Wt - zb * Bt) * cth * sphi
+    g[4] = (zg * Wt - zb * Bt) * sth + (xg * Wt - xb * Bt) * cth * cphi
+    g[5] = -(xg * Wt - xb * Bt) * cth * sphi - (yg * Wt - yb * Bt) * sth
+
+
+@njit(cache=True)
 def _nu_c(c, t, out):
+    """Current velocity nu_c(t) in body FRD (m/s) from ``pack_current``, as ``Current.nu_c``."""
     out[:] = 0.0
     if c[0] == 2.0:
         u = c[1] * math.cos(c[2] * t) + c[3]
@@ -51,83 +169,46 @@ def _nu_c(c, t, out):
 
 
 @njit(cache=True)
-def _cnu(M, v, out):
-    """out = C(v) v for C built from the symmetric inertia M (Fossen eq. 3.46)."""
-    a = np.empty(3)
-    b = np.empty(3)
-    for i in range(3):
-        a[i] = 0.0
-        b[i] = 0.0
-        for j in range(6):
-            a[i] += 0.5 * (M[i, j] + M[j, i]) * v[j]
-            b[i] += 0.5 * (M[3 + i, j] + M[j, 3 + i]) * v[j]
-    # -a x nu2, -a x nu1 - b x nu2
-    out[0] = -(a[1] * v[5] - a[2] * v[4])
-    out[1] = -(a[2] * v[3] - a[0] * v[5])
-    out[2] = -(a[0] * v[4] - a[1] * v[3])
-    out[3] = -(a[1] * v[2] - a[2] * v[1]) - (b[1] * v[5] - b[2] * v[4])
-    out[4] = -(a[2] * v[0] - a[0] * v[2]) - (b[2] * v[3] - b[0] * v[5])
-    out[5] = -(a[0] * v[1] - a[1] * v[0]) - (b[0] * v[4] - b[1] * v[3])
-
-
-@njit(cache=True)
 def _deriv(p, x, tau, nuc, dx):
-    """dx = [J(eta) nu; nu_dot]; returns False when |theta| is too close to pi/2."""
-    Minv = p[0:36].reshape(6, 6)
-    MRB = p[36:72].reshape(6, 6)
-    MA = p[72:108].reshape(6, 6)
-    W, B = p[108], p[109]
-    xg, yg, zg, xb, yb, zb = p[110], p[111], p[112], p[113], p[114], p[115]
-    Xuu, Yvv, Zww, Kpp, Mqq, Nrr, Yrr, Zqq, Mww, Nvv = p[116:126]
-    smargin = p[126]
-    phi, th, psi = x[3], x[4], x[5]
-    cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    if abs(cth) < smargin:
-        return False
-    u, v, w, pp, q, r = x[6], x[7], x[8], x[9], x[10], x[11]
-    # eta_dot = J(eta) nu (Fossen eqs. 2.18, 2.29)
-    dx[0] = cpsi * cth * u + (-spsi * cphi + cpsi * sth * sphi) * v \
-        + (spsi * sphi + cpsi * cphi * sth) * w
-    dx[1] = spsi * cth * u + (cpsi * cphi + sphi * sth * spsi) * v \
-        + (-cpsi * sphi + sth * spsi * cphi) * w
-    dx[2] = -sth * u + cth * sphi * v + cth * cphi * w
-    tth = sth / cth
-    dx[3] = pp + sphi * tth * q + cphi * tth * r
-    dx[4] = cphi * q - sphi * r
-    dx[5] = sphi / cth * q + cphi / cth * r
+    """dx = [J(eta) nu; M^-1 (tau - C_RB(nu) nu - (C_A + D)(nu_r) nu_r - g(eta))], nu_r = nu - nu_c
+    (paper eqs. 1-2, as ``dynamics.state_derivative``); False near the pitch singularity."""
+    eta = x[0:6]
     nu = x[6:12]
+    Jm = np.empty((6, 6))
+    if not kinematics(p, eta, Jm):
+        return False
     nur = nu - nuc
-    c1 = np.empty(6)
-    c2 = np.empty(6)
-    _cnu(MRB, nu, c1)
-    _cnu(MA, nur, c2)
-    ur, vr, wr, pr, qr, rr = nur[0], nur[1], nur[2], nur[3], nur[4], nur[5]
-    dn = np.empty(6)  # D(nu_r) nu_r
-    dn[0] = -Xuu * abs(ur) * ur
-    dn[1] = -(Yvv * abs(vr) * vr + Yrr * abs(rr) * rr)
-    dn[2] = -(Zww * abs(wr) * wr + Zqq * abs(qr) * qr)
-    dn[3] = -Kpp * abs(pr) * pr
-    dn[4] = -(Mww * abs(wr) * wr + Mqq * abs(qr) * qr)
-    dn[5] = -(Nvv * abs(vr) * vr + Nrr * abs(rr) * rr)
+    Crb = np.zeros((6, 6))
+    coriolis_add(p[M_RB].reshape(6, 6), nu, Crb)
+    Cad = np.zeros((6, 6))
+    coriolis_add(p[M_A].reshape(6, 6), nur, Cad)
+    damping_add(p, nur, Cad)
     g = np.empty(6)
-    g[0] = (W - B) * sth
-    g[1] = -(W - B) * cth * sphi
-    g[2] = -(W - B) * cth * cphi
-    g[3] = -(yg * W - yb * B) * cth * cphi + (zg * W - zb * B) * cth * sphi
-    g[4] = (zg * W - zb * B) * sth + (xg * W - xb * B) * cth * cphi
-    g[5] = -(xg * W - xb * B) * cth * sphi - (yg * W - yb * B) * sth
+    restoring(p, eta, g)
+    rhs = np.empty(6)
+    for i in range(6):
+        e = 0.0
+        c = 0.0
+        a = 0.0
+        for j in range(6):
+            e += Jm[i, j] * nu[j]
+            c += Crb[i, j] * nu[j]
+            a += Cad[i, j] * nur[j]
+        dx[i] = e
+        rhs[i] = tau[i] - c - a - g[i]
+    Minv = p[MINV].reshape(6, 6)
     for i in range(6):
         acc = 0.0
         for j in range(6):
-            acc += Minv[i, j] * (tau[j] - c1[j] - c2[j] - dn[j] - g[j])
+            acc += Minv[i, j] * rhs[j]
         dx[6 + i] = acc
     return True
 
 
 @njit(cache=True)
 def rk4_steps(p, c, x, tau, t0, dt, n, out):
-    """Integrate n RK4 steps of length dt from (t0, x) under the held wrench tau into ``out``.
+    """Integrate n RK4 steps of length dt (s) from (t0, x) under the held wrench tau into ``out``
+    (p from :func:`pack_model`, c from :func:`pack_current`).
 
     Returns the number of steps completed: fewer than n means a step hit the pitch singularity
     or produced a non-finite state (``out`` then holds the last good state)."""
