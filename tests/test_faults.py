@@ -96,8 +96,7 @@ for ctrl in sys.argv[1:]:
     for i in range(40):
         eta = rng.normal(0, [1, 1, 0.5, 0.05, 0.05, 0.5])
         nu = rng.normal(0, [0.2, 0.2, 0.1, 0.02, 0.02, 0.05])
-        b.ctrl.tau_prev = rng.normal(0, 100, 6)
-        b.ctrl.step(0.1 * i, eta, nu, np.zeros(6))
+        b.ctrl.step(0.1 * i, eta, nu, np.zeros(6), tau_applied=rng.normal(0, 100, 6))
         b.predict(eta, nu, b.ctrl.tau_prev, 0.03)
     after = signatures()
     out[ctrl] = {k: (before[k], after[k]) for k in after if after[k] != before[k]}

@@ -11,8 +11,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
+from auv_hil.errors import NumericalError
+
 
 def dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Stabilising solution P of the DARE, symmetrised."""
+    """Stabilising solution P of the DARE, symmetrised.
+
+    Raises :class:`NumericalError` for non-finite matrices (which scipy would refuse with a
+    plain ValueError) and ``numpy.linalg.LinAlgError`` (scipy's) when the pair has no
+    stabilising solution; a controller step counts both as a numerical failure."""
+    if not all(np.all(np.isfinite(m)) for m in (A, B, Q, R)):
+        raise NumericalError("DARE of non-finite matrices: the model evaluation overflowed")
     P = solve_discrete_are(A, B, Q, R)
     return 0.5 * (P + P.T)
