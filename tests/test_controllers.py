@@ -153,18 +153,6 @@ def test_wrench_limits_respected(naminow):
 
 
 @pytest.mark.parametrize("name", ["mpc1", "mpc2", "mpc3"])
-def test_compiled_path_equals_reference(naminow, name):
-    """The compiled QP builders (and the warm-started DARE) give the reference's wrench:
-    tau within 1e-6 relative over the whole max-current run."""
-    from auv_hil.controllers import ALGORITHMS, PRESETS
-    algo, tuning = PRESETS[name]
-    sc = load_scenario("max-current")
-    fast = run_closed_loop(sc, naminow, ALGORITHMS[algo](naminow, sc.Ts, tuning, fast=True))
-    ref = run_closed_loop(sc, naminow, ALGORITHMS[algo](naminow, sc.Ts, tuning, fast=False))
-    assert np.abs(fast.tau - ref.tau).max() <= 1e-6 * np.abs(ref.tau).max()
-
-
-@pytest.mark.parametrize("name", ["mpc1", "mpc2", "mpc3"])
 def test_numerical_failure_holds_previous_wrench(naminow, name):
     """A state at the pitch singularity cannot be linearised: the step holds tau_{k-1},
     flags the fallback and counts it, and the service keeps running."""

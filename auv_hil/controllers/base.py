@@ -142,7 +142,11 @@ class Controller(ABC):
 
 class PredictiveController(Controller):
     """Shared set-up of the three MPCs: weights, horizons, input limits, the QP backend (N pitch
-    rows plus the limit rows) and the packed model for the compiled paths."""
+    rows plus the limit rows) and the packed model for the compiled paths.
+
+    ``fast=True`` builds each QP with the compiled kernels (``auv_hil.controllers.compiled``);
+    ``fast=False`` is the numpy reference: only ``auv_hil.model`` (lpv, dynamics, kinematics),
+    the prediction matrices written out as in the paper, and scipy's DARE."""
 
     def __init__(self, model: Model, Ts: float, tuning, fast: bool = True,
                  input_limits: bool = True) -> None:
@@ -163,6 +167,7 @@ class PredictiveController(Controller):
         self.limits = InputConstraints(t.Nu, lim.tau_max if lim else None,
                                        lim.dtau_max if lim else None)
         self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
-        self._packed = pack_model(model)
+        # the packed model for the compiled kernels; the reference path (fast=False) has none
+        self._packed = pack_model(model) if fast else None
         self._qd = np.ascontiguousarray(np.diag(self.Q))
         self._rd = np.ascontiguousarray(np.diag(self.R))

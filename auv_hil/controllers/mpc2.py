@@ -35,8 +35,11 @@ from auv_hil.model.lpv import lpv_matrices
 
 def kf_model(model: Model, eta: np.ndarray, nu: np.ndarray, Ts: float,
              packed: np.ndarray | None = None):
-    """E_k (12x12), F (12x6) and d^n_k (12,) of eqs. (7), (8), (10). With ``packed``
-    (``compiled.pack(model)``) A_k and H_k come from the compiled path."""
+    """E_k (12x12), F (12x6) and d^n_k (12,) of eqs. (7), (8), (10) at (eta, nu), Ts in s.
+
+    Without ``packed`` this is the numpy reference (``lpv.lpv_matrices``); with ``packed``
+    (``auv_hil.model.compiled.pack_model(model)``) A_k and H_k come from the compiled kernels
+    (the pitch singularity then still raises the reference's clear error)."""
     if packed is not None:
         from auv_hil.controllers.compiled import lpv_AH
         A, H, ok = lpv_AH(packed, eta, nu, Ts)

@@ -13,7 +13,8 @@ force law of the dynamic model (paper eq. 4 solved for tau, evaluated at the com
 The force law knows nothing of the current, so under a current the vehicle's velocity differs
 from the command and a steady offset remains (Gonzalez et al. 2008). Tuning (Table 1): Q = I,
 R = 20 I on dnu, P from the DARE of the frozen pair (A_s, B_s) with state weight blkdiag(Q, 0),
-weighting the terminal error [eta_{k+N} - ybar; nu_{k+N-1}].
+weighting the terminal error [eta_{k+N} - ybar; nu_{k+N-1}]. When the QP fails the move is
+dnu = 0: the commanded velocity is held and the force law is evaluated at it.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from auv_hil.controllers.base import PredictiveController
 from auv_hil.controllers.condense import condensed_cost
 from auv_hil.controllers.riccati import dare
 from auv_hil.controllers.tuning import MPC3_PAPER, MPCTuning
-from auv_hil.model.dynamics import Model, restoring
+from auv_hil.model.dynamics import Model, coriolis_a, coriolis_rb, damping, restoring
 from auv_hil.model.kinematics import J
 
 
@@ -56,13 +57,16 @@ class MPC3(PredictiveController):
         self._P: np.ndarray | None = None
 
     def terminal_weight(self, Hk: np.ndarray) -> np.ndarray:
-        """12x12 weight on [eta - ybar; nu]: DARE of (A_s, B_s), or p * blkdiag(I, 0)."""
+        """12x12 weight on [eta - ybar; nu]: DARE of (A_s, B_s), or p * blkdiag(I, 0).
+
+        Fast path: Newton-Kleinman warm-started from the last step's P (exact to rounding),
+        scipy's solver when it does not converge; reference: scipy's solver every step."""
         if self.tuning.P == "dare":
             As = np.block([[np.eye(6), Hk], [np.zeros((6, 6)), np.eye(6)]])
             Bs = np.vstack((Hk, np.eye(6)))
             Qs = np.zeros((12, 12))
             Qs[:6, :6] = self.Q
-            if self._P is not None:  # warm-started Newton-Kleinman, exact to rounding
+            if self.fast and self._P is not None:
                 from auv_hil.controllers.compiled import dare_newton
                 P, ok = dare_newton(As, Bs, Qs, self.R, self._P)
                 if ok:
@@ -74,12 +78,28 @@ class MPC3(PredictiveController):
         P[:6, :6] = float(self.tuning.P) * np.eye(6)
         return P
 
+    def _kinematics(self, eta: np.ndarray) -> np.ndarray:
+        """H_k = J(eta_k) Ts (eq. 3); the pitch singularity raises ``NumericalError``."""
+        if self.fast:
+            from auv_hil.model.compiled import kinematics
+            Jm = np.empty((6, 6))
+            if kinematics(self._packed, eta, Jm):
+                return Jm * self.Ts
+        return J(eta, self.model.pitch_margin) * self.Ts  # reference, or its clear pitch error
+
+    def _force_law(self, eta: np.ndarray, dnu: np.ndarray, nu_cmd: np.ndarray) -> np.ndarray:
+        """tau = M dnu / Ts + (C_RB + C_A + D)(nu_cmd) nu_cmd + g(eta) (N, N m)."""
+        m = self.model
+        if self.fast:
+            from auv_hil.controllers.compiled import cd_matrix
+            CD = cd_matrix(self._packed, nu_cmd)
+        else:
+            CD = coriolis_rb(m, nu_cmd) + coriolis_a(m, nu_cmd) + damping(m, nu_cmd)
+        return m.M @ dnu / self.Ts + CD @ nu_cmd + restoring(m, eta)
+
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
         tn = self.tuning
-        from auv_hil.controllers.compiled import cd_matrix, lpv_AH
-        _A, Hk, ok = lpv_AH(self._packed, eta, self.nu_cmd, self.Ts)
-        if not ok:
-            Hk = J(eta, self.model.pitch_margin) * self.Ts  # raises the clear pitch error
+        Hk = self._kinematics(eta)
         if self.fast:
             from auv_hil.controllers.compiled import partial_build
             Hq, fq, Ac, lo, hi = partial_build(
@@ -97,8 +117,6 @@ class MPC3(PredictiveController):
         z = self._solve(self.qp, Hq, fq, Ac, lo, hi)
         dnu = np.zeros(6) if z is None else z[:6]
         nu_cmd = self.nu_cmd + dnu
-        m = self.model
-        CD = cd_matrix(self._packed, nu_cmd)  # C_RB + C_A + D at nu_cmd
-        tau = m.M @ dnu / self.Ts + CD @ nu_cmd + restoring(m, eta)
+        tau = self._force_law(eta, dnu, nu_cmd)
         self.nu_cmd = nu_cmd
         return tau
