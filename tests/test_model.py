@@ -92,3 +92,49 @@ def test_lpv_matrices_at_rest(naminow):
     assert np.allclose(B, np.linalg.inv(naminow.M) * 0.1)
     assert np.allclose(w, -np.linalg.inv(naminow.M) @ restoring(naminow, np.zeros(6)) * 0.1)
     assert np.allclose(H, np.eye(6) * 0.1)
+
+
+def test_packed_layout_covers_the_vector_once(naminow):
+    from auv_hil.model import compiled as mc
+
+    p = mc.pack_model(naminow)
+    assert p.shape == (mc.SIZE,) and np.all(np.isfinite(p))
+    used = np.zeros(mc.SIZE, int)
+    for f in (mc.MINV, mc.M_RB, mc.M_A, mc.W, mc.B, mc.R_G, mc.R_B, mc.DAMP, mc.SIN_MARGIN):
+        used[f] += 1
+    assert np.all(used == 1)
+    assert np.array_equal(p[mc.M_A].reshape(6, 6), naminow.M_A)
+    assert np.array_equal(p[mc.DAMP], [naminow.dmp[k] for k in mc.DAMPING_KEYS])
+    assert p[mc.B] - p[mc.W] == pytest.approx(59.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(nu=vec6, phi=angle, theta=pitch, psi=angle)
+def test_compiled_model_kernels_equal_the_reference(naminow, remus, nu, phi, theta, psi):
+    """One compiled kernel per model term (used by the plant and the controllers) against the
+    numpy reference: C(nu) (eq. 3.46), D(nu), J(eta) (eqs. 2.18, 2.29), g(eta) (eq. 4.6)."""
+    from auv_hil.model import compiled as mc
+    from auv_hil.model.dynamics import m2c
+
+    eta = np.array([1.0, -2.0, 3.0, phi, theta, psi])
+    for m in (naminow, remus):
+        p = mc.pack_model(m)
+        C = np.zeros((6, 6))
+        mc.coriolis_add(m.M_RB, nu, C)
+        assert np.allclose(C, m2c(m.M_RB, nu), rtol=1e-12, atol=1e-12)
+        C[:] = 0.0
+        mc.damping_add(p, nu, C)
+        assert np.array_equal(C, damping(m, nu))
+        Jm = np.empty((6, 6))
+        assert mc.kinematics(p, eta, Jm)
+        assert np.array_equal(Jm, J(eta, m.pitch_margin))
+        g = np.empty(6)
+        mc.restoring(p, eta, g)
+        assert np.array_equal(g, restoring(m, eta))
+
+
+def test_compiled_kinematics_refuses_the_pitch_singularity(naminow):
+    from auv_hil.model import compiled as mc
+
+    p = mc.pack_model(naminow)
+    assert not mc.kinematics(p, np.array([0, 0, 0, 0, math.pi / 2 - 1e-3, 0]), np.empty((6, 6)))

@@ -14,6 +14,10 @@ through the named slices below, and evaluates the model through the same four ke
 
 Frames and units as in ``dynamics``: eta in NED (m, rad); nu, nu_c and tau in body FRD
 (m/s, rad/s; N, N m); body origin at the CB.
+
+numba's on-disk cache (``cache=True``) checks only the file of the cached function: the
+controllers' kernels, which compile these four into themselves, do not see an edit here. After
+changing this file, delete ``auv_hil/controllers/__pycache__/*.nbi`` and ``*.nbc``.
 """
 
 from __future__ import annotations
