@@ -324,3 +324,15 @@ def test_dare_of_non_finite_matrices_is_a_numerical_error():
 
     with pytest.raises(NumericalError, match="non-finite"):
         dare(np.array([[np.inf]]), np.ones((1, 1)), np.eye(1), np.eye(1))
+
+
+def test_make_controller_refuses_unknown_names_and_fields(naminow):
+    from auv_hil.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="unknown controller"):
+        make_controller("mpc9", naminow, 0.1)
+    with pytest.raises(ConfigError, match="Qx"):
+        make_controller("mpc1", naminow, 0.1, Qx=1.0)
+    with pytest.raises(ConfigError, match="Nu"):
+        make_controller("mpc1", naminow, 0.1, N=2, Nu=3)
+    assert not make_controller("mpc2", naminow, 0.1, fast=False).fast

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auv_hil.controllers import ALGORITHMS, PRESETS
+from auv_hil.controllers import make_controller
 from auv_hil.model.scenario import load_scenario
 from auv_hil.offline.closed_loop import run_closed_loop
 from plant_sim.plant import INS, Plant
@@ -20,9 +20,8 @@ RTOL = 1e-9
 
 
 def _pair(name, model, Ts):
-    algo, tuning = PRESETS[name]
-    return (ALGORITHMS[algo](model, Ts, tuning, fast=True),
-            ALGORITHMS[algo](model, Ts, tuning, fast=False))
+    return (make_controller(name, model, Ts, fast=True),
+            make_controller(name, model, Ts, fast=False))
 
 
 @pytest.fixture
@@ -45,8 +44,8 @@ def no_compiled_model(monkeypatch):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_reference_uses_no_compiled_kernel(naminow, name, no_compiled_model):
-    algo, tuning = PRESETS[name]
-    ref = ALGORITHMS[algo](naminow, 0.1, tuning, fast=False)
+    ref = make_controller(name, naminow, 0.1, fast=False)
+    assert not ref.fast
     rng = np.random.default_rng(1)
     for k in range(3):
         tau = ref.step(0.1 * k, rng.normal(0, 0.1, 6), rng.normal(0, 0.05, 6), np.full(6, 0.1))

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 from auv_hil.controllers.base import Controller, StepInfo
 from auv_hil.controllers.mpc1 import MPC1
 from auv_hil.controllers.mpc2 import MPC2
 from auv_hil.controllers.mpc3 import MPC3
 from auv_hil.controllers.tuning import PRESETS, MPCTuning
+from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
 
 ALGORITHMS = {"mpc1": MPC1, "mpc2": MPC2, "mpc3": MPC3}
@@ -16,16 +19,22 @@ __all__ = ["Controller", "StepInfo", "MPC1", "MPC2", "MPC3", "MPCTuning", "PRESE
 
 
 def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
-                    **overrides) -> Controller:
-    """Build a controller from a preset name (``mpc1``, ``mpc2``, ``mpc3``, ...), optionally
-    overriding the QP backend and tuning fields."""
+                    fast: bool = True, **overrides) -> Controller:
+    """Build a controller from a preset name (``mpc1``, ``mpc1-robust``, ``mpc2``, ``mpc3``) for
+    the control period Ts (s), optionally overriding the QP backend and tuning fields
+    (:class:`MPCTuning`). ``fast=False`` gives the numpy reference instead of the compiled
+    path. An unknown name or tuning field raises :class:`ConfigError`."""
     if name not in PRESETS:
-        raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(PRESETS)}")
+        raise ConfigError(f"unknown controller {name!r}; choose one of {', '.join(PRESETS)}")
     algo, tuning = PRESETS[name]
     if qp is not None:
         overrides["qp"] = qp
     if overrides:
+        unknown = set(overrides) - {f.name for f in fields(MPCTuning)}
+        if unknown:
+            raise ConfigError(f"unknown tuning field(s) {', '.join(sorted(unknown))} for "
+                              f"controller {name!r}")
         tuning = tuning.with_(**overrides)
-    ctrl = ALGORITHMS[algo](model, Ts, tuning)
+    ctrl = ALGORITHMS[algo](model, Ts, tuning, fast=fast)
     ctrl.name = name
     return ctrl

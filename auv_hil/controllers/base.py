@@ -52,7 +52,7 @@ class Controller(ABC):
 
     def __init__(self, model: Model, Ts: float) -> None:
         if not Ts > 0:
-            raise ValueError(f"Ts must be > 0, got {Ts}")
+            raise ConfigError(f"control period Ts must be > 0 s, got {Ts}")
         self.model, self.Ts = model, float(Ts)
         self.info = StepInfo()
         self.qp_failures = 0
@@ -159,7 +159,7 @@ class PredictiveController(Controller):
         self.fast = fast
         self.tuning = t = tuning
         if not (1 <= t.Nu <= t.N):
-            raise ValueError(f"need 1 <= Nu <= N, got N = {t.N}, Nu = {t.Nu}")
+            raise ConfigError(f"need 1 <= Nu <= N, got N = {t.N}, Nu = {t.Nu}")
         self.Q, self.R = diag6(t.Q), diag6(t.R)
         self.Rbar = np.kron(np.eye(t.Nu), self.R)
         self.nz = 6 * t.Nu

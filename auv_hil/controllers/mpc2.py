@@ -29,6 +29,7 @@ from filterpy.kalman import KalmanFilter
 from auv_hil.controllers.base import PredictiveController
 from auv_hil.controllers.condense import condensed_cost
 from auv_hil.controllers.tuning import MPC2_PAPER, MPCTuning
+from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model, restoring
 from auv_hil.model.lpv import lpv_matrices
 
@@ -88,7 +89,7 @@ class MPC2(PredictiveController):
     def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC2_PAPER,
                  fast: bool = True) -> None:
         if tuning.P == "dare":
-            raise ValueError("MPC2 uses a fixed terminal weight P = p I (Table 1: 1e5 I)")
+            raise ConfigError("MPC2 uses a fixed terminal weight P = p I (Table 1: 1e5 I)")
         super().__init__(model, Ts, tuning, fast)
         self.pose_only = tuning.kf_measure == "pose"
         self.PT = float(tuning.P) * np.eye(6)

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from auv_hil.errors import ConfigError
+
 BACKENDS = ("daqp", "osqp")
 _INF = 1e30
 
@@ -145,4 +147,4 @@ def make_qp(backend: str, n: int, m: int) -> DaqpQP | OsqpQP:
         return DaqpQP(n, m)
     if backend == "osqp":
         return OsqpQP(n, m)
-    raise ValueError(f"unknown QP backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    raise ConfigError(f"unknown QP backend {backend!r}; choose one of {', '.join(BACKENDS)}")
