@@ -29,14 +29,18 @@ from filterpy.kalman import KalmanFilter
 from auv_hil.controllers.base import PredictiveController
 from auv_hil.controllers.condense import condensed_cost
 from auv_hil.controllers.tuning import MPC2_PAPER, MPCTuning
+from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model, restoring
 from auv_hil.model.lpv import lpv_matrices
 
 
 def kf_model(model: Model, eta: np.ndarray, nu: np.ndarray, Ts: float,
              packed: np.ndarray | None = None):
-    """E_k (12x12), F (12x6) and d^n_k (12,) of eqs. (7), (8), (10). With ``packed``
-    (``compiled.pack(model)``) A_k and H_k come from the compiled path."""
+    """E_k (12x12), F (12x6) and d^n_k (12,) of eqs. (7), (8), (10) at (eta, nu), Ts in s.
+
+    Without ``packed`` this is the numpy reference (``lpv.lpv_matrices``); with ``packed``
+    (``auv_hil.model.compiled.pack_model(model)``) A_k and H_k come from the compiled kernels
+    (the pitch singularity then still raises the reference's clear error)."""
     if packed is not None:
         from auv_hil.controllers.compiled import lpv_AH
         A, H, ok = lpv_AH(packed, eta, nu, Ts)
@@ -85,7 +89,7 @@ class MPC2(PredictiveController):
     def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC2_PAPER,
                  fast: bool = True) -> None:
         if tuning.P == "dare":
-            raise ValueError("MPC2 uses a fixed terminal weight P = p I (Table 1: 1e5 I)")
+            raise ConfigError("MPC2 uses a fixed terminal weight P = p I (Table 1: 1e5 I)")
         super().__init__(model, Ts, tuning, fast)
         self.pose_only = tuning.kf_measure == "pose"
         self.PT = float(tuning.P) * np.eye(6)
