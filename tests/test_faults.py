@@ -100,7 +100,7 @@ for ctrl in sys.argv[1:]:
         b.predict(eta, nu, b.ctrl.tau_prev, 0.03)
     after = signatures()
     out[ctrl] = {k: (before[k], after[k]) for k in after if after[k] != before[k]}
-    b.transport.close()
+    b.ep.close()
 print(json.dumps(out))
 """
 
