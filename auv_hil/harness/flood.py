@@ -32,27 +32,30 @@ from auv_hil.link.transport.udp import set_rcvbuf
 from auv_hil.link.wire import messages as M
 from auv_hil.link.wire.codec import Codec
 
-BURST_PERIOD_S = 0.001
+BURST_PERIOD_S = 0.001     # the relay's loop period (s)
+MAX_BURST = 100            # hostile datagrams per service per loop at most
 WRONG_TARGET_SHARE = 0.25   # of the hostile datagrams, well-formed frames for another system
 
 
 class Garbage:
-    """Seeded hostile datagrams for one service."""
+    """Seeded hostile datagrams for one service, drawn from a pool made once (so that the
+    relay's own cost per datagram is a send, not a random draw)."""
+
+    POOL = 4096
 
     def __init__(self, seed: int, to_plant: bool) -> None:
-        self.rng = np.random.default_rng(seed)
-        self.codec = Codec(42, 1)
-        self.to_plant = to_plant
-
-    def wrong_target(self) -> bytes:
-        if self.to_plant:
-            return self.codec.pack(M.wrench(0, 0, np.zeros(6), 0, 42, 1))
-        return self.codec.pack(M.odometry(0, np.zeros(6), np.zeros(6), np.zeros(12)))
+        rng = np.random.default_rng(seed)
+        codec = Codec(42, 1)
+        wrong = (codec.pack(M.wrench(0, 0, np.zeros(6), 0, 42, 1)) if to_plant
+                 else codec.pack(M.odometry(0, np.zeros(6), np.zeros(6), np.zeros(12))))
+        self.pool = [wrong if rng.random() < WRONG_TARGET_SHARE
+                     else b"\xfd" + rng.bytes(int(rng.integers(8, 280)))
+                     for _ in range(self.POOL)]
+        self.i = 0
 
     def next(self) -> bytes:
-        if self.rng.random() < WRONG_TARGET_SHARE:
-            return self.wrong_target()
-        return b"\xfd" + self.rng.bytes(int(self.rng.integers(8, 280)))
+        self.i = (self.i + 1) % self.POOL
+        return self.pool[self.i]
 
 
 def _send(sock: socket.socket, data: bytes, addr=None) -> bool:
@@ -85,13 +88,10 @@ def relay(listen_port: int, plant_port: int, rate: float, seed: int, duration: f
     bridge_addr = None
     sent = {"forwarded_to_plant": 0, "forwarded_to_bridge": 0, "flood_to_plant": 0,
             "flood_to_bridge": 0}
-    per_burst = rate * BURST_PERIOD_S
-    owed_p = owed_b = 0.0
     t_start = None
-    next_burst = time.monotonic()
     while t_start is None or time.monotonic() - t_start < duration:
-        wait = max(0.0, next_burst - time.monotonic()) if t_start is not None else 0.5
-        ready, _, _ = select.select([to_bridge, to_plant], [], [], wait)
+        ready, _, _ = select.select([to_bridge, to_plant], [], [],
+                                    BURST_PERIOD_S if t_start is not None else 0.5)
         for s in ready:
             while True:
                 try:
@@ -106,20 +106,14 @@ def relay(listen_port: int, plant_port: int, rate: float, seed: int, duration: f
                     sent["forwarded_to_plant"] += _send(to_plant, data)
                 elif bridge_addr is not None:
                     sent["forwarded_to_bridge"] += _send(to_bridge, data, bridge_addr)
-        now = time.monotonic()
-        if t_start is None or now < next_burst:
+        if t_start is None:
             continue
-        next_burst += BURST_PERIOD_S
-        if next_burst < now:   # fell behind: no catching up in one go
-            next_burst = now + BURST_PERIOD_S
-        owed_p += per_burst
-        owed_b += per_burst
-        while owed_p >= 1:
+        # keep the average rate: send what is owed since the start, at most a burst at a time
+        owed = int(rate * (time.monotonic() - t_start))
+        for _ in range(min(MAX_BURST, owed - sent["flood_to_plant"])):
             sent["flood_to_plant"] += _send(stranger, g_plant.next(), ("127.0.0.1", plant_port))
-            owed_p -= 1
-        while owed_b >= 1 and bridge_addr is not None:
+        for _ in range(min(MAX_BURST, owed - sent["flood_to_bridge"])):
             sent["flood_to_bridge"] += _send(to_bridge, g_bridge.next(), bridge_addr)
-            owed_b -= 1
     elapsed = time.monotonic() - (t_start or time.monotonic())
     sent["seconds"] = elapsed
     sent["flood_rate_each"] = sent["flood_to_plant"] / elapsed if elapsed > 0 else 0.0
@@ -168,6 +162,7 @@ def run_flood(opt: FloodOptions) -> dict:
         plant, relay_p, bridge = procs
         try:
             plant.wait(timeout=sc.duration_s + 120)
+            bridge.terminate()         # before the relay ends: no state timeout at the end
             relay_p.wait(timeout=30)   # it floods 2 s past the plant's run, then reports
         except subprocess.TimeoutExpired:
             raise ServiceError("flood: the plant or the relay did not finish") from None
