@@ -24,7 +24,6 @@ row -- a benchmark tuned to lose; the README shows the sweep over the scale (1 .
 from __future__ import annotations
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from auv_hil.controllers.base import PredictiveController
 from auv_hil.controllers.condense import condensed_cost
@@ -97,6 +96,8 @@ class MPC2(PredictiveController):
 
     def _reset(self) -> None:
         nz = 6 if self.pose_only else 12
+        # imported here: filterpy pulls in scipy.stats (~0.4 s), which no other controller needs
+        from filterpy.kalman import KalmanFilter
         kf = KalmanFilter(dim_x=12, dim_z=nz, dim_u=6)
         kf.H = np.eye(12)[:nz]
         kf.Q = self.tuning.kf_q * np.eye(12)
