@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from auv_hil.controllers import make_controller
+from auv_hil.controllers.warmup import warm_up
 from auv_hil.link.endpoint import Endpoint, EndpointSpec
 from auv_hil.link.screen import FrameScreen
 from auv_hil.link.wire import dialect as d
@@ -75,13 +76,8 @@ class BridgeService:
         self.sc = load_scenario(cfg.scenario)
         self.model = model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
         self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp)
-        # throw-away steps compile (or load) every kernel before the link comes up and READY=1
-        # is sent: the first step from a reset takes another path than the steady state, which a
-        # cold numba cache would otherwise compile for seconds in the middle of the run
-        for k in range(3):
-            off = np.array([0.1, -0.1, 0.05, 0.01, -0.01, 0.05]) * k
-            self.ctrl.step(k * self.sc.Ts, self.sc.eta0 + off, self.sc.nu0, self.sc.eta_ref(0.0))
-        self.ctrl.reset()
+        # every kernel compiled (or loaded) before the link comes up and READY=1 is sent
+        warm_up(self.ctrl, self.sc.Ts, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
         self._t_now = 0.0   # vehicle time of the state being served (for fault windows)
         if cfg.inject_qp_failure:
             self.ctrl.inject_qp_failure(lambda: any(

@@ -156,6 +156,9 @@ def _sitl(sub) -> None:
     p.add_argument("--tlog", metavar="FILE", help="plant-side tlog of both directions")
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--signing-key", metavar="FILE", help="sign the link both ways with this key")
+    p.add_argument("--busy-poll-us", type=nonneg, default=0.0, metavar="US",
+                   help="both services poll without sleeping for up to US per wait, each on a "
+                   "CPU of its own (default 0: sleep)")
     add_impairment_args(p)
     p.set_defaults(func=_run_sitl)
 
@@ -169,7 +172,7 @@ def _run_sitl(args) -> int:
                                controller=args.controller, scenario=args.scenario,
                                compute_delay_ms=args.compute_delay_ms, tlog=args.tlog,
                                plot=args.plot, impairment=impairment_from(args),
-                               signing_key=args.signing_key))
+                               signing_key=args.signing_key, busy_poll_us=args.busy_poll_us))
     print_table([res])
     if args.json:
         write_json(args.json, res)
@@ -181,16 +184,19 @@ def _bench(sub) -> None:
         "bench", help="measure controller, QP, plant and SITL timing on this machine",
         description="Benchmarks with BLAS pinned to one thread: controller step times over "
         "max-current (MPC1 broken down), QP backends with accuracy, plant physics step, "
-        "lockstep SITL real-time factor over UDP and Zenoh, real-time loopback latency.")
+        "lockstep SITL wall time over UDP and Zenoh against the in-process run and real-time "
+        "loopback latency, each sleeping and with busy-poll; service import time and memory; "
+        "the docking loop under a 20 000/s flood, unsigned and signed.")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
     p.add_argument("--no-sitl", action="store_true", help="skip the networked runs")
+    p.add_argument("--no-flood", action="store_true", help="skip the flooded docking runs")
     p.set_defaults(func=_run_bench)
 
 
 def _run_bench(args) -> int:
     from auv_hil.harness.bench import print_report, run_bench
     from auv_hil.service.runtime import write_json
-    res = run_bench(with_sitl=not args.no_sitl)
+    res = run_bench(with_sitl=not args.no_sitl, with_flood=not args.no_flood)
     print_report(res)
     if args.json:
         write_json(args.json, res)

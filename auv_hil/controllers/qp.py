@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 from dataclasses import dataclass
 
@@ -26,9 +27,10 @@ from auv_hil.errors import ConfigError
 
 BACKENDS = ("daqp", "osqp")
 _INF = 1e30
+_F64 = np.dtype(np.float64)
 
 
-@dataclass
+@dataclass(slots=True)
 class QPResult:
     """Solution z (or None), status text, iteration count, ok flag."""
 
@@ -46,37 +48,48 @@ def _bounds_conflict(lo: np.ndarray, hi: np.ndarray) -> QPResult | None:
 
 
 class DaqpQP:
-    """DAQP backend (exact, dense). ``n`` variables, ``m`` general constraint rows."""
+    """DAQP backend (exact, dense). ``n`` variables, ``m`` general constraint rows.
+
+    The wrapper's own work per solve is kept to a few array operations (the QP itself takes a
+    few microseconds): float64 C-ordered inputs are passed through as they are (DAQP takes
+    infinite bounds as they are), and the warm-start working set is updated in place."""
 
     name = "daqp"
+    _FLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
+              -5: "non-convex", -6: "initial working set infeasible"}
 
     def __init__(self, n: int, m: int) -> None:
-        import daqp  # noqa: F401  (import cost paid once, here)
+        import daqp
 
+        self._daqp_solve = daqp.solve
         self.n, self.m = n, m
-        self._sense = np.zeros(m, dtype=np.int32)
+        self._sense = np.zeros(m, dtype=np.int32)   # active set of the last solution
+        self._work = np.zeros(m, dtype=np.int32)    # handed to DAQP, which writes into it
+        self._gap = np.empty(m)
 
     def solve(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, lo: np.ndarray,
               hi: np.ndarray) -> QPResult:
-        import daqp
-
-        if (bad := _bounds_conflict(lo, hi)) is not None:
-            return bad
-        bu = np.minimum(np.asarray(hi, float), _INF)
-        bl = np.maximum(np.asarray(lo, float), -_INF)
-        sense = self._sense.copy()
-        z, _fval, flag, info = daqp.solve(np.ascontiguousarray(H), np.asarray(f, float),
-                                          np.ascontiguousarray(A), bu, bl, sense)
-        it = int(info.get("iterations", 0))
-        if flag in (1, 2) and np.all(np.isfinite(z)):
+        lo, hi = _f64(lo), _f64(hi)
+        np.subtract(hi, lo, out=self._gap)
+        if not self._gap.min() >= -1e-12 and (lo > hi + 1e-12).any():  # NaN: the slow check
+            return QPResult(None, "infeasible (lower bound above upper bound)", 0, False)
+        np.copyto(self._work, self._sense)
+        z, _fval, flag, info = self._daqp_solve(_f64(H), _f64(f), _f64(A), hi, lo, self._work)
+        it = info["iterations"]
+        if flag in (1, 2) and math.isfinite(z.sum()):
             lam = info.get("lam")
             if lam is not None and len(lam) == self.m:
-                self._sense = np.where(np.abs(lam) > 0, 1, 0).astype(np.int32)
-            return QPResult(np.asarray(z, float), "solved", it, True)
+                np.not_equal(lam, 0.0, out=self._sense, casting="unsafe")
+            return QPResult(z, "solved", it, True)
         self._sense[:] = 0
-        status = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
-                  -5: "non-convex", -6: "initial working set infeasible"}.get(flag, f"flag {flag}")
-        return QPResult(None, status, it, False)
+        return QPResult(None, self._FLAGS.get(flag, f"flag {flag}"), int(it), False)
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    """``a`` itself when it is a float64 C-contiguous array, else such a copy."""
+    if type(a) is np.ndarray and a.dtype is _F64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 class OsqpQP:

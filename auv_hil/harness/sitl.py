@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -34,6 +35,7 @@ class SitlOptions:
     signing_key: str | None = None
     autopilot: str = "auv-hil"
     pin: bool = True   # lockstep: both services on one CPU (see lockstep_cpu)
+    busy_poll_us: float = 0.0  # both services poll without sleeping; each then owns a CPU
 
 
 def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
@@ -46,7 +48,14 @@ def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
 
 def _commands(opt: SitlOptions, url: str, d: Path) -> tuple[list[str], list[str]]:
     """The plant's and the bridge's command lines for one session writing into ``d``."""
-    pin = ["--cpu", str(lockstep_cpu())] if opt.pin and opt.clock == "lockstep" else []
+    pin_p = pin_b = []
+    if opt.busy_poll_us > 0 and opt.pin:   # a spinning service must not share its CPU
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) >= 2:
+            pin_p, pin_b = ["--cpu", str(cpus[-2])], ["--cpu", str(cpus[-1])]
+    elif opt.pin and opt.clock == "lockstep":
+        pin_p = pin_b = ["--cpu", str(lockstep_cpu())]
+    busy = ["--busy-poll-us", str(opt.busy_poll_us)] if opt.busy_poll_us > 0 else []
     key = ["--signing-key", opt.signing_key] if opt.signing_key else []
     ardusub = opt.autopilot == "ardusub"
     plant = service_cmd("plant", "--scenario", opt.scenario, "--clock", opt.clock, "--listen",
@@ -54,11 +63,11 @@ def _commands(opt: SitlOptions, url: str, d: Path) -> tuple[list[str], list[str]
                         str(d / "rec.npz"), "--compute-delay-ms", str(opt.compute_delay_ms),
                         *(["--tlog", opt.tlog] if opt.tlog else []),
                         *_impair_args(opt.impairment, 0), *opt.extra_plant_args, *key,
-                        *(["--profile", "ardusub"] if ardusub else []), *pin)
+                        *(["--profile", "ardusub"] if ardusub else []), *pin_p, *busy)
     bridge = service_cmd("bridge", "--controller", opt.controller, "--connect", url,
                          "--scenario", opt.scenario, "--clock", opt.clock, "--stats-json",
                          str(d / "bridge.json"), *_impair_args(opt.impairment, 1000), *key,
-                         *(["--autopilot", "ardusub"] if ardusub else []), *pin)
+                         *(["--autopilot", "ardusub"] if ardusub else []), *pin_b, *busy)
     return plant, bridge
 
 

@@ -38,6 +38,8 @@ class Transport(ABC):
         data = None
         while spin > 0 and data is None and time.monotonic() < deadline:
             data = self.recv(0.0)
+            if data is None:
+                time.sleep(0)   # hand the GIL to the thread that fills the queue (Zenoh's)
         if data is None:
             rest = None if timeout is None else max(0.0, timeout - spin) if spin else timeout
             data = self.recv(rest)
