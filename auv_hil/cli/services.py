@@ -275,13 +275,36 @@ def _soak(sub) -> None:
     p.add_argument("--pairs", type=int, default=8)
     p.add_argument("--duration", type=positive, default=300.0, metavar="S")
     p.add_argument("--router-restart-at", type=positive, metavar="S")
+    p.add_argument("--find-max", action="store_true",
+                   help="ramp the number of pairs (2, 4, 6, ...) until a run has a deadline "
+                   "miss, a lost command or a failsafe; report the largest healthy count and "
+                   "what ran out first (CPU, memory or the router)")
     p.add_argument("--json", metavar="FILE")
     p.set_defaults(func=_run_soak)
 
 
 def _run_soak(args) -> int:
-    from auv_hil.harness.soak import memory_growth, run_soak
+    from auv_hil.harness.soak import find_max_pairs, memory_growth, run_soak
     from auv_hil.service.runtime import write_json
+    if args.find_max:
+        m = find_max_pairs(args.duration)
+        print("| pairs | healthy | deadline misses | lost | failsafes | services CPU | "
+              "router core | services RSS MiB | RAM free min MiB |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for q in m["runs"]:
+            ld = q.get("load")
+            if ld is None:
+                print(f"| {q['pairs']} | no: {q['error']} | | | | | | | |")
+                continue
+            print(f"| {q['pairs']} | {'yes' if q['healthy'] else 'no'} | "
+                  f"{q['deadline_misses']} | {q['cmds_lost']} | {q['failsafes']} | "
+                  f"{ld['services_cpu_share']:.0%} | {ld['router_core_share']:.0%} | "
+                  f"{ld['services_rss_mib']:.0f} | {ld['mem_available_min_mib']:.0f} |")
+        print(f"largest healthy fleet: {m['max_healthy_pairs']} pairs; first limit: "
+              f"{m['limited_by']}")
+        if args.json:
+            write_json(args.json, m)
+        return 0
     r = run_soak(args.pairs, args.duration, args.router_restart_at)
     print("| sysid | sent | received | lost | latency p50 / p99 ms | deadline misses | "
           "failsafes | plant RSS MiB start/end | bridge RSS MiB start/end |")

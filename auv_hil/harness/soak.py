@@ -10,6 +10,7 @@ misses, failsafe events and each service's resident memory at start and end.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -30,6 +31,23 @@ def rss_kib(pid: int) -> int | None:
     except OSError:
         return None
     return None
+
+
+def cpu_s(pid: int) -> float | None:
+    """CPU time (user + system, s) a process has used, from /proc; None if it is gone."""
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def mem_available_mib() -> float:
+    """MemAvailable of the machine (MiB)."""
+    for line in Path("/proc/meminfo").read_text().splitlines():
+        if line.startswith("MemAvailable:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
 
 
 def _spawn(*args: str) -> subprocess.Popen:
@@ -68,6 +86,11 @@ def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | 
         procs = [q for pair in zip(plants, bridges, strict=True) for q in pair]
         mem0 = [rss_kib(q.pid) for q in procs]
         mem1 = list(mem0)          # the last reading of each service before it stopped
+        cpu0 = [cpu_s(q.pid) for q in procs]
+        cpu1 = list(cpu0)
+        router_cpu = [cpu_s(router.pid), cpu_s(router.pid)]
+        t_cpu0 = t_cpu1 = time.monotonic()
+        mem_free_min = mem_available_mib()
         restarted = False
         while any(p.poll() is None for p in plants):
             if time.monotonic() - t0 > duration + 120:
@@ -82,6 +105,11 @@ def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | 
             for j, q in enumerate(procs):
                 if q.poll() is None and (r := rss_kib(q.pid)) is not None:
                     mem1[j] = r
+                if q.poll() is None and (c := cpu_s(q.pid)) is not None:
+                    cpu1[j], t_cpu1 = c, time.monotonic()
+            if not restarted and (c := cpu_s(router.pid)) is not None:
+                router_cpu[1] = c
+            mem_free_min = min(mem_free_min, mem_available_mib())
             time.sleep(0.2)
         codes = [p.wait(timeout=duration + 120) for p in plants]
         for b in bridges:
@@ -109,8 +137,58 @@ def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | 
                         "failsafe_periods": ps["failsafe_periods"],
                         "rss_kib": {"plant": [mem0[2 * i], mem1[2 * i]],
                                     "bridge": [mem0[2 * i + 1], mem1[2 * i + 1]]}})
+    span = max(t_cpu1 - t_cpu0, 1e-9)
+    ncpu = len(os.sched_getaffinity(0))
+    services_cpu = sum((b or 0.0) - (a or 0.0) for a, b in zip(cpu0, cpu1, strict=True))
     return {"pairs": pairs, "duration_s": duration, "router_restart_at": router_restart_at,
-            "controller": controller, "bridges_hung_on_exit": hung, "per_pair": out}
+            "controller": controller, "bridges_hung_on_exit": hung, "per_pair": out,
+            "load": {"cpus": ncpu, "services_cpu_share": services_cpu / span / ncpu,
+                     "router_core_share": ((router_cpu[1] or 0) - (router_cpu[0] or 0)) / span,
+                     "services_rss_mib": sum(m or 0 for m in mem1) / 1024,
+                     "mem_available_min_mib": mem_free_min}}
+
+
+def healthy(report: dict) -> bool:
+    """Every pair ran with zero deadline misses, zero lost commands and no failsafe."""
+    return all(q["deadline_misses"] == 0 and q["cmds_lost"] == 0 and q["failsafe_events"] == 0
+               and q["plant_exit"] == 0 for q in report["per_pair"])
+
+
+def limiting_factor(report: dict) -> str:
+    """What ran out in a soak: the CPUs (services near all of them), the router (near a core
+    of its own), memory (little left), or none of these measurably."""
+    load = report["load"]
+    if load["mem_available_min_mib"] < 512:
+        return "memory"
+    if load["router_core_share"] >= 0.8:
+        return "router"
+    if load["services_cpu_share"] >= 0.8:
+        return "cpu"
+    return "none measured (timing: the services ran late before a resource was exhausted)"
+
+
+def find_max_pairs(duration: float = 60.0, start: int = 2, step: int = 2,
+                   limit: int = 64) -> dict:
+    """Soak runs of ``start``, ``start + step``, ... pairs until one is not :func:`healthy`;
+    the largest healthy count, what limited the first failing run, and every run's load."""
+    runs, best = [], 0
+    for n in range(start, limit + 1, step):
+        try:
+            r = run_soak(n, duration)
+        except ServiceError as exc:
+            runs.append({"pairs": n, "healthy": False, "error": str(exc)})
+            break
+        ok = healthy(r)
+        runs.append({"pairs": n, "healthy": ok, "load": r["load"],
+                     "deadline_misses": sum(q["deadline_misses"] for q in r["per_pair"]),
+                     "cmds_lost": sum(q["cmds_lost"] for q in r["per_pair"]),
+                     "failsafes": sum(q["failsafe_events"] for q in r["per_pair"])})
+        if not ok:
+            runs[-1]["limit"] = limiting_factor(r)
+            break
+        best = n
+    return {"max_healthy_pairs": best, "duration_s": duration, "runs": runs,
+            "limited_by": runs[-1].get("limit") or runs[-1].get("error")}
 
 
 def memory_growth(report: dict) -> float:
