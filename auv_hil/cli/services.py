@@ -361,4 +361,23 @@ def flood_line(r: dict) -> str:
             f"malformed + {bs['frames_wrong_source']} wrong source")
 
 
-REGISTRY = [_plant, _bridge, _sitl, _bench, _fuzz, _flood, _router, _soak]
+def _warm_cache(sub) -> None:
+    p = sub.add_parser(
+        "warm-cache", help="compile every kernel a service uses into the cache (at install)",
+        description="Load or compile the plant's, the predictor's and every controller "
+        "preset's compiled kernels, so that a service's first start loads them instead of "
+        "compiling for many seconds. Run by 'make install' and 'make install-systemd' (there "
+        "with NUMBA_CACHE_DIR set to each unit's CacheDirectory).")
+    p.set_defaults(func=_run_warm_cache)
+
+
+def _run_warm_cache(args) -> int:
+    from auv_hil.harness.warm import warm_cache
+    r = warm_cache()
+    total = sum(r["seconds"].values())
+    print(f"compiled-kernel cache warm in {r['cache_dir']}: {total:.1f} s "
+          + ", ".join(f"{k} {v:.1f} s" for k, v in r["seconds"].items()))
+    return 0
+
+
+REGISTRY = [_plant, _bridge, _sitl, _bench, _fuzz, _flood, _router, _soak, _warm_cache]

@@ -1,4 +1,5 @@
-"""Install the systemd units and example configurations (``make install-systemd``).
+"""Install the systemd units and example configurations (``make install-systemd``), and fill
+each unit's compiled-kernel cache.
 
 The units in ``systemd/`` name ``/opt/auv-hil`` (the virtual environment holding the
 ``auv-hil`` script) and ``/etc/auv-hil`` (the configuration directory). Installing renders them
@@ -23,7 +24,7 @@ from auv_hil.errors import ConfigError
 UNITS = ("auv-hil-plant.service", "auv-hil-bridge.service")
 CONFIGS = ("plant.toml", "bridge.toml")
 DEFAULT_PREFIX, DEFAULT_CONFIG_DIR = "/opt/auv-hil", "/etc/auv-hil"
-SOURCE = Path(__file__).resolve().parent.parent / "systemd"
+SOURCE = Path(__file__).resolve().parents[2] / "systemd"   # the source tree's systemd/
 
 
 def render_unit(text: str, prefix: str, config_dir: str) -> str:
@@ -63,6 +64,44 @@ def install(prefix: str, config_dir: str, unit_dir: str, source: Path = SOURCE) 
     return done
 
 
+def unit_cache_dir(unit_text: str, cache_root: str = "/var/cache") -> Path | None:
+    """Where a unit's ``CacheDirectory=`` lives before its first start: below ``private/``
+    for a ``DynamicUser=yes`` unit (systemd links it into place and hands it to the dynamic
+    user at start), else directly below ``cache_root``; None if the unit has none."""
+    name, dynamic = None, False
+    for line in unit_text.splitlines():
+        key, _, value = line.strip().partition("=")
+        if key == "CacheDirectory" and value.strip():
+            name = value.split()[0]
+        elif key == "DynamicUser":
+            dynamic = value.strip().lower() in ("yes", "true", "1", "on")
+    if name is None:
+        return None
+    return Path(cache_root) / "private" / name if dynamic else Path(cache_root) / name
+
+
+def warm_unit_caches(prefix: str, unit_dir: str, cache_root: str = "/var/cache") -> list[str]:
+    """Fill each installed unit's compiled-kernel cache with the installed interpreter
+    (``auv-hil warm-cache`` with ``NUMBA_CACHE_DIR`` set as the unit sets it), so that the
+    first start of a fresh install loads kernels instead of compiling them."""
+    import subprocess
+    done = []
+    for name in UNITS:
+        cache = unit_cache_dir((Path(unit_dir) / name).read_text(), cache_root)
+        if cache is None:
+            continue
+        cache.parent.mkdir(mode=0o700 if cache.parent.name == "private" else 0o755,
+                           parents=True, exist_ok=True)
+        cache.mkdir(mode=0o700, exist_ok=True)
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+        r = subprocess.run([str(Path(prefix) / "bin" / "auv-hil"), "warm-cache"], env=env,
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            raise ConfigError(f"install-systemd: warming {cache} failed: {r.stderr.strip()}")
+        done.append(f"{cache}: {r.stdout.strip()}")
+    return done
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m auv_hil.service.deploy", description=__doc__.split(
         "\n\n")[0])
@@ -70,9 +109,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config-dir", default=DEFAULT_CONFIG_DIR)
     p.add_argument("--unit-dir", default="/etc/systemd/system")
     p.add_argument("--source", default=str(SOURCE), help="the units and example configs")
+    p.add_argument("--cache-root", default="/var/cache",
+                   help="where the units' CacheDirectory= lives (warmed at install)")
+    p.add_argument("--no-warm", action="store_true", help="do not fill the kernel caches")
     a = p.parse_args(argv)
     try:
         done = install(a.prefix, a.config_dir, a.unit_dir, Path(a.source))
+        if not a.no_warm:
+            done += warm_unit_caches(a.prefix, a.unit_dir, a.cache_root)
     except (ConfigError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
