@@ -1,21 +1,41 @@
 # auv-hil: two commands on a fresh machine -- `make sitl` and `make test`.
-PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test sitl lint bench fuzz dialect install-systemd clean
+# The interpreter the venvs are made with: PYTHON=... if given, else the first of PY_CANDIDATES
+# that runs (a pyenv shim of a version not selected does not) and is CPython PY_MIN..PY_MAX --
+# pyproject's requires-python, keep them in step. Looked up only when a venv is to be made.
+PY_MIN := 3.11
+PY_MAX := 3.14
+PY_CANDIDATES ?= python3.14 python3.13 python3.12 python3.11 python3
+PY_IN_RANGE = import sys; v = sys.version_info[:2]; \
+	lo, hi = (tuple(map(int, s.split("."))) for s in ("$(PY_MIN)", "$(PY_MAX)")); \
+	sys.exit(not (sys.implementation.name == "cpython" and lo <= v <= hi))
+PYTHON ?= $(or $(firstword $(foreach p,$(PY_CANDIDATES),\
+	$(shell $(p) -c '$(PY_IN_RANGE)' >/dev/null 2>&1 && echo $(p)))),\
+	$(error no Python $(PY_MIN) to $(PY_MAX) found (tried $(PY_CANDIDATES)): install one or run make PYTHON=/path/to/python3.X))
 
-$(STAMP): pyproject.toml
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+.PHONY: install test check sitl lint bench fuzz dialect install-systemd clean
+
+$(BIN)/python:
+	@$(PYTHON) -c '$(PY_IN_RANGE)' || { echo "make: $(PYTHON) is not Python $(PY_MIN) to $(PY_MAX)" >&2; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
 install: $(STAMP)
 
+# everything: what CI runs (.ci/run)
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+# the fast tier (tests not marked slow): every area, no real-time scenarios or campaigns
+check: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow"
 
 sitl: $(STAMP)
 	$(BIN)/auv-hil demo

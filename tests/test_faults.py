@@ -8,60 +8,62 @@ import subprocess
 import time
 
 import numpy as np
+import pytest
 
-from auv_hil.harness.procs import free_port, service_cmd, service_env
-
-
-def _spawn(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(service_cmd(*args), env=service_env(), stderr=subprocess.DEVNULL)
+from auv_hil.harness.procs import free_port, service_env
 
 
-def test_plant_restart_resets_the_controller_and_docks_again(tmp_path):
+@pytest.mark.slow
+def test_plant_restart_resets_the_controller_and_docks_again(tmp_path, services):
     url = f"udp://127.0.0.1:{free_port()}"
     plant_args = ("plant", "--scenario", "max-current", "--clock", "realtime", "--listen", url)
-    bstats = tmp_path / "bridge.json"
-    p1 = _spawn(*plant_args)
-    bridge = _spawn("bridge", "--controller", "mpc1-robust", "--connect", url, "--scenario",
-                    "max-current", "--clock", "realtime", "--stats-json", str(bstats))
-    time.sleep(8.0)
-    p1.send_signal(signal.SIGKILL)   # the vehicle side dies mid-run ...
-    p1.wait()
-    time.sleep(1.0)
-    p2 = _spawn(*plant_args, "--stats-json", str(tmp_path / "p2.json"), "--record",
-                str(tmp_path / "p2.npz"))   # ... and comes back from t = 0
-    try:
-        assert p2.wait(timeout=90) == 0
-    finally:
-        bridge.send_signal(signal.SIGTERM)
-        bridge.wait(timeout=20)
+    bstats, ready = tmp_path / "bridge.json", tmp_path / "p1.ready"
+    p1 = services.spawn("plant1", *plant_args, "--ready-file", str(ready))
+    bridge = services.spawn("bridge", "bridge", "--controller", "mpc1-robust", "--connect", url,
+                            "--scenario", "max-current", "--clock", "realtime", "--stats-json",
+                            str(bstats))
+    services.wait_ready_file(ready, p1)          # the clock runs: the bridge commands ...
+    services.wait_until(lambda: bridge.counter("cmds sent") >= 30,
+                        "the bridge to send 30 commands (3 s of control)")
+    p1.signal(signal.SIGKILL)   # ... and the vehicle side dies mid-run ...
+    p1.wait(20)
+    time.sleep(1.0)   # the scenario: no vehicle for 1 s (> the bridge's 0.5 s state timeout)
+    # ... and comes back from t = 0. 20 s are enough to dock again: offline, MPC1 is within 5 mm
+    # of the reference from t = 15.6 s on, and the check is over the last 5 s (50 frames)
+    p2 = services.spawn("plant2", *plant_args, "--duration", "20", "--stats-json",
+                        str(tmp_path / "p2.json"), "--record", str(tmp_path / "p2.npz"))
+    assert p2.wait(90) == 0, p2.describe()
+    bridge.stop()
     b = json.loads(bstats.read_text())
     assert b["plant_resets"] >= 1 and b["state_timeouts"] >= 1
     s2 = json.loads((tmp_path / "p2.json").read_text())
     assert s2["failsafe_events"] == 0 and s2["cmds_rejected_invalid"] == 0
     rec = np.load(tmp_path / "p2.npz")
+    assert int(rec["frames"]) == 200
     final = np.abs(rec["x"][-50:, :3] - rec["ref"][-50:, :3]).mean(axis=0)
     assert final.max() < 0.02   # the restarted vehicle docked under the reset controller
 
 
-def test_link_loss_qp_failure_and_slow_steps_each_get_their_reaction(tmp_path):
+@pytest.mark.slow
+def test_link_loss_qp_failure_and_slow_steps_each_get_their_reaction(tmp_path, services):
     """One real-time run, four faults, each with its documented reaction:
     command link down -> plant failsafe within command_timeout, left when commands return;
     QPs failing -> the hold fallback, flagged on the wire and counted;
     steps slower than Ts -> deadline misses counted;
-    state link down -> the bridge stops commanding (state timeout), the plant fails safe."""
+    state link down -> the bridge stops commanding (state timeout), the plant fails safe.
+    The faults are 3 s apart (each over in 1.5 s at most, the reaction within 0.5 s after it) and
+    the run ends 3 s after the last one: 15 s of vehicle time instead of the scenario's 30."""
     url = f"udp://127.0.0.1:{free_port()}"
     ps, bs = tmp_path / "plant.json", tmp_path / "bridge.json"
-    plant = _spawn("plant", "--scenario", "max-current", "--clock", "realtime", "--listen", url,
-                   "--stats-json", str(ps), "--outage", "22,1")
-    bridge = _spawn("bridge", "--controller", "mpc1-robust", "--connect", url, "--scenario",
-                    "max-current", "--clock", "realtime", "--stats-json", str(bs),
-                    "--outage", "4,1.5", "--inject-qp-failure", "11,1",
-                    "--inject-slow-step", "16,1,150")
-    try:
-        assert plant.wait(timeout=90) == 0
-    finally:
-        bridge.send_signal(signal.SIGTERM)
-        bridge.wait(timeout=20)
+    plant = services.spawn("plant", "plant", "--scenario", "max-current", "--clock", "realtime",
+                           "--listen", url, "--stats-json", str(ps), "--outage", "12,1",
+                           "--duration", "15")
+    bridge = services.spawn("bridge", "bridge", "--controller", "mpc1-robust", "--connect", url,
+                            "--scenario", "max-current", "--clock", "realtime", "--stats-json",
+                            str(bs), "--outage", "3,1.5", "--inject-qp-failure", "6,1",
+                            "--inject-slow-step", "9,1,150")
+    assert plant.wait(90 + 15) == 0, plant.describe()
+    bridge.stop()
     p, b = json.loads(ps.read_text()), json.loads(bs.read_text())
     assert p["failsafe_events"] >= 2                      # one per link outage
     for fs in p["failsafe_periods"]:
@@ -106,6 +108,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_the_bridge_compiles_everything_before_it_says_ready():
     """A kernel first compiled in the middle of a real-time run stalls the loop for seconds (on a
     cold numba cache: past the systemd watchdog). After the bridge's warm-up no controller step
