@@ -165,6 +165,7 @@ def _bridge_against_fake(tmp_path, extra: list[str], seconds: float = 4.0):
     return fake, json.loads(stats.read_text()), np.load(rec)
 
 
+@pytest.mark.slow
 def test_bridge_speaks_to_a_fake_ardusub(tmp_path):
     fake, stats, rec = _bridge_against_fake(tmp_path, [])
     gcs = [h for h in fake.heartbeats if h.get_srcSystem() == 255]
@@ -186,6 +187,7 @@ def test_bridge_speaks_to_a_fake_ardusub(tmp_path):
     assert stats["states_unpaired"] == 0
 
 
+@pytest.mark.slow
 def test_bridge_counts_and_flags_saturation(tmp_path):
     small = [5.0, 5.0, 5.0, 1.0, 1.0, 1.0]
     fake, stats, rec = _bridge_against_fake(
@@ -207,16 +209,23 @@ def test_ardusub_needs_real_time():
     assert r.returncode == 2 and "real time only" in r.stderr
 
 
-def test_sitl_ardusub_docks_under_max_current():
+@pytest.mark.slow
+def test_sitl_ardusub_docks_under_max_current(short_scenario):
+    # max-current ended at 20 s instead of 30: docked well before (MPC1 is within 5 mm of the
+    # reference from t = 15.6 s on, offline), the final error is over the last 5 s
+    sc = short_scenario("max-current", 20.0)
     res = run_sitl(SitlOptions(clock="realtime", autopilot="ardusub", controller="mpc1",
-                               scenario="max-current"))
+                               scenario=str(sc)))
     fe = res["final_error"]
     assert max(fe["x_mm"], fe["y_mm"], fe["z_mm"]) < 20.0
     ps, bs = res["services"]["plant"], res["services"]["bridge"]
-    assert ps["cmds_accepted"] > 250 and ps["cmds_rejected_invalid"] == 0
+    # more than 5/6 of the periods commanded (250 of 300 on the full scenario)
+    assert ps["cmds_accepted"] > 5 / 6 * load_scenario(sc).n_control
+    assert ps["cmds_rejected_invalid"] == 0
     assert bs["autopilot"] == "ardusub" and bs["states_unpaired"] == 0
 
 
+@pytest.mark.slow
 def test_plant_profile_refuses_what_an_ardusub_would_not_take(tmp_path):
     port = free_port()
     stats = tmp_path / "plant.json"

@@ -24,6 +24,7 @@ def _check_schema(rep: dict, n_runs: int) -> None:
         assert set(s["rmse"]["x_mm"]) == {"median", "p95"}
 
 
+@pytest.mark.slow
 def test_small_campaign_schema_and_plot(tmp_path):
     from auv_hil.cli import main
     out, png = tmp_path / "c.json", tmp_path / "c.png"
@@ -42,6 +43,7 @@ def test_small_campaign_schema_and_plot(tmp_path):
     assert same["rmse"] == r["rmse"]
 
 
+@pytest.mark.slow
 def test_campaign_on_dask_local_cluster():
     from dask.distributed import LocalCluster
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -71,9 +73,11 @@ def test_vary_parsing():
             parse_vary(bad)
 
 
-@pytest.mark.parametrize("mismatch", [(), (("added_mass", 0.8), ("damping", 1.2)),
-                                      (("added_mass", 1.2), ("damping", 0.8)),
-                                      (("mismatch", 0.2),)])
+# the fast tier keeps the nominal model; the mismatched ones are 9 more closed-loop runs
+@pytest.mark.parametrize("mismatch", [
+    (), pytest.param((("added_mass", 0.8), ("damping", 1.2)), marks=pytest.mark.slow),
+    pytest.param((("added_mass", 1.2), ("damping", 0.8)), marks=pytest.mark.slow),
+    pytest.param((("mismatch", 0.2),), marks=pytest.mark.slow)])
 def test_mpc1_robust_docks_with_realistic_ins(mismatch):
     for seed in range(3):
         r = run_case(Case("max-current-realistic-ins", "mpc1-robust", mismatch, seed))

@@ -75,6 +75,7 @@ def test_install_keeps_existing_configs_and_makes_a_private_key(tmp_path):
         install(str(tmp_path / "nowhere"), str(etc), str(tmp_path / "units"), SRC)
 
 
+@pytest.mark.slow
 def test_example_configs_check(installed):
     """The shipped configs validate; the key path systemd would hand over is replaced by a flag
     (the command line wins over the file)."""
@@ -149,6 +150,7 @@ class _Listener:
         return [m[7:] for _t, m in self.msgs if m.startswith("STATUS=")]
 
 
+@pytest.mark.slow
 def test_services_notify_and_a_hung_loop_stops_the_watchdog(tmp_path):
     port = free_port()
     url = f"udp://127.0.0.1:{port}"

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
+
 from auv_hil.harness.fuzz import fuzz_bridge, fuzz_plant
 
 
+@pytest.mark.slow
 def test_fuzzed_plant_keeps_running_and_counts(tmp_path):
     r = fuzz_plant(3000, seed=11, workdir=tmp_path)
     s = r["stats"]
@@ -18,6 +21,7 @@ def test_fuzzed_plant_keeps_running_and_counts(tmp_path):
     assert r["applied_finite"] and r["applied_max_abs"] <= 2000.0
 
 
+@pytest.mark.slow
 def test_fuzzed_bridge_keeps_running_never_publishes_nonfinite(tmp_path):
     r = fuzz_bridge(3000, seed=12, workdir=tmp_path)
     s = r["stats"]
@@ -27,6 +31,7 @@ def test_fuzzed_bridge_keeps_running_never_publishes_nonfinite(tmp_path):
     assert r["wrenches_seen"] > 100 and r["wrenches_nonfinite"] == 0
 
 
+@pytest.mark.slow
 def test_fuzzed_ardusub_plant_refuses_bad_manual_control(tmp_path):
     r = fuzz_plant(3000, seed=13, workdir=tmp_path, profile="ardusub")
     s = r["stats"]
@@ -39,6 +44,7 @@ def test_fuzzed_ardusub_plant_refuses_bad_manual_control(tmp_path):
     assert r["applied_finite"] and r["applied_max_abs"] <= 800.0
 
 
+@pytest.mark.slow
 def test_fuzzed_ardusub_bridge_sends_only_valid_manual_control(tmp_path):
     r = fuzz_bridge(3000, seed=14, workdir=tmp_path, autopilot="ardusub")
     s = r["stats"]

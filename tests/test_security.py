@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -47,6 +45,7 @@ def test_key_files(tmp_path, key_file):
         load_key(tmp_path / "missing.key")
 
 
+@pytest.mark.slow
 def test_signed_lockstep_sitl_equals_unsigned(key_file):
     signed = run_sitl(SitlOptions(controller="mpc2", scenario="no-current",
                                   signing_key=str(key_file)))
@@ -57,13 +56,13 @@ def test_signed_lockstep_sitl_equals_unsigned(key_file):
     assert signed["services"]["plant"]["cmds_rejected_signature"] == 0
 
 
-def test_keyed_plant_refuses_unsigned_wrong_and_replayed(tmp_path, key_file):
+@pytest.mark.slow
+def test_keyed_plant_refuses_unsigned_wrong_and_replayed(tmp_path, key_file, services):
     port = free_port()
     stats = tmp_path / "plant.json"
-    plant = subprocess.Popen(service_cmd("plant", "--scenario", "no-current", "--listen",
-                                  f"udp://127.0.0.1:{port}", "--stats-json", str(stats),
-                                  "--signing-key", str(key_file)), env=service_env(),
-                             stderr=subprocess.DEVNULL)
+    plant = services.spawn("plant", "plant", "--scenario", "no-current", "--listen",
+                           f"udp://127.0.0.1:{port}", "--stats-json", str(stats),
+                           "--signing-key", str(key_file))
     good = Codec(254, 191)
     good.setup_signing(load_key(key_file))
     wrong = Codec(254, 192)
@@ -72,17 +71,19 @@ def test_keyed_plant_refuses_unsigned_wrong_and_replayed(tmp_path, key_file):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.settimeout(0.2)
     try:
-        assert hello_plant(sock, good, port), "the plant never answered"
+        services.wait_until(lambda: plant.ready, "the plant to say READY")
+        assert hello_plant(sock, good, port), "the plant never answered\n" + plant.describe()
         first = good.pack(M.wrench(0, 0, np.zeros(6), 0, 1, 1))   # valid: frame 0 accepted
         sock.sendto(first, ("127.0.0.1", port))
         sock.sendto(first, ("127.0.0.1", port))                    # replayed
         sock.sendto(plain.pack(M.wrench(100000, 1, np.zeros(6), 0, 1, 1)), ("127.0.0.1", port))
         sock.sendto(wrong.pack(M.wrench(100000, 1, np.zeros(6), 0, 1, 1)), ("127.0.0.1", port))
-        time.sleep(1.0)
+        # read in order: once the last three are refused, all four were seen
+        services.wait_until(lambda: plant.counter("invalid /") >= 3,
+                            "the plant to refuse 3 frames on their signature", timeout=20)
     finally:
-        plant.send_signal(signal.SIGTERM)
-        plant.wait(timeout=20)
         sock.close()
+    plant.stop()
     s = json.loads(stats.read_text())
     assert s["cmds_accepted"] == 1 and s["frames"] == 1
     assert s["cmds_rejected_signature"] == 3

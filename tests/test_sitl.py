@@ -7,14 +7,13 @@ from __future__ import annotations
 import json
 import signal
 import socket
-import subprocess
 import time
 
 import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from auv_hil.harness.procs import free_port, hello_plant, service_cmd, service_env
+from auv_hil.harness.procs import free_port, hello_plant
 from auv_hil.harness.sitl import SitlOptions, run_sitl
 from auv_hil.link.transport.impair import Impairment
 from auv_hil.link.wire import dialect as d
@@ -28,8 +27,9 @@ def offline():
     return compare("max-current", ["mpc1", "mpc2"])[0]["controllers"]
 
 
-@pytest.mark.parametrize("transport", ["udp", "zenoh"])
-@pytest.mark.parametrize("controller", ["mpc1", "mpc2"])
+# the fast tier keeps one round trip through the two services (mpc1 over UDP, ~3 s)
+@pytest.mark.parametrize("transport", ["udp", pytest.param("zenoh", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("controller", ["mpc1", pytest.param("mpc2", marks=pytest.mark.slow)])
 def test_lockstep_reproduces_offline(offline, transport, controller):
     r = run_sitl(SitlOptions(transport=transport, clock="lockstep", controller=controller))
     for key in ("rmse", "final_error"):
@@ -39,10 +39,13 @@ def test_lockstep_reproduces_offline(offline, transport, controller):
     assert r["services"]["plant"]["cmds_rejected_invalid"] == 0
 
 
-def test_realtime_impaired_link_still_docks():
+@pytest.mark.slow
+def test_realtime_impaired_link_still_docks(short_scenario):
+    # max-current ended at 20 s instead of 30: docked well before (MPC1 is within 5 mm of the
+    # reference from t = 15.6 s on, offline), the final error is over the last 5 s
     im = Impairment(latency_ms=20, jitter_ms=5, loss=0.05, seed=0)
     r = run_sitl(SitlOptions(transport="udp", clock="realtime", controller="mpc1-robust",
-                             impairment=im))
+                             scenario=str(short_scenario("max-current", 20.0)), impairment=im))
     fe = r["final_error"]
     assert max(fe["x_mm"], fe["y_mm"], fe["z_mm"]) < 20.0, fe
     assert abs(r["cmds_lost_fraction"] - 0.05) <= 0.02, r["cmds_lost_fraction"]
@@ -53,30 +56,30 @@ def test_realtime_impaired_link_still_docks():
     assert r["services"]["plant"]["failsafe_events"] == 0
 
 
-def _spawn(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(service_cmd(*args), env=service_env(), stderr=subprocess.PIPE,
-                            text=True)
-
-
-def test_killed_bridge_sends_plant_to_failsafe_and_restart_resumes(tmp_path):
+@pytest.mark.slow
+def test_killed_bridge_sends_plant_to_failsafe_and_restart_resumes(tmp_path, services):
     port = free_port()
     url = f"udp://127.0.0.1:{port}"
-    stats = tmp_path / "plant.json"
-    plant = _spawn("plant", "--scenario", "max-current", "--clock", "realtime", "--listen", url,
-                   "--stats-json", str(stats), "--record", str(tmp_path / "rec.npz"))
+    stats, ready = tmp_path / "plant.json", tmp_path / "plant.ready"
+    # 20 s: 6 s of control, the outage (2 s + a bridge's start-up), then >= 5 s held again
+    plant = services.spawn("plant", "plant", "--scenario", "max-current", "--clock", "realtime",
+                           "--listen", url, "--duration", "20", "--stats-json", str(stats),
+                           "--record", str(tmp_path / "rec.npz"), "--ready-file", str(ready))
     bridge_args = ("bridge", "--controller", "mpc1-robust", "--connect", url, "--scenario",
                    "max-current", "--clock", "realtime")
-    b1 = _spawn(*bridge_args)
-    time.sleep(9.0)
-    b1.send_signal(signal.SIGKILL)
-    b1.wait()
-    time.sleep(2.0)
-    b2 = _spawn(*bridge_args)
-    try:
-        plant.wait(timeout=90)
-    finally:
-        b2.send_signal(signal.SIGTERM)
-        b2.wait(timeout=20)
+    b1 = services.spawn("bridge1", *bridge_args)
+    t_start = services.wait_ready_file(ready, plant)      # the clock runs: b1 commands
+    # killed at vehicle time 6 s: the current's heave component w_c = 0.2 sin(3 pi t / 20) + 0.2
+    # pushes the hull down until ~6 s; from then on a zero wrench lets it rise (offline: by
+    # 0.2 m or more in 3 s; killed at 3 s it would not rise at all)
+    services.wait_until(lambda: time.time() - t_start >= 6.0 and b1.counter("cmds sent") >= 30,
+                        "6 s of vehicle time under bridge1")
+    b1.signal(signal.SIGKILL)
+    b1.wait(20)
+    time.sleep(2.0)   # the scenario: no controller for 2 s (4 x the plant's command timeout)
+    b2 = services.spawn("bridge2", *bridge_args)
+    assert plant.wait(90) == 0, plant.describe()
+    b2.stop()
     s = json.loads(stats.read_text())
     assert s["failsafe_events"] == 1, s["failsafe_periods"]  # one outage, control resumed
     first = s["failsafe_periods"][0]
@@ -87,35 +90,38 @@ def test_killed_bridge_sends_plant_to_failsafe_and_restart_resumes(tmp_path):
     z, t = rec["x"][:, 2], rec["t"]
     during = (t > first["enter_s"]) & (t < first["exit_s"])
     after = t > first["exit_s"] + 2.0
+    assert after.sum() >= 30              # >= 3 s under control again to judge by
     assert z[during].min() < -0.05        # in failsafe the buoyant hull rose
     # under control again: held near the target depth (left alone it rises past 5 m)
     assert np.abs(z[after]).max() < 1.5
 
 
-def test_gcs_sees_submarine_heartbeat_and_odometry(tmp_path, monkeypatch):
+@pytest.mark.slow
+def test_gcs_sees_submarine_heartbeat_and_odometry(tmp_path, monkeypatch, services):
     monkeypatch.setenv("MAVLINK20", "1")  # a plain pymavlink client, in MAVLink 2 for ODOMETRY
     gcs_port = free_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="common")
     port = free_port()
     url = f"udp://127.0.0.1:{port}"
-    plant = _spawn("plant", "--scenario", "max-current", "--clock", "realtime", "--listen", url,
-                   "--gcs", f"udp://127.0.0.1:{gcs_port}", "--no-wait")
-    try:
-        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=20)
+    plant = services.spawn("plant", "plant", "--scenario", "max-current", "--clock", "realtime",
+                           "--listen", url, "--gcs", f"udp://127.0.0.1:{gcs_port}", "--no-wait")
+    try:   # each blocks until the message arrives: the plant's start-up is the first wait
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=60)
         od = gcs.recv_match(type="ODOMETRY", blocking=True, timeout=20)
         att = gcs.recv_match(type="ATTITUDE_QUATERNION", blocking=True, timeout=20)
         pos = gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=20)
     finally:
-        plant.send_signal(signal.SIGTERM)
-        plant.wait(timeout=20)
         gcs.close()
-    assert hb is not None and hb.type == mavutil.mavlink.MAV_TYPE_SUBMARINE
+    plant.stop()
+    assert hb is not None, plant.describe()
+    assert hb.type == mavutil.mavlink.MAV_TYPE_SUBMARINE
     assert od is not None and od.frame_id == mavutil.mavlink.MAV_FRAME_LOCAL_NED
     assert od.child_frame_id == mavutil.mavlink.MAV_FRAME_BODY_FRD
     assert od.pose_covariance[0] == pytest.approx(1e-8)
     assert att is not None and pos is not None
 
 
+@pytest.mark.slow
 def test_tlog_reads_back_in_pymavlink(tmp_path):
     tlog = tmp_path / "run.tlog"
     run_sitl(SitlOptions(transport="udp", clock="lockstep", controller="mpc2",
@@ -139,18 +145,19 @@ def test_tlog_reads_back_in_pymavlink(tmp_path):
     assert n >= 300
 
 
-def test_malformed_and_bad_wrenches_counted_never_applied(tmp_path):
+@pytest.mark.slow
+def test_malformed_and_bad_wrenches_counted_never_applied(tmp_path, services):
     port = free_port()
     stats = tmp_path / "plant.json"
-    plant = _spawn("plant", "--scenario", "no-current", "--clock", "lockstep", "--listen",
-                   f"udp://127.0.0.1:{port}", "--stats-json", str(stats), "--record",
-                   str(tmp_path / "rec.npz"))
+    plant = services.spawn("plant", "plant", "--scenario", "no-current", "--clock", "lockstep",
+                           "--listen", f"udp://127.0.0.1:{port}", "--stats-json", str(stats),
+                           "--record", str(tmp_path / "rec.npz"))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.settimeout(10)
     codec = Codec(254, 191)
     try:
         sock.settimeout(0.2)
-        assert hello_plant(sock, codec, port), "the plant never answered"
+        services.wait_until(lambda: plant.ready, "the plant to say READY")
+        assert hello_plant(sock, codec, port), "the plant never answered\n" + plant.describe()
         good = codec.pack(M.wrench(0, 0, np.zeros(6), 0, 1, 1))
         bad = [b"\x00garbage\xff" * 3, good[:-5], good[:10] + bytes([good[10] ^ 0xFF]) + good[11:],
                codec.pack(M.wrench(0, 0, np.array([np.nan, 0, 0, 0, 0, 0]), 0, 1, 1)),
@@ -158,11 +165,12 @@ def test_malformed_and_bad_wrenches_counted_never_applied(tmp_path):
                codec.pack(M.wrench(0, 0, np.ones(6), 0, 7, 1))]
         for b in bad:
             sock.sendto(b, ("127.0.0.1", port))
-        time.sleep(1.0)
+        # datagrams are read in order: once the last three are counted, all six were seen
+        services.wait_until(lambda: plant.counter("refused") >= 3,
+                            "the plant to count the 3 invalid wrenches", timeout=20)
     finally:
-        plant.send_signal(signal.SIGTERM)
-        plant.wait(timeout=20)
         sock.close()
+    plant.stop()
     s = json.loads(stats.read_text())
     assert s["frames_malformed"] >= 2          # garbage, truncated, flipped CRC
     assert s["cmds_rejected_invalid"] == 3     # NaN, 1e6 N, wrong target

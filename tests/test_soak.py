@@ -4,9 +4,12 @@ make bench)."""
 
 from __future__ import annotations
 
+import pytest
+
 from auv_hil.harness.soak import memory_growth, run_soak
 
 
+@pytest.mark.slow
 def test_eight_pairs_survive_a_router_restart():
     r = run_soak(pairs=8, duration=20.0, router_restart_at=8.0)
     assert len(r["per_pair"]) == 8

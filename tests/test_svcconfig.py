@@ -88,6 +88,7 @@ def _run(*args):
                           timeout=120)
 
 
+@pytest.mark.slow
 def test_check_config_validates_without_opening_the_link(tmp_path):
     # the port is taken: a service would fail to bind, --check-config must not even try
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
