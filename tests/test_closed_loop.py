@@ -55,20 +55,42 @@ def test_mpc2_degrades_under_current(comparisons):
     assert mx["z_mm"] > 10 * no["z_mm"] and mx["phi_mrad"] > 10 * no["phi_mrad"]
 
 
-@pytest.mark.parametrize("name, tol", [("mpc2", 0.25), ("mpc1", 1.0)])
+# Our RMSE over the paper's (Table 2), measured with this code (ratio ours / paper):
+#   no-current   mpc1  x 1.034  y 1.103  | z 2.03  phi 52.1  theta 1.07  psi 8.45
+#                mpc2  x 0.880  y 1.144  | z 1.31  phi 0.31  theta 0.27  psi 0.85
+#                mpc3  x 1.157  y 1.256  | z 0.10  phi 0.20  theta 0.41  psi 8.05
+#   max-current  mpc1  x 1.025  y 1.119  | z 0.29  phi 0.10  theta 0.09  psi 1.90
+#                mpc2  x 0.716  y 1.126  | z 1.07  phi 0.44  theta 0.85  psi 0.72
+#                mpc3  x 1.223  y 1.028  | z 2.27  phi 0.93  theta 23.5  psi 10.5
+# x and y are the 0.5 m docking steps and comparable; z and the angles are sub-mm / a few mrad
+# in the paper, where a ratio says little (0.1x to 52x), so they are not compared. The known
+# deviations (README 'Table 2'): MPC2 reaches x faster than MPC1 (ratio 0.72 under max current,
+# see the xfail above); MPC3's y is +26 %, accepted within 30 %. The tolerances are the measured
+# deviation plus about 5 points.
+@pytest.mark.parametrize("name, tol", [("mpc2", {"x_mm": 0.17, "y_mm": 0.20}),    # -12.0 %, +14.4 %
+                                       ("mpc1", {"x_mm": 0.08, "y_mm": 0.15})])   # +3.4 %, +10.3 %
 def test_no_current_rmse_near_paper(comparisons, name, tol):
     ours = _c(comparisons, "no-current", name)["rmse"]
     paper = TABLE2[name]["no-current"]
     for ax in ("x_mm", "y_mm"):
-        assert abs(ours[ax] / paper[ax] - 1) <= tol, (ax, ours[ax], paper[ax])
+        assert abs(ours[ax] / paper[ax] - 1) <= tol[ax], (ax, ours[ax], paper[ax])
 
 
 def test_mpc3_no_current_rmse_near_paper(comparisons):
     ours = _c(comparisons, "no-current", "mpc3")["rmse"]
     paper = TABLE2["mpc3"]["no-current"]
-    assert abs(ours["x_mm"] / paper["x_mm"] - 1) <= 0.25
+    assert abs(ours["x_mm"] / paper["x_mm"] - 1) <= 0.20   # +15.7 %
     # y: 92.6 mm against 73.7 mm (+26 %), explained in README 'Table 2'; within 30 %
     assert abs(ours["y_mm"] / paper["y_mm"] - 1) <= 0.30
+
+
+def test_mpc1_max_current_rmse_near_paper(comparisons):
+    """The paper's point for MPC1: under the maximum current its x/y RMSE stays at the
+    no-current level, and so does ours (+2.5 %, +11.9 %)."""
+    ours = _c(comparisons, "max-current", "mpc1")["rmse"]
+    paper = TABLE2["mpc1"]["max-current"]
+    for ax, tol in (("x_mm", 0.08), ("y_mm", 0.17)):
+        assert abs(ours[ax] / paper[ax] - 1) <= tol, (ax, ours[ax], paper[ax])
 
 
 def test_no_qp_failures(comparisons):
