@@ -261,8 +261,10 @@ def test_plant_profile_refuses_what_an_ardusub_would_not_take(tmp_path):
                gcs.manual_control_encode(1, 0, 0, 1500, 0, 0)]
         for m in bad:
             sock.sendto(m.pack(gcs), ("127.0.0.1", port))
+        # the plant is up (it streams to us); this pause only keeps the refused ones apart
+        # from the valid ones in the plant's log: datagrams on loopback stay in order anyway
         time.sleep(0.3)
-        for _ in range(20):    # now valid ones: the clock starts and the second runs out
+        for _ in range(20):    # now valid ones at 10 Hz: the clock starts and the second runs out
             sock.sendto(gcs.manual_control_encode(1, 100, 0, 500, 0, 0, 0, 3, 0, 0).pack(gcs),
                         ("127.0.0.1", port))
             time.sleep(0.1)
