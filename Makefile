@@ -22,9 +22,11 @@ $(BIN)/python:
 	@$(PYTHON) -c '$(PY_IN_RANGE)' || { echo "make: $(PYTHON) is not Python $(PY_MIN) to $(PY_MAX)" >&2; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 
+# ... and fill the compiled-kernel cache, so no run (and no test) compiles in its timed part
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/auv-hil warm-cache
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -46,13 +48,15 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
 	$(BIN)/auv-hil soak --pairs 8 --duration 300 --json bench/soak.json
+	$(BIN)/auv-hil soak --find-max --duration 60 --json bench/soak-max.json
 
 fuzz: $(STAMP)
 	$(BIN)/auv-hil fuzz --cases 100000 --json bench/fuzz.json
 	$(BIN)/auv-hil fuzz --cases 100000 --profile ardusub --json bench/fuzz-ardusub.json
 
 # As root: the project in its own venv at PREFIX, units in UNITDIR, example configs and a
-# signing key in SYSCONFDIR (existing ones are kept). Then: systemctl enable --now auv-hil-bridge
+# signing key in SYSCONFDIR (existing ones are kept), each unit's kernel cache filled by the
+# installed interpreter. Then: systemctl enable --now auv-hil-bridge
 PREFIX    ?= /opt/auv-hil
 SYSCONFDIR ?= /etc/auv-hil
 UNITDIR   ?= /etc/systemd/system

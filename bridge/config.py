@@ -44,6 +44,7 @@ class BridgeConfig:
     signing_key: str | None = None
     insecure: bool = False
     busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
+    ready_file: str | None = None   # written once warmed up and linked (as READY=1)
 
     def validate(self) -> None:
         if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
@@ -67,7 +68,7 @@ class BridgeConfig:
                        self.insecure, "bridge")
         if self.signing_key:
             load_key(self.signing_key)
-        check_output_dirs(self.tlog, self.stats_json, self.record)
+        check_output_dirs(self.tlog, self.stats_json, self.record, self.ready_file)
         return (f"controller {self.controller}, scenario {sc.name} (vehicle {sc.vehicle}), "
                 f"{self.clock}, autopilot {self.autopilot}, connect {self.connect}, "
                 f"{'signed' if self.signing_key else 'unsigned'}")

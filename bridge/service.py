@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -251,6 +252,8 @@ class BridgeService:
 
     def run(self) -> dict:
         self.notify.ready(self.status_line())
+        if self.cfg.ready_file:   # as READY=1, for orchestrators without systemd
+            Path(self.cfg.ready_file).write_text(f"{time.time():.6f}\n")
         try:
             if self.cfg.clock == "lockstep":
                 self.run_lockstep()

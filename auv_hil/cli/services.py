@@ -109,6 +109,9 @@ def _bridge(sub) -> None:
     p.add_argument("--inject-slow-step", action="append", default=[],
                    type=floats(3, "--inject-slow-step"), metavar="START,DURATION,MS",
                    help="fault injection: each step takes MS longer in this window (s)")
+    p.add_argument("--ready-file", metavar="FILE",
+                   help="write this file once warmed up with the link open (when READY=1 is "
+                   "sent)")
     add_service_args(p)
     p.set_defaults(func=_run_bridge)
 
@@ -129,7 +132,7 @@ def _run_bridge(args) -> int:
                        inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
                        signing_key=args.signing_key, insecure=args.insecure,
-                       busy_poll_us=args.busy_poll_us)
+                       busy_poll_us=args.busy_poll_us, ready_file=args.ready_file)
     return serve("bridge", cfg, BridgeService, args)
 
 

@@ -50,8 +50,24 @@ def mem_available_mib() -> float:
     return float("nan")
 
 
-def _spawn(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(service_cmd(*args), env=service_env(), stderr=subprocess.DEVNULL)
+class _Procs(list):
+    """The soak's processes: whatever is still running when the soak ends, also on an error,
+    is killed."""
+
+    def spawn(self, *args: str) -> subprocess.Popen:
+        p = subprocess.Popen(service_cmd(*args), env=service_env(), stderr=subprocess.DEVNULL)
+        self.append(p)
+        return p
+
+    def end_all(self) -> None:
+        for p in self:
+            if p.poll() is None:
+                p.kill()
+        for p in self:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
 
 
 def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | None = None,
@@ -60,92 +76,106 @@ def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | 
     rport = free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{rport}"
     url = f"zenoh://127.0.0.1:{rport}"
+    live = _Procs()
     with tempfile.TemporaryDirectory(prefix="auv-hil-soak-") as tmp:
-        d = Path(tmp)
-        router = _spawn("zenoh-router", "--listen", endpoint)
-        time.sleep(1.0)
-        plants, bridges = [], []
-        for i in range(pairs):
-            sysid = str(i + 1)
-            plants.append(_spawn("plant", "--scenario", scenario, "--clock", "realtime",
-                                 "--listen", url, "--zenoh-connect", endpoint, "--sysid", sysid,
-                                 "--duration", str(duration), "--stats-json",
-                                 str(d / f"plant{i}.json"), "--ready-file",
-                                 str(d / f"ready{i}")))
-            bridges.append(_spawn("bridge", "--controller", controller, "--connect", url,
-                                  "--zenoh-connect", endpoint, "--target-system", sysid,
-                                  "--scenario", scenario, "--clock", "realtime", "--stats-json",
-                                  str(d / f"bridge{i}.json")))
-        deadline = time.monotonic() + 120.0
-        while not all((d / f"ready{i}").exists() for i in range(pairs)):
-            if time.monotonic() > deadline or any(p.poll() is not None for p in plants):
-                raise ServiceError("soak: not every pair started")
-            time.sleep(0.1)
-        t0 = time.monotonic()                              # every vehicle's clock runs
-        time.sleep(min(3.0, duration / 4))
-        procs = [q for pair in zip(plants, bridges, strict=True) for q in pair]
-        mem0 = [rss_kib(q.pid) for q in procs]
-        mem1 = list(mem0)          # the last reading of each service before it stopped
-        cpu0 = [cpu_s(q.pid) for q in procs]
-        cpu1 = list(cpu0)
-        router_cpu = [cpu_s(router.pid), cpu_s(router.pid)]
-        t_cpu0 = t_cpu1 = time.monotonic()
-        mem_free_min = mem_available_mib()
-        restarted = False
-        while any(p.poll() is None for p in plants):
-            if time.monotonic() - t0 > duration + 120:
-                raise ServiceError("soak: the vehicles did not finish")
-            if (router_restart_at is not None and not restarted
-                    and time.monotonic() - t0 >= router_restart_at):
-                router.send_signal(signal.SIGKILL)
-                router.wait()
-                time.sleep(1.0)
-                router = _spawn("zenoh-router", "--listen", endpoint)
-                restarted = True
-            for j, q in enumerate(procs):
-                if q.poll() is None and (r := rss_kib(q.pid)) is not None:
-                    mem1[j] = r
-                if q.poll() is None and (c := cpu_s(q.pid)) is not None:
-                    cpu1[j], t_cpu1 = c, time.monotonic()
-            if not restarted and (c := cpu_s(router.pid)) is not None:
-                router_cpu[1] = c
-            mem_free_min = min(mem_free_min, mem_available_mib())
-            time.sleep(0.2)
-        codes = [p.wait(timeout=duration + 120) for p in plants]
-        for b in bridges:
-            b.send_signal(signal.SIGTERM)
-        hung = 0
-        for b in bridges:   # stats are written before the link closes; a hang still ends
-            try:
-                b.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                b.kill()
-                b.wait()
-                hung += 1
-        router.send_signal(signal.SIGTERM)
-        router.wait(timeout=30)
-        out = []
-        for i in range(pairs):
-            ps = json.loads((d / f"plant{i}.json").read_text())
-            bs = json.loads((d / f"bridge{i}.json").read_text())
-            sent = bs["cmds_sent"]
-            out.append({"sysid": i + 1, "plant_exit": codes[i], "cmds_sent": sent,
-                        "cmds_received": ps["cmds_received"],
-                        "cmds_lost": max(0, sent - ps["cmds_received"]),
-                        "latency_ms": ps["rx_latency_ms"], "deadline_misses":
-                        bs["deadline_misses"], "failsafe_events": ps["failsafe_events"],
-                        "failsafe_periods": ps["failsafe_periods"],
-                        "rss_kib": {"plant": [mem0[2 * i], mem1[2 * i]],
-                                    "bridge": [mem0[2 * i + 1], mem1[2 * i + 1]]}})
+        try:
+            return _soak(Path(tmp), live, pairs, duration, router_restart_at, controller,
+                         scenario, endpoint, url)
+        finally:
+            live.end_all()
+
+
+def _soak(d: Path, live: _Procs, pairs: int, duration: float, router_restart_at: float | None,
+          controller: str, scenario: str, endpoint: str, url: str) -> dict:
+    router = live.spawn("zenoh-router", "--listen", endpoint)
+    time.sleep(1.0)
+    plants, bridges = [], []
+    for i in range(pairs):
+        sysid = str(i + 1)
+        plants.append(live.spawn(
+            "plant", "--scenario", scenario, "--clock", "realtime", "--listen", url,
+            "--zenoh-connect", endpoint, "--sysid", sysid, "--duration", str(duration),
+            "--stats-json", str(d / f"plant{i}.json"), "--ready-file", str(d / f"ready{i}")))
+        bridges.append(live.spawn(
+            "bridge", "--controller", controller, "--connect", url, "--zenoh-connect", endpoint,
+            "--target-system", sysid, "--scenario", scenario, "--clock", "realtime",
+            "--stats-json", str(d / f"bridge{i}.json")))
+    deadline = time.monotonic() + 120.0
+    while not all((d / f"ready{i}").exists() for i in range(pairs)):
+        if time.monotonic() > deadline or any(p.poll() is not None for p in plants):
+            raise ServiceError("soak: not every pair started")
+        time.sleep(0.1)
+    t0 = time.monotonic()                              # every vehicle's clock runs
+    time.sleep(min(3.0, duration / 4))
+    procs = [q for pair in zip(plants, bridges, strict=True) for q in pair]
+    mem0 = [rss_kib(q.pid) for q in procs]
+    mem1 = list(mem0)          # the last reading of each service before it stopped
+    cpu0 = [cpu_s(q.pid) for q in procs]
+    cpu1 = list(cpu0)
+    router_cpu = [cpu_s(router.pid), cpu_s(router.pid)]
+    t_cpu0 = t_cpu1 = time.monotonic()
+    mem_free_min = mem_available_mib()
+    restarted = False
+    while any(p.poll() is None for p in plants):
+        if time.monotonic() - t0 > duration + 120:
+            raise ServiceError("soak: the vehicles did not finish")
+        if (router_restart_at is not None and not restarted
+                and time.monotonic() - t0 >= router_restart_at):
+            router.send_signal(signal.SIGKILL)
+            router.wait()
+            time.sleep(1.0)
+            router = live.spawn("zenoh-router", "--listen", endpoint)
+            restarted = True
+        for j, q in enumerate(procs):
+            if q.poll() is None and (r := rss_kib(q.pid)) is not None:
+                mem1[j] = r
+            if q.poll() is None and (c := cpu_s(q.pid)) is not None:
+                cpu1[j], t_cpu1 = c, time.monotonic()
+        if not restarted and (c := cpu_s(router.pid)) is not None:
+            router_cpu[1] = c
+        mem_free_min = min(mem_free_min, mem_available_mib())
+        time.sleep(0.2)
+    codes = [p.wait(timeout=duration + 120) for p in plants]
+    for b in bridges:
+        b.send_signal(signal.SIGTERM)
+    hung = 0
+    for b in bridges:   # stats are written before the link closes; a hang still ends
+        try:
+            b.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            b.kill()
+            b.wait()
+            hung += 1
+    router.send_signal(signal.SIGTERM)
+    router.wait(timeout=30)
+    out = []
+    for i in range(pairs):
+        if not ((d / f"plant{i}.json").exists() and (d / f"bridge{i}.json").exists()):
+            out.append({"sysid": i + 1, "plant_exit": codes[i], "cmds_sent": 0,
+                        "cmds_received": 0, "cmds_lost": 0, "latency_ms": None,
+                        "deadline_misses": 0, "failsafe_events": 0, "failsafe_periods": [],
+                        "rss_kib": {}, "error": "no stats written"})
+            continue
+        ps = json.loads((d / f"plant{i}.json").read_text())
+        bs = json.loads((d / f"bridge{i}.json").read_text())
+        sent = bs["cmds_sent"]
+        out.append({"sysid": i + 1, "plant_exit": codes[i], "cmds_sent": sent,
+                    "cmds_received": ps["cmds_received"],
+                    "cmds_lost": max(0, sent - ps["cmds_received"]),
+                    "latency_ms": ps["rx_latency_ms"], "deadline_misses":
+                    bs["deadline_misses"], "failsafe_events": ps["failsafe_events"],
+                    "failsafe_periods": ps["failsafe_periods"],
+                    "rss_kib": {"plant": [mem0[2 * i], mem1[2 * i]],
+                                "bridge": [mem0[2 * i + 1], mem1[2 * i + 1]]}})
     span = max(t_cpu1 - t_cpu0, 1e-9)
     ncpu = len(os.sched_getaffinity(0))
     services_cpu = sum((b or 0.0) - (a or 0.0) for a, b in zip(cpu0, cpu1, strict=True))
     return {"pairs": pairs, "duration_s": duration, "router_restart_at": router_restart_at,
-            "controller": controller, "bridges_hung_on_exit": hung, "per_pair": out,
-            "load": {"cpus": ncpu, "services_cpu_share": services_cpu / span / ncpu,
-                     "router_core_share": ((router_cpu[1] or 0) - (router_cpu[0] or 0)) / span,
-                     "services_rss_mib": sum(m or 0 for m in mem1) / 1024,
-                     "mem_available_min_mib": mem_free_min}}
+        "controller": controller, "bridges_hung_on_exit": hung, "per_pair": out,
+        "load": {"cpus": ncpu, "services_cpu_share": services_cpu / span / ncpu,
+                 "router_core_share": ((router_cpu[1] or 0) - (router_cpu[0] or 0)) / span,
+                 "services_rss_mib": sum(m or 0 for m in mem1) / 1024,
+                 "mem_available_min_mib": mem_free_min}}
 
 
 def healthy(report: dict) -> bool:

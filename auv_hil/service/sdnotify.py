@@ -35,6 +35,8 @@ class Notifier:
         elif path:
             log.warning("NOTIFY_SOCKET=%r is neither a path nor @abstract: not notifying", path)
         self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) if self.addr else None
+        if self.sock is not None:   # a receiver that does not read must never stall the loop
+            self.sock.setblocking(False)
         # systemd sets WATCHDOG_PID when the watchdog is meant for one process only
         usec = env.get("WATCHDOG_USEC", "")
         pid = env.get("WATCHDOG_PID", "")
@@ -52,7 +54,8 @@ class Notifier:
         return self.sock is not None
 
     def notify(self, *assignments: str) -> bool:
-        """Send one datagram of ``KEY=VALUE`` lines; False (counted) if it could not go."""
+        """Send one datagram of ``KEY=VALUE`` lines without waiting; False (counted) if it
+        could not go (a full receive queue drops it: the next tick sends a fresh one)."""
         if self.sock is None or not assignments:
             return False
         try:
