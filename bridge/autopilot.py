@@ -15,11 +15,11 @@ import logging
 import numpy as np
 
 from auv_hil.link import ardusub as ardusub_state
+from auv_hil.link.records import RateLimitedLog
 from auv_hil.link.wire import ardusub
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
 from auv_hil.link.wire.messages import State
-from auv_hil.service.runtime import RateLimitedLog
 
 log = logging.getLogger("auv_hil.bridge")
 AUTOPILOTS = ("auv-hil", "ardusub")

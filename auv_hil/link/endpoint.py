@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from auv_hil.link.records import RateLimitedLog, Tlog
 from auv_hil.link.screen import FrameScreen
 from auv_hil.link.transport import open_transport
 from auv_hil.link.transport.base import Transport, check_exposure
@@ -27,7 +28,6 @@ from auv_hil.link.transport.udp import UdpSender
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire.codec import Codec
 from auv_hil.link.wire.signing import load_key
-from auv_hil.service.runtime import RateLimitedLog, Tlog
 
 HEARTBEAT_PERIOD_S = 1.0
 BATCH = 64                    # datagrams per receive call at most
