@@ -138,12 +138,18 @@ def sitl(inproc_wall: float, busy_poll_us: float) -> dict:
 _WEIGHT = r"""
 import json, sys, time
 t0 = time.perf_counter()
-import bridge.service
-from bridge.service import BridgeConfig, BridgeService
+if sys.argv[1] == "bridge":
+    from bridge.service import BridgeConfig as Config, BridgeService as Service
+else:
+    from plant_sim.service import PlantConfig as Config, PlantService as Service
 t1 = time.perf_counter()
 from auv_hil.harness.procs import free_port
-b = BridgeService(BridgeConfig(controller=sys.argv[1], connect=f"udp://127.0.0.1:{free_port()}",
-                               scenario="max-current", clock="realtime"))
+url = f"udp://127.0.0.1:{free_port()}"
+if sys.argv[1] == "bridge":
+    cfg = Config(controller=sys.argv[2], connect=url, scenario="max-current", clock="realtime")
+else:
+    cfg = Config(scenario="max-current", listen=url, clock="realtime")
+s = Service(cfg)
 t2 = time.perf_counter()
 status = dict(l.split(":", 1) for l in open("/proc/self/status"))
 kib = lambda k: int(status[k].split()[0])
@@ -154,21 +160,22 @@ print(json.dumps({"import_s": t1 - t0, "ready_s": t2 - t0, "rss_mb": kib("VmRSS"
 """
 
 
-def service_weight(controller: str = "mpc1-robust") -> dict:
-    """A bridge for ``controller`` over UDP in a fresh interpreter: the import of the service,
-    the time to a warmed, ready service, its RSS then, and which heavy packages it loaded
-    (median of 3 starts)."""
+def service_weight(service: str, controller: str = "mpc1-robust") -> dict:
+    """One service (``bridge`` for ``controller``, or ``plant``) over UDP in a fresh
+    interpreter: the import of the service, the time to a warmed service ready to serve (its
+    kernels loaded), its RSS then, and which heavy packages it loaded (median of 3 starts)."""
     import json
     import subprocess
     import sys
 
     from auv_hil.harness.procs import service_env
-    runs = [json.loads(subprocess.run([sys.executable, "-c", _WEIGHT, controller],
+    runs = [json.loads(subprocess.run([sys.executable, "-c", _WEIGHT, service, controller],
                                       env=service_env(), capture_output=True, text=True,
                                       check=True).stdout) for _ in range(3)]
     out = {k: float(np.median([r[k] for r in runs])) for k in ("import_s", "ready_s", "rss_mb",
                                                                 "peak_rss_mb")}
-    return {"controller": controller, **out, "modules": runs[0]["modules"]}
+    return {"service": service, "controller": controller if service == "bridge" else None,
+            **out, "modules": runs[0]["modules"]}
 
 
 def flood(rate: float = 20000.0) -> dict:
@@ -202,7 +209,7 @@ def run_bench(with_sitl: bool = True, with_flood: bool = True) -> dict:
     res = controllers(sc, model)
     res["qp"] = qp_backends(sc, model)
     res["plant"] = plant_step(sc, model)
-    res["service"] = service_weight()
+    res["service"] = {s: service_weight(s) for s in ("bridge", "plant")}
     if with_sitl:
         res["sitl"] = {mode: sitl(res["mpc1"]["wall_s"], us)
                        for mode, us in (("sleep", 0.0), ("busy_poll", BUSY_POLL_US))}
@@ -230,10 +237,11 @@ def print_report(r: dict) -> None:
           f"(numpy reference {pl['reference_numpy_us']:.0f} us)")
     print(f"DAQP wrapper's own cost: {r['qp']['daqp_wrapper_us']:.1f} us over the raw call "
           f"({r['qp']['daqp_raw_us']:.1f} us)")
-    sv = r["service"]
-    print(f"service ({sv['controller']}, UDP): import {sv['import_s']:.2f} s, ready (kernels "
-          f"loaded) {sv['ready_s']:.2f} s, RSS {sv['rss_mb']:.0f} MB, heavy packages loaded: "
-          f"{', '.join(sv['modules']) or 'none'}")
+    for sv in r["service"].values():
+        what = sv["service"] + (f" ({sv['controller']})" if sv["controller"] else "")
+        print(f"{what}, UDP: import {sv['import_s']:.2f} s, ready (kernels loaded) "
+              f"{sv['ready_s']:.2f} s, RSS {sv['rss_mb']:.0f} MB, heavy packages loaded: "
+              f"{', '.join(sv['modules']) or 'none'}")
     for mode, s in r.get("sitl", {}).items():
         for tr in ("udp", "zenoh"):
             print(f"[{mode}] lockstep SITL over {tr}: {s[tr]['real_time_factor']:.0f}x real "
