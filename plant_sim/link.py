@@ -48,17 +48,24 @@ class Command:
 
     t_usec: int        # the state it answers (AUV_WRENCH), or an arrival count (MANUAL_CONTROL)
     frame: int
-    tau: np.ndarray
+    tau: np.ndarray | None   # None: refused (non-finite or beyond the limits), never applied
     flags: int
     stamped: bool = True
 
+    @property
+    def refused(self) -> bool:
+        return self.tau is None
+
 
 class Refusal(Exception):
-    """A command message that is well formed but not acceptable; ``kind`` names the counter."""
+    """A command message that is well formed but not acceptable; ``kind`` names the counter.
+    ``answers`` is the refused :class:`Command` (``tau`` None) when the message is ours and
+    says which state it answers: lockstep then knows that frame's command will not come."""
 
-    def __init__(self, kind: str, text: str) -> None:
+    def __init__(self, kind: str, text: str, answers: Command | None = None) -> None:
         super().__init__(text)
         self.kind = kind
+        self.answers = answers
 
 
 class NativeVehicle:
@@ -84,11 +91,12 @@ class NativeVehicle:
             raise Refusal("target", f"wrench for {m.target_system}/{m.target_component} refused "
                           f"(we are {self.sysid}/{self.compid})")
         tau = msg.read_wrench(m)
+        refused = Command(int(m.time_usec), int(m.frame), None, int(m.flags))
         if not all(math.isfinite(v) for v in tau):
-            raise Refusal("nonfinite", "non-finite wrench refused")
+            raise Refusal("nonfinite", "non-finite wrench refused", refused)
         if np.any(np.abs(tau) > self.max_wrench):
             raise Refusal("range", f"wrench {np.round(tau, 1).tolist()} beyond the configured "
-                          f"limits {self.max_wrench.tolist()} refused")
+                          f"limits {self.max_wrench.tolist()} refused", refused)
         return Command(int(m.time_usec), int(m.frame), tau, int(m.flags))
 
 
@@ -180,7 +188,8 @@ class PlantLink:
 
     # -- incoming ---------------------------------------------------------------------------
     def poll(self, timeout: float, sim_time: float | None = None) -> list[Command]:
-        """Wait up to ``timeout`` s for one datagram; return the valid commands it carried.
+        """Wait up to ``timeout`` s for datagrams; return the commands they carried: valid ones,
+        and refused ones that say which state they answer (``refused``, no wrench).
         TIMESYNC is answered with ``sim_time`` (s); while the clock is not running (None) it is
         not answered, so a controller never maps our stamps onto a clock that is not there."""
         cmds: list[Command] = []
@@ -194,6 +203,8 @@ class PlantLink:
                     self.stats.cmds_rejected_invalid += 1
                     self.stats.cmds_wrong_target += r.kind == "target"
                     self.warn.warn(r.kind, f"plant: {r}")
+                    if r.answers is not None:
+                        cmds.append(r.answers)
                     continue
                 self.stats.cmds_flagged_fallback += bool(c.flags & msg.WRENCH_FALLBACK)
                 cmds.append(c)

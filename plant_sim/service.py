@@ -119,9 +119,17 @@ class PlantService:
                 if c.frame == k and c.t_usec == round(k * Ts * 1e6):
                     if self._t_first is None:
                         self._t_first = time.monotonic()
-                    hold_and_step(self.plant, applied, c.tau, sc.substeps, self.delay_steps)
-                    self.rec_tau[k] = applied = c.tau
-                    link.stats.cmds_accepted += 1
+                    tau = c.tau
+                    if c.refused:   # the vehicle never applies it: the failsafe holds instead
+                        tau = np.array(self.cfg.failsafe_wrench, float)
+                        link.stats.failsafe_events += 1
+                        link.stats.failsafe_s += Ts
+                        link.warn.warn("failsafe", f"plant: the wrench for frame {k} was "
+                                       "refused: failsafe wrench for that period")
+                    else:
+                        link.stats.cmds_accepted += 1
+                    hold_and_step(self.plant, applied, tau, sc.substeps, self.delay_steps)
+                    self.rec_tau[k] = applied = tau
                     self.latencies.append(self.delay_steps * sc.dt)
                     k += 1
                     self._record(k)
@@ -159,7 +167,7 @@ class PlantService:
                 link.send_state(0.0, self.ins.measure(self.plant.x))
                 sent = now
             wait = sent + period - time.monotonic() if sent > 0 else period
-            cmds = link.poll(max(0.0, wait))
+            cmds = [c for c in link.poll(max(0.0, wait)) if not c.refused]
             if cmds:
                 link.stats.cmds_accepted += len(cmds)
                 return cmds[-1]
@@ -172,6 +180,8 @@ class PlantService:
         link, dt = self.link, self.sc.dt
         while (now := time.monotonic()) < due:
             for c in link.poll(due - now, now - t0):
+                if c.refused:
+                    continue
                 if c.t_usec > held.t_usec:
                     held.take(c, time.monotonic() - t0)
                     link.stats.cmds_accepted += 1
