@@ -1,8 +1,12 @@
-"""The simulated vehicle: RK4 integration of eqs. (1)-(2) with a zero-order hold on tau, and the
-INS measurement model (seeded additive Gaussian noise per channel).
+"""The simulated vehicle: RK4 integration of eqs. (1)-(2) with a zero-order hold on tau, attitude
+as a unit quaternion, and the INS measurement model (seeded additive Gaussian noise per channel).
 
-State x = [eta; nu] (NED m, rad; body FRD m/s, rad/s). Non-finite states or wrenches raise
-:class:`~auv_hil.errors.NumericalError` and are never integrated.
+The plant integrates s = [p; q; nu] (``auv_hil.model.rk4.rk4_step_quat``): a hull that pitches
+through the vertical or rolls through full turns is simulated like any other motion. Euler
+angles are outputs only: ``Plant.x`` is the 12-state [eta; nu] the rest of the code reads (NED
+m, rad; body FRD m/s, rad/s), with phi, psi in (-pi, pi] and theta in [-pi/2, pi/2], as an INS
+reports them. Non-finite states or wrenches raise :class:`~auv_hil.errors.NumericalError` and
+are never integrated.
 """
 
 from __future__ import annotations
@@ -12,15 +16,17 @@ import numpy as np
 from auv_hil.errors import NumericalError
 from auv_hil.model.current import Current
 from auv_hil.model.dynamics import Model
-from auv_hil.model.rk4 import rk4_step
+from auv_hil.model.kinematics import Rquat
+from auv_hil.model.rk4 import Q, euler_state, quat_state, rk4_step_quat
 
 
 class Plant:
-    """The vehicle's true state advanced at the physics step ``dt`` under a current.
+    """The vehicle's true state advanced at the physics step ``dt`` (s) under a current, from
+    the initial pose eta0 (NED m, zyx Euler rad) and velocity nu0 (body FRD m/s, rad/s).
 
-    ``compiled`` (default) integrates with the numba kernel ``auv_hil.model.compiled.rk4_steps``
-    (same equations, checked against :func:`rk4_step` in the tests); ``compiled=False`` uses the
-    numpy reference. ``dt`` in s.
+    ``compiled`` (default) integrates with the numba kernel
+    ``auv_hil.model.compiled.rk4_quat_steps`` (same equations, checked against
+    :func:`rk4_step_quat` in the tests); ``compiled=False`` uses the numpy reference.
     """
 
     def __init__(self, model: Model, current: Current, dt: float, eta0: np.ndarray,
@@ -28,27 +34,43 @@ class Plant:
         if not dt > 0:
             raise ValueError(f"physics step must be > 0, got {dt}")
         self.model, self.current, self.dt = model, current, dt
-        self._x0 = np.concatenate((np.asarray(eta0, float), np.asarray(nu0, float)))
+        self._s0 = quat_state(np.concatenate((np.asarray(eta0, float), np.asarray(nu0, float))))
         self.compiled = compiled
         if compiled:
             from auv_hil.model.compiled import pack_current, pack_model
             self._p, self._c = pack_model(model), pack_current(current)
-            self._out = np.empty(12)
+            self._out = np.empty(13)
         self.reset()
 
     def reset(self) -> None:
         """Back to the initial state at t = 0."""
-        self.x = self._x0.copy()
+        self._set(self._s0.copy())
         self.t = 0.0
         self.steps = 0
 
+    def _set(self, s: np.ndarray) -> None:
+        self.s = s
+        self.x = euler_state(s)
+
     @property
     def eta(self) -> np.ndarray:
+        """[x y z phi theta psi] (NED m, rad), the Euler angles of :attr:`q`."""
         return self.x[:6]
 
     @property
     def nu(self) -> np.ndarray:
+        """[u v w p q r] (body FRD m/s, rad/s)."""
         return self.x[6:]
+
+    @property
+    def q(self) -> np.ndarray:
+        """The attitude as the unit quaternion [eta, eps1, eps2, eps3] body -> NED (a copy)."""
+        return self.s[Q].copy()
+
+    @property
+    def R(self) -> np.ndarray:
+        """Rotation body -> NED, R(q) (Fossen 2011, eq. 2.72)."""
+        return Rquat(self.s[Q])
 
     def step(self, tau: np.ndarray, n: int = 1) -> None:
         """Advance n physics steps holding the wrench tau = [X Y Z K M N] (N, N m)."""
@@ -56,20 +78,21 @@ class Plant:
         if tau.shape != (6,) or not np.all(np.isfinite(tau)):
             raise NumericalError(f"wrench must be 6 finite numbers, got {tau!r}")
         if self.compiled:
-            from auv_hil.model.compiled import rk4_steps
-            done = rk4_steps(self._p, self._c, self.x, tau, self.t, self.dt, n, self._out)
-            self.x = self._out.copy()
+            from auv_hil.model.compiled import rk4_quat_steps
+            done = rk4_quat_steps(self._p, self._c, self.s, tau, self.t, self.dt, n, self._out)
+            self._set(self._out.copy())
             self.steps += done
             self.t = self.steps * self.dt
-            if done < n:  # replay the failing step in the reference to raise its error
-                x = rk4_step(self.model, self.x, tau, self.current, self.t, self.dt)
-                raise NumericalError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
+            if done < n:
+                raise NumericalError(f"state became non-finite at t = {self.t:.3f} s "
+                                     f"(last finite state {self.x!r})")
             return
         for _ in range(n):
-            x = rk4_step(self.model, self.x, tau, self.current, self.t, self.dt)
-            if not np.all(np.isfinite(x)):
-                raise NumericalError(f"state became non-finite at t = {self.t:.3f} s: {x!r}")
-            self.x = x
+            s = rk4_step_quat(self.model, self.s, tau, self.current, self.t, self.dt)
+            if not np.all(np.isfinite(s)):
+                raise NumericalError(f"state became non-finite at t = {self.t:.3f} s "
+                                     f"(last finite state {self.x!r})")
+            self._set(s)
             self.steps += 1
             self.t = self.steps * self.dt
 

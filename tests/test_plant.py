@@ -72,17 +72,87 @@ def test_compiled_plant_matches_reference(remus, naminow):
     cur = Current("paper", 0.2, 0.47, 0.2)
     tau = np.array([10.0, 3.0, 8.9, 0.1, 0.3, 0.8])
     nu0 = np.array([0.5, 0.1, 0.05, 0.01, 0.01, 0.02])
+    tumble = (np.array([0, 0, 0, 0.3, 1.4, -2.9]), np.array([0.2, 0, 0.1, 2.0, 1.5, -1.0]))
     for m in (remus, naminow):
-        a = Plant(m, cur, 0.01, np.zeros(6), nu0)
-        b = Plant(m, cur, 0.01, np.zeros(6), nu0, compiled=False)
-        a.step(tau, 500)
-        b.step(tau, 500)
-        assert np.allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
+        for eta0, nu in ((np.zeros(6), nu0), tumble):
+            a = Plant(m, cur, 0.01, eta0, nu)
+            b = Plant(m, cur, 0.01, eta0, nu, compiled=False)
+            a.step(tau, 500)
+            b.step(tau, 500)
+            assert np.allclose(a.s, b.s, rtol=1e-12, atol=1e-12)
+            assert np.allclose(a.x, b.x, rtol=1e-12, atol=1e-12)
 
 
-def test_compiled_plant_refuses_pitch_singularity(naminow):
-    p = Plant(naminow, Current(), 0.01, np.array([0, 0, 0, 0, 1.55, 0]),
-              np.array([0, 0, 0, 0, 1.0, 0]))
-    with pytest.raises(NumericalError):
-        p.step(np.zeros(6), 100)
-    assert np.all(np.isfinite(p.x)) and abs(p.x[4]) < math.pi / 2
+def _pitch_past_vertical(plant: Plant, M: float, seconds: float):
+    """Hold a pure pitch moment M (N m); per physics step: the Euler outputs, q, pitch rate."""
+    rows = []
+    for _ in range(int(round(seconds / plant.dt))):
+        plant.step(np.array([0, 0, 0, 0, M, 0.0]))
+        rows.append((plant.x.copy(), plant.q, plant.R))
+    return rows
+
+
+def test_hull_pitched_through_the_vertical_is_integrated(naminow):
+    """From rest, a pure pitch moment turns the hull nose-up through theta = pi/2 and on: no
+    error; the motion stays in the x-z plane (CG = CB, the wrench has no lateral part), so the
+    rotation is R_y(theta_c) with theta_c the integral of the pitch rate q."""
+    p = Plant(naminow, Current(), 0.01, np.zeros(6), np.zeros(6))
+    rows = _pitch_past_vertical(p, 400.0, 8.0)
+    xs = np.array([r[0] for r in rows])
+    assert np.all(np.isfinite(xs))
+    assert np.abs(xs[:, [7, 9, 11]]).max() < 1e-9            # v, p, r stay zero
+    R = np.array([r[2] for r in rows])
+    theta_c = np.unwrap(np.arctan2(-R[:, 2, 0], R[:, 0, 0]))  # continuous pitch of R_y
+    assert theta_c.max() > math.pi / 2 + 0.5, theta_c.max()  # well past the vertical
+    qrate = np.concatenate(([0.0], xs[:, 10]))
+    integral = np.cumsum(0.5 * (qrate[1:] + qrate[:-1]) * p.dt)
+    assert np.abs(theta_c - integral).max() < 1e-3
+    # past the vertical the Euler outputs are (pi, pi - theta_c, pi): the INS's own convention
+    past = theta_c > math.pi / 2 + 0.1
+    assert np.allclose(np.abs(xs[past, 3]), math.pi) and np.allclose(np.abs(xs[past, 5]),
+                                                                      math.pi)
+    assert np.allclose(xs[past, 4], math.pi - theta_c[past], atol=1e-9)
+
+
+def test_quaternion_stays_unit_over_60_s_of_tumbling(naminow):
+    cur = Current("paper", 0.3, math.pi / 10, 0.1)
+    p = Plant(naminow, cur, 0.01, np.zeros(6), np.zeros(6))
+    tau = np.array([20.0, -40.0, 30.0, 15.0, 300.0, -200.0])
+    worst, turns = 0.0, []
+    for _ in range(6000):
+        p.step(tau)
+        worst = max(worst, abs(np.linalg.norm(p.s[3:7]) - 1.0))
+        turns.append(p.R[2, 2])
+    assert worst < 1e-9
+    assert min(turns) < -0.9  # it really tumbled: upside down at some instant
+
+
+def test_euler_outputs_agree_with_the_euler_angle_plant_over_the_paper_run(naminow):
+    """Away from the singularity the quaternion plant gives the Euler-angle plant's states: the
+    wrenches of MPC1's closed-loop paper run (max-current, 30 s) replayed through the
+    Euler-angle RK4 kernel (``rk4_steps``, the plant before the quaternion) agree to 1e-6."""
+    from auv_hil.controllers import make_controller
+    from auv_hil.model.compiled import pack_current, pack_model, rk4_steps
+    from auv_hil.model.scenario import load_scenario
+    from auv_hil.offline.closed_loop import run_closed_loop
+
+    sc = load_scenario("max-current")
+    log = run_closed_loop(sc, naminow, make_controller("mpc1", naminow, sc.Ts))
+    pm, pc = pack_model(naminow), pack_current(sc.current)
+    x = np.concatenate((sc.eta0, sc.nu0))
+    out = np.empty(12)
+    worst = 0.0
+    for k, tau in enumerate(log.tau):
+        assert rk4_steps(pm, pc, x, tau, k * sc.substeps * sc.dt, sc.dt, sc.substeps,
+                         out) == sc.substeps
+        x = out.copy()
+        worst = max(worst, np.abs(x - log.x[k + 1]).max())
+    assert np.abs(log.x[:, 4]).max() < 0.5  # away from the singularity, as said
+    assert worst < 1e-6, worst
+
+
+def test_non_finite_state_still_raises(naminow):
+    p = Plant(naminow, Current(), 0.01, np.zeros(6), np.zeros(6))
+    with pytest.raises(NumericalError, match="non-finite"):
+        p.step(np.array([1e300, 0, 0, 0, 0, 0]), 10)
+    assert np.all(np.isfinite(p.x)) and np.all(np.isfinite(p.s))

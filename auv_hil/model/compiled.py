@@ -1,16 +1,21 @@
-"""Compiled (numba) model: the packed parameter layout, one kernel per model term, and the
-plant's RK4 integration of paper eqs. (1)-(2).
+"""Compiled (numba) model: the packed parameter layout, one kernel per model term, and RK4
+integration of paper eqs. (1)-(2) in the two forms of ``auv_hil.model.rk4``.
 
 The numpy code in ``kinematics``, ``dynamics`` and ``rk4`` is the readable reference; the tests
 compare these kernels against it to 1e-12. Every compiled user of the model (the plant's
-:func:`rk4_steps`, the delay predictor, the controllers' kernels in
+:func:`rk4_quat_steps`, the delay predictor's :func:`rk4_steps`, the controllers' kernels in
 ``auv_hil.controllers.compiled``) reads one flat float64 vector made by :func:`pack_model`,
-through the named slices below, and evaluates the model through the same four kernels:
+through the named slices below, and evaluates the model through the same kernels:
 
 * :func:`coriolis_add`: C(nu) from a symmetric inertia (Fossen 2011, eq. 3.46 / 6.43);
 * :func:`damping_add`: the quadratic damping D(nu) of ``dynamics.damping``;
 * :func:`kinematics`: J(eta) = blkdiag(R(Theta), T(Theta)) (Fossen 2011, eqs. 2.18, 2.29, 2.40);
-* :func:`restoring`: g(eta) for a submerged body (Fossen 2011, eq. 4.6).
+* :func:`restoring`: g(eta) for a submerged body (Fossen 2011, eq. 4.6);
+* :func:`restoring_quat`: the same g from the rotation R(q) (eq. 4.5), for the plant.
+
+:func:`rk4_steps` integrates the Euler-angle state [eta; nu] (singular at theta = +-pi/2, as the
+controllers' model is); :func:`rk4_quat_steps`, the plant, integrates [p; q; nu] with a unit
+quaternion and is defined for every attitude.
 
 Frames and units as in ``dynamics``: eta in NED (m, rad); nu, nu_c and tau in body FRD
 (m/s, rad/s; N, N m); body origin at the CB.
@@ -245,5 +250,119 @@ def rk4_steps(p, c, x, tau, t0, dt, n, out):
         for i in range(12):
             if not math.isfinite(tmp[i]):
                 return s
+        out[:] = tmp
+    return n
+
+
+# -- the plant: quaternion attitude (``auv_hil.model.rk4.rk4_step_quat``) ---------------------
+
+@njit(cache=True)
+def _rquat(q, R):
+    """R = R(q), body -> NED (Fossen 2011, eq. 2.72), as ``kinematics.Rquat``."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - z * w)
+    R[0, 2] = 2.0 * (x * z + y * w)
+    R[1, 0] = 2.0 * (x * y + z * w)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - x * w)
+    R[2, 0] = 2.0 * (x * z - y * w)
+    R[2, 1] = 2.0 * (y * z + x * w)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@njit(cache=True)
+def restoring_quat(p, R, g):
+    """g from the rotation R = R(q) (Fossen 2011, eq. 4.5): k = R^T e_z, g = -[(W - B) k;
+    (W r_g - B r_b) x k], as ``rk4.restoring_quat``."""
+    Wt, Bt = p[W], p[B]
+    rg, rb = p[R_G], p[R_B]
+    k0, k1, k2 = R[2, 0], R[2, 1], R[2, 2]
+    a0 = Wt * rg[0] - Bt * rb[0]
+    a1 = Wt * rg[1] - Bt * rb[1]
+    a2 = Wt * rg[2] - Bt * rb[2]
+    g[0] = -((Wt - Bt) * k0)
+    g[1] = -((Wt - Bt) * k1)
+    g[2] = -((Wt - Bt) * k2)
+    g[3] = -(a1 * k2 - a2 * k1)
+    g[4] = -(a2 * k0 - a0 * k2)
+    g[5] = -(a0 * k1 - a1 * k0)
+
+
+@njit(cache=True)
+def _deriv_quat(p, s, tau, nuc, ds):
+    """ds = [R(q) nu_1; T(q) nu_2; M^-1 (tau - C_RB(nu) nu - (C_A + D)(nu_r) nu_r - g(q))] for
+    s = [p; q; nu] (13), as ``rk4.state_derivative_quat``; defined for every attitude."""
+    q = s[3:7]
+    nu = s[7:13]
+    R = np.empty((3, 3))
+    _rquat(q, R)
+    nur = nu - nuc
+    Crb = np.zeros((6, 6))
+    coriolis_add(p[M_RB].reshape(6, 6), nu, Crb)
+    Cad = np.zeros((6, 6))
+    coriolis_add(p[M_A].reshape(6, 6), nur, Cad)
+    damping_add(p, nur, Cad)
+    g = np.empty(6)
+    restoring_quat(p, R, g)
+    for i in range(3):
+        ds[i] = R[i, 0] * nu[0] + R[i, 1] * nu[1] + R[i, 2] * nu[2]
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    om0, om1, om2 = nu[3], nu[4], nu[5]
+    ds[3] = 0.5 * (-x * om0 - y * om1 - z * om2)
+    ds[4] = 0.5 * (w * om0 - z * om1 + y * om2)
+    ds[5] = 0.5 * (z * om0 + w * om1 - x * om2)
+    ds[6] = 0.5 * (-y * om0 + x * om1 + w * om2)
+    rhs = np.empty(6)
+    for i in range(6):
+        c = 0.0
+        a = 0.0
+        for j in range(6):
+            c += Crb[i, j] * nu[j]
+            a += Cad[i, j] * nur[j]
+        rhs[i] = tau[i] - c - a - g[i]
+    Minv = p[MINV].reshape(6, 6)
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += Minv[i, j] * rhs[j]
+        ds[7 + i] = acc
+
+
+@njit(cache=True)
+def rk4_quat_steps(p, c, s, tau, t0, dt, n, out):
+    """The plant: n RK4 steps of length dt (s) of s = [p; q; nu] from t0 under the held wrench
+    tau into ``out``, q renormalised after each step (``rk4.rk4_step_quat``).
+
+    Returns the number of steps completed: fewer than n only when a step produced a non-finite
+    state (``out`` then holds the last good state). No attitude is singular here."""
+    k1 = np.empty(13)
+    k2 = np.empty(13)
+    k3 = np.empty(13)
+    k4 = np.empty(13)
+    tmp = np.empty(13)
+    c0 = np.empty(6)
+    ch = np.empty(6)
+    c1 = np.empty(6)
+    out[:] = s
+    for st in range(n):
+        t = t0 + st * dt
+        _nu_c(c, t, c0)
+        _nu_c(c, t + 0.5 * dt, ch)
+        _nu_c(c, t + dt, c1)
+        _deriv_quat(p, out, tau, c0, k1)
+        tmp[:] = out + 0.5 * dt * k1
+        _deriv_quat(p, tmp, tau, ch, k2)
+        tmp[:] = out + 0.5 * dt * k2
+        _deriv_quat(p, tmp, tau, ch, k3)
+        tmp[:] = out + dt * k3
+        _deriv_quat(p, tmp, tau, c1, k4)
+        tmp[:] = out + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        nq = math.sqrt(tmp[3] ** 2 + tmp[4] ** 2 + tmp[5] ** 2 + tmp[6] ** 2)
+        for i in range(3, 7):
+            tmp[i] /= nq
+        for i in range(13):
+            if not math.isfinite(tmp[i]):
+                return st
         out[:] = tmp
     return n

@@ -51,3 +51,56 @@ def J(eta: np.ndarray, margin: float = DEFAULT_PITCH_MARGIN) -> np.ndarray:
     out[:3, :3] = Rzyx(phi, theta, psi)
     out[3:, 3:] = Tzyx(phi, theta, margin)
     return out
+
+
+# -- unit quaternion (Fossen 2011, sec. 2.2.2): q = [eta, eps1, eps2, eps3], scalar first, the
+# -- same order as MAVLink's [w, x, y, z]; body -> NED. The plant integrates attitude this way.
+
+def Rquat(q: np.ndarray) -> np.ndarray:
+    """Rotation body -> NED of a unit quaternion (Fossen 2011, eq. 2.72):
+    R(q) = I + 2 eta S(eps) + 2 S(eps)^2, written out entry by entry."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+    ])
+
+
+def Tquat(q: np.ndarray) -> np.ndarray:
+    """q_dot = T(q) [p q r] (Fossen 2011, eq. 2.78), 4x3; defined for every attitude."""
+    w, x, y, z = (float(v) for v in q)
+    return 0.5 * np.array([
+        [-x, -y, -z],
+        [w, -z, y],
+        [z, w, -x],
+        [-y, x, w],
+    ])
+
+
+def euler2q(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Unit quaternion of the zyx Euler angles (rad): q = q_z(psi) q_y(theta) q_x(phi), the
+    closed form of Fossen 2011, eq. 2.83; eta >= 0 is not enforced (q and -q are one attitude)."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+
+
+def q2euler(q: np.ndarray) -> np.ndarray:
+    """zyx Euler angles [phi, theta, psi] of a unit quaternion (Fossen 2011, eq. 2.77, from the
+    entries of R(q)): phi, psi in (-pi, pi], theta in [-pi/2, pi/2] -- what an INS reports.
+    At theta = +-pi/2 the split between phi and psi is not unique (gimbal lock): the output is
+    still finite and R(euler) = R(q) holds."""
+    w, x, y, z = (float(v) for v in q)
+    r31 = 2.0 * (x * z - y * w)
+    phi = math.atan2(2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y))
+    theta = -math.asin(max(-1.0, min(1.0, r31)))
+    psi = math.atan2(2.0 * (x * y + z * w), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([_half_open(phi), theta, _half_open(psi)])
+
+
+def _half_open(a: float) -> float:
+    """atan2's -pi (from a -0.0) as +pi, so the range is (-pi, pi]."""
+    return math.pi if a == -math.pi else a

@@ -1,7 +1,20 @@
 """RK4 integration of paper eqs. (1)-(2) with the wrench held constant over the step: the numpy
-reference that the compiled kernel (``auv_hil.model.compiled.rk4_steps``) is tested against.
+references that the compiled kernels (``auv_hil.model.compiled``) are tested against.
 
-State x = [eta; nu] (NED m, rad; body FRD m/s, rad/s); tau = [X Y Z K M N] (N, N m).
+Two forms of the same equations:
+
+* :func:`rk4_step`, the paper's Euler-angle state x = [eta; nu] (NED m, rad; body FRD m/s,
+  rad/s). Singular at theta = +-pi/2 (J(eta) raises). The controllers' model and the bridge's
+  delay predictor keep this form.
+* :func:`rk4_step_quat`, the plant's state s = [p; q; nu] (13): NED position (m), the unit
+  quaternion q = [eta, eps1, eps2, eps3] body -> NED (Fossen 2011, sec. 2.2.2), body velocity.
+  p_dot = R(q) nu_1 (eq. 2.72), q_dot = T(q) nu_2 (eq. 2.78), and the kinetics of eq. 2 with
+  g from R(q). One classical RK4 step on all 13 states, then q is renormalised: the projection
+  back onto |q| = 1 changes the step by the O(dt^5) drift RK4 leaves in |q|, so the order of the
+  method is kept (Fossen 2011, sec. 2.2.2 discusses the alternative of a normalising term
+  gamma/2 (1 - q^T q) q in q_dot, which only damps the drift). Defined for every attitude.
+
+tau = [X Y Z K M N] (N, N m) in body FRD.
 """
 
 from __future__ import annotations
@@ -9,7 +22,11 @@ from __future__ import annotations
 import numpy as np
 
 from auv_hil.model.current import Current
-from auv_hil.model.dynamics import Model, state_derivative
+from auv_hil.model.dynamics import Model, coriolis_a, coriolis_rb, damping, state_derivative
+from auv_hil.model.kinematics import Rquat, Tquat, euler2q, q2euler
+
+P, Q, NU = slice(0, 3), slice(3, 7), slice(7, 13)
+"""The parts of the plant's 13-state s = [p; q; nu]."""
 
 
 def rk4_step(model: Model, x: np.ndarray, tau: np.ndarray, current: Current, t: float,
@@ -21,3 +38,49 @@ def rk4_step(model: Model, x: np.ndarray, tau: np.ndarray, current: Current, t: 
     k3 = state_derivative(model, x + 0.5 * dt * k2, tau, ch)
     k4 = state_derivative(model, x + dt * k3, tau, c1)
     return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def quat_state(x: np.ndarray) -> np.ndarray:
+    """The plant's s = [p; q; nu] of an Euler-angle state x = [eta; nu]."""
+    x = np.asarray(x, float)
+    return np.concatenate((x[:3], euler2q(*x[3:6]), x[6:]))
+
+
+def euler_state(s: np.ndarray) -> np.ndarray:
+    """The Euler-angle outputs x = [eta; nu] of a plant state s (angles as :func:`q2euler`)."""
+    return np.concatenate((s[P], q2euler(s[Q]), s[NU]))
+
+
+def restoring_quat(model: Model, q: np.ndarray) -> np.ndarray:
+    """g of Fossen 2011, eq. 4.5, from the attitude as a rotation: with k = R(q)^T e_z (the
+    NED down axis in body FRD), g = -[(W - B) k; (W r_g - B r_b) x k] (N, N m). Equals
+    ``dynamics.restoring(eta)`` (eq. 4.6) wherever the Euler angles exist."""
+    k = Rquat(q)[2]
+    a = model.W * model.r_g - model.B * model.r_b
+    return -np.concatenate(((model.W - model.B) * k, np.cross(a, k)))
+
+
+def state_derivative_quat(model: Model, s: np.ndarray, tau: np.ndarray,
+                          nu_c: np.ndarray) -> np.ndarray:
+    """ds/dt of s = [p; q; nu]: [R(q) nu_1; T(q) nu_2; M^-1 (tau - C_RB(nu) nu
+    - (C_A + D)(nu_r) nu_r - g(q))], nu_r = nu - nu_c (paper eqs. 1-2, quaternion kinematics)."""
+    q, nu = s[Q], s[NU]
+    nu_r = nu - nu_c
+    rhs = (tau - coriolis_rb(model, nu) @ nu
+           - (coriolis_a(model, nu_r) + damping(model, nu_r)) @ nu_r
+           - restoring_quat(model, q))
+    return np.concatenate((Rquat(q) @ nu[:3], Tquat(q) @ nu[3:], model.Minv @ rhs))
+
+
+def rk4_step_quat(model: Model, s: np.ndarray, tau: np.ndarray, current: Current, t: float,
+                  dt: float) -> np.ndarray:
+    """One RK4 step of length dt (s) of the plant state s from time t, tau held, q renormalised
+    (a non-finite result is returned as it is: the caller refuses it)."""
+    c0, ch, c1 = current.nu_c(t), current.nu_c(t + 0.5 * dt), current.nu_c(t + dt)
+    k1 = state_derivative_quat(model, s, tau, c0)
+    k2 = state_derivative_quat(model, s + 0.5 * dt * k1, tau, ch)
+    k3 = state_derivative_quat(model, s + 0.5 * dt * k2, tau, ch)
+    k4 = state_derivative_quat(model, s + dt * k3, tau, c1)
+    out = s + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    out[Q] /= np.linalg.norm(out[Q])
+    return out
