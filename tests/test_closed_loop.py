@@ -86,8 +86,11 @@ def test_compare_json_schema(tmp_path):
     d = json.loads(out.read_text())
     assert set(d) == {"scenario", "vehicle", "Ts", "duration_s", "seed", "controllers"}
     c = d["controllers"]["mpc1"]
-    assert {"rmse", "final_error", "step_us", "qp_failures", "wall_s"} <= set(c)
-    assert set(c["rmse"]) == set(POS + ATT) == set(c["final_error"])
+    assert {"rmse", "final_error", "peak_error", "step_us", "qp_failures", "wall_s",
+            "diverged", "divergence_reason"} <= set(c)
+    assert set(c["rmse"]) == set(POS + ATT) == set(c["final_error"]) == set(c["peak_error"])
+    assert c["diverged"] is False and c["divergence_reason"] is None
+    assert all(c["peak_error"][a] >= c["final_error"][a] for a in POS + ATT)
     assert set(c["step_us"]) == {"median", "p99"}
     assert png.stat().st_size > 10_000
 
@@ -108,3 +111,49 @@ def test_mpc1_docks_with_wrench_limits_in_the_qp(naminow):
     assert np.all(np.abs(log.tau) <= np.array(lim) * (1 + 1e-6))
     assert log.saturated_steps > 0 and log.qp_failures == 0
     assert max(fe[a] for a in POS) < 5.0 and max(fe[a] for a in ATT) < 5.0
+
+
+_FLIP = """
+name = "flip"
+vehicle = "naminow-d"
+duration_s = 30.0
+Ts = 0.1
+physics_rate_hz = 100.0
+seed = 1
+
+[[reference]]
+t = 0.0
+eta = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+[[reference]]
+t = 5.0
+eta = [1.0, -0.5, 0.3, 0.0, 0.0, 0.3]
+
+[current]
+kind = "paper"
+V_c = 0.3
+beta_c = 0.3141592653589793   # pi/10
+d_c = 0.1
+
+[ins]
+sigma = [1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4]
+"""
+
+
+def test_compare_reports_a_flipped_hull_and_exits_0(tmp_path, capsys):
+    """Issue #13: the paper's MPC1 rolls the hull over on this step (sway and heave together,
+    the roll axis has no restoring moment): reported as diverged, with its reason, and the
+    comparison finishes with the other controllers' results."""
+    from auv_hil.cli import main
+    sc, out = tmp_path / "flip.toml", tmp_path / "flip.json"
+    sc.write_text(_FLIP)
+    assert main(["compare", "--scenario", str(sc), "--controllers", "mpc1,mpc2", "--json",
+                 str(out)]) == 0
+    c = json.loads(out.read_text())["controllers"]
+    m1 = c["mpc1"]
+    assert m1["diverged"] is True and m1["divergence_reason"] == "roll-over"
+    assert m1["peak_attitude"]["tilt_rad"] > 1.5708
+    assert 5.0 < m1["diverged_at_s"] < 30.0
+    assert all(0.0 <= v <= 3141.6 for v in (m1["peak_error"][a] for a in ATT))  # wrapped
+    assert c["mpc2"]["diverged"] is False
+    assert "roll-over at" in capsys.readouterr().out

@@ -134,15 +134,18 @@ def run_sitl(opt: SitlOptions) -> dict:
 
 def print_table(results: list[dict]) -> None:
     """Markdown table of SITL results."""
-    print("| controller | transport/clock | x / y / z RMSE mm | final pos. error mm | RTF | "
-          "states | cmds | lost | deadline misses | latency ms p50/p99 |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| controller | transport/clock | x / y / z RMSE mm | final pos. error mm | diverged "
+          "| RTF | states | cmds | lost | deadline misses | latency ms p50/p99 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         rm, fe, lat = r["rmse"], r["final_error"], r["latency_ms"]
         fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
         lat_s = "-" if lat["median"] is None else f"{lat['median']:.1f} / {lat['p99']:.1f}"
         ap = "" if r.get("autopilot", "auv-hil") == "auv-hil" else f" ({r['autopilot']})"
+        div = (f"{r['divergence_reason']} at {r['diverged_at_s']:.1f} s" if r.get("diverged")
+               else "no")
         print(f"| {r['controller']} | {r['transport']}/{r['clock']}{ap} | {rm['x_mm']:.2f} / "
-              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {r['real_time_factor']:.1f} "
+              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {div} | "
+              f"{r['real_time_factor']:.1f} "
               f"| {r['state_msgs']} | {r['cmd_msgs']} | {r['cmds_lost']} | "
               f"{r['deadline_misses']} | {lat_s} |")

@@ -6,6 +6,11 @@ model (the float32 fields of ODOMETRY), the controller computes tau_k, which cro
 float32 too, and the plant integrates Ts under the zero-order hold: the first ``delay_steps``
 physics steps still hold tau_{k-1} (the controller's compute delay in simulated time), the rest
 hold tau_k.
+
+A run the plant cannot integrate any further (a non-finite state: ``NumericalError``) ends
+there: the log is cut at the last finite state and says why in ``failure``; it is judged
+(``metrics``) as diverged, reason "numerical", and never raised. A hull that rolls over is
+simulated to the end like any other run.
 """
 
 from __future__ import annotations
@@ -16,19 +21,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from auv_hil.controllers.base import Controller
+from auv_hil.errors import NumericalError
 from auv_hil.link.wire.messages import state_on_wire, wrench_on_wire
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import Scenario
+from auv_hil.offline.metrics import AXES, metrics
 from plant_sim.plant import INS, Plant, hold_and_step
 
-AXES = ("x_mm", "y_mm", "z_mm", "phi_mrad", "theta_mrad", "psi_mrad")
-_SCALE = 1000.0  # m -> mm, rad -> mrad
+__all__ = ["AXES", "RunLog", "metrics", "run_closed_loop"]
 
 
 @dataclass
 class RunLog:
     """Time series of one run: control instants t (s), true state x (n+1 x 12), reference,
-    applied wrench tau (n x 6), per-step controller wall time (us) and flags."""
+    applied wrench tau (n x 6), per-step controller wall time (us) and flags; ``failure``
+    says why the run ended early (None: it ran to the end)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -40,17 +47,7 @@ class RunLog:
     saturated_steps: int = 0
     wall_s: float = 0.0
     extra: dict = field(default_factory=dict)
-
-
-def metrics(log: RunLog, final_window_s: float = 5.0) -> dict[str, dict[str, float]]:
-    """RMSE of true output minus reference over the run, and final error: the mean |error| over
-    the last ``final_window_s`` seconds. Keys x_mm ... psi_mrad."""
-    err = log.x[:, :6] - log.ref
-    rmse = np.sqrt(np.mean(err ** 2, axis=0)) * _SCALE
-    tail = log.t >= log.t[-1] - final_window_s - 1e-9
-    final = np.mean(np.abs(err[tail]), axis=0) * _SCALE
-    return {"rmse": {k: float(v) for k, v in zip(AXES, rmse, strict=True)},
-            "final_error": {k: float(v) for k, v in zip(AXES, final, strict=True)}}
+    failure: str | None = None
 
 
 def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
@@ -67,6 +64,7 @@ def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
     step_us = np.empty(n)
     fallbacks = sat = 0
     applied = np.zeros(6)
+    failure = None
     t0 = time.perf_counter()
     for k in range(n):
         tk = k * sc.Ts
@@ -77,9 +75,14 @@ def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
         taus[k], step_us[k] = tau, controller.info.step_us
         fallbacks += controller.info.fallback
         sat += controller.info.saturated
-        hold_and_step(plant, applied, tau, sc.substeps, delay_steps)
+        try:
+            hold_and_step(plant, applied, tau, sc.substeps, delay_steps)
+        except NumericalError as exc:   # the plant cannot go on: cut the log at instant k
+            failure, n = str(exc), k
+            break
         applied = tau
-    xs[n], refs[n] = plant.x, sc.eta_ref(n * sc.Ts)
+    else:
+        xs[n], refs[n] = plant.x, sc.eta_ref(n * sc.Ts)
     wall = time.perf_counter() - t0
-    return RunLog(np.arange(n + 1) * sc.Ts, xs, refs, taus, step_us, controller.qp_failures,
-                  fallbacks, sat, wall)
+    return RunLog(np.arange(n + 1) * sc.Ts, xs[:n + 1], refs[:n + 1], taus[:n], step_us[:n],
+                  controller.qp_failures, fallbacks, sat, wall, failure=failure)

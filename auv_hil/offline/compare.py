@@ -1,4 +1,7 @@
-"""Offline comparison of controllers on one scenario (``auv-hil compare``): JSON, table, plot."""
+"""Offline comparison of controllers on one scenario (``auv-hil compare``): JSON, table, plot.
+
+A run that diverges (``auv_hil.offline.metrics``: roll-over, runaway, numerical) is reported in
+its entry, never raised: the comparison always finishes."""
 
 from __future__ import annotations
 
@@ -59,13 +62,17 @@ def markdown_table(report: dict) -> str:
             cells += [f"{ours:.1f}", "-" if ref is None else f"{ref[ax]:g}"]
         label = ax.replace("_mm", " / mm").replace("_mrad", " / mrad")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    lines += ["", "| controller | final x/y/z mm | final phi/theta/psi mrad | step us median/p99 "
-              "| QP failures | wall s |", "|---|---|---|---|---|---|"]
+    lines += ["", "| controller | final x/y/z mm | final phi/theta/psi mrad | peak roll/pitch mrad "
+              "| diverged | step us median/p99 | QP failures | wall s |",
+              "|---|---|---|---|---|---|---|---|"]
     for n in names:
         c = report["controllers"][n]
-        fe = c["final_error"]
+        fe, pa = c["final_error"], c["peak_attitude"]
+        div = (f"{c['divergence_reason']} at {c['diverged_at_s']:.1f} s" if c["diverged"]
+               else "no")
         lines.append(f"| {n} | {fe['x_mm']:.2f} / {fe['y_mm']:.2f} / {fe['z_mm']:.2f} | "
                      f"{fe['phi_mrad']:.2f} / {fe['theta_mrad']:.2f} / {fe['psi_mrad']:.2f} | "
+                     f"{1e3 * pa['roll_rad']:.1f} / {1e3 * pa['pitch_rad']:.1f} | {div} | "
                      f"{c['step_us']['median']:.0f} / {c['step_us']['p99']:.0f} | "
                      f"{c['qp_failures']} | {c['wall_s']:.2f} |")
     return "\n".join(lines)
