@@ -107,41 +107,80 @@ def _run_demo(args: argparse.Namespace) -> int:
 def _campaign(sub) -> None:
     p = sub.add_parser(
         "campaign", help="grids / Monte Carlo sets of offline runs, in parallel",
-        description="Run every controller over seeds and a grid of varied quantities "
-        "(noise, V_c, beta_c, d_c, added_mass, damping, mismatch, ref_x, ref_y, ref_psi), on "
-        "the local cores or an existing Dask cluster, and write per-run results, summary "
-        "statistics (median and p95 of RMSE and final error, divergence rate) and, when noise "
-        "is varied, each controller's noise margin.")
-    p.add_argument("--scenario", required=True)
+        description="Run every controller on every scenario over seeds and a grid of varied "
+        "quantities (noise, V_c, beta_c, d_c, added_mass, damping, mismatch, ref_x, ref_y, "
+        "ref_z, ref_psi), or over a seeded quasi-random sample of the docking envelope "
+        "(--envelope N: targets x, y in [-3, 3] m, z in [-1, 1] m, psi in [-pi/2, pi/2] from "
+        "rest; currents V_c in [0, 0.5] m/s, beta_c in [0, pi/4] rad/s, d_c in [0, 0.3] m/s), "
+        "on the local cores or an existing Dask cluster. Writes per-run results (wrapped "
+        "errors, peak error and attitude, time to within 5 cm and 5 mrad, divergence and its "
+        "reason) and summaries: per grid point (median and p95 of RMSE and final error, "
+        "divergence rate, and each controller's noise margin when noise is varied) or the "
+        "envelope table per scenario and controller. A diverging run is reported, never "
+        "raised.")
+    p.add_argument("--scenario", required=True, type=_scenario_list,
+                   help="built-in scenario name or TOML path; several comma-separated (e.g. "
+                   "max-current,max-current-realistic-ins for both INS levels)")
     p.add_argument("--controllers", type=_controller_list, default=["mpc1"])
-    p.add_argument("--seeds", type=int, default=5, help="runs per grid point (seeds)")
+    p.add_argument("--seeds", type=int, help="runs (INS seeds) per grid point or sample "
+                   "point; default 5, or 1 with --envelope")
     p.add_argument("--vary", action="append", default=[], metavar="KEY=a:b:n",
                    help="vary KEY over n values from a to b (repeatable: a grid)")
+    p.add_argument("--envelope", type=int, metavar="N",
+                   help="sample N points of the docking envelope (seeded; 256 is a power of "
+                   "two, which Sobol' sampling prefers)")
+    p.add_argument("--sampler", choices=("sobol", "lhs"), default="sobol",
+                   help="envelope sampler (scipy.stats.qmc): scrambled Sobol' (default) or "
+                   "Latin hypercube")
+    p.add_argument("--envelope-seed", type=int, default=0, metavar="SEED",
+                   help="seed of the envelope sample (default 0)")
+    p.add_argument("--duration", type=positive, metavar="S",
+                   help="run length in s (default: the scenario's; with --envelope 60 s, "
+                   "time to cover up to 4.4 m after the step)")
     p.add_argument("--workers", type=int, help="local processes (default: all cores)")
     p.add_argument("--dask-scheduler", metavar="tcp://HOST:PORT",
                    help="run on an existing Dask distributed cluster instead")
     p.add_argument("--json", metavar="FILE", required=True)
-    p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--plot", metavar="PNG", help="with --vary: RMSE and divergence rate "
+                   "against the first varied key; with --envelope: the divergence map")
     p.set_defaults(func=_run_campaign)
 
 
+def _scenario_list(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("give at least one scenario")
+    return names
+
+
 def _run_campaign(args: argparse.Namespace) -> int:
+    from auv_hil.offline import envelope as env
     from auv_hil.offline.campaign import campaign, parse_vary, plot
     from auv_hil.service.runtime import write_json
     vary = [parse_vary(v) for v in args.vary]
-    rep = campaign(args.scenario, args.controllers, args.seeds, vary, args.workers,
-                   args.dask_scheduler)
+    envelope = None
+    if args.envelope is not None:
+        envelope = {"n": args.envelope, "seed": args.envelope_seed, "sampler": args.sampler}
+    seeds = args.seeds if args.seeds is not None else (1 if envelope else 5)
+    rep = campaign(args.scenario, args.controllers, seeds, vary, args.workers,
+                   args.dask_scheduler, envelope, args.duration)
     write_json(args.json, rep)
-    for s in rep["summary"]:
+    for s in rep.get("summary", []):
         fe = s["final_error"]
         worst = max((fe[a]["median"] or 0.0) for a in ("x_mm", "y_mm", "z_mm")) if fe else 0.0
-        print(f"{s['controller']:>12} {s['params']}: diverged {s['divergence_rate']:.0%}, "
+        where = f"{s['scenario']} " if len(rep["scenarios"]) > 1 else ""
+        print(f"{s['controller']:>12} {where}{s['params']}: diverged {s['divergence_rate']:.0%}, "
               f"median final position error {worst:.2f} mm")
     if "noise_margin" in rep:
         print("noise margin (largest factor with >= 95 % of seeds stable):",
               rep["noise_margin"])
+    if envelope:
+        print(env.table(rep["envelope_summary"]))
     if args.plot:
-        plot(rep, args.plot)
+        if envelope:
+            env.divergence_map(rep, args.plot)
+        else:
+            plot(rep, args.plot)
     return 0
 
 

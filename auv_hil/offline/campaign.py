@@ -1,5 +1,6 @@
-"""Campaigns (``auv-hil campaign``): grids of offline closed-loop runs over seeds and varied
-quantities, in parallel over local cores or on a Dask distributed cluster.
+"""Campaigns (``auv-hil campaign``): grids and seeded random samples of offline closed-loop runs
+over scenarios, seeds and varied quantities, in parallel over local cores or on a Dask
+distributed cluster.
 
 Varied keys (``--vary KEY=a:b:n``, n values from a to b; ``KEY=a:b:n:log`` spaces them
 geometrically):
@@ -9,12 +10,13 @@ geometrically):
 * ``added_mass``, ``damping``    factor on the controller model's added-mass / damping derivatives
 * ``mismatch``   each added-mass and damping derivative of the controller's model off by a random
   factor in [1 - m, 1 + m] (seeded per run)
-* ``ref_x``, ``ref_y``, ``ref_psi``  the final reference (m, m, rad)
+* ``ref_x``, ``ref_y``, ``ref_z``, ``ref_psi``  the final reference (m, m, m, rad)
 
-A run *diverges* when it fails numerically (non-finite state, pitch singularity) or its error
-ever exceeds ``DIVERGED_POS_M`` in position or ``DIVERGED_ATT_RAD`` in attitude (the vehicle ran
-away or rolled over). A steady offset (MPC3 under current) is not divergence: the final error
-shows it. Every random source is seeded: run i of a grid point uses INS seed ``seed0 + i``.
+``--envelope N`` samples N points of the docking envelope instead (``auv_hil.offline.envelope``).
+Each run is judged by ``auv_hil.offline.metrics``: a run *diverges* on a roll-over, a runaway
+from the target it is settling to, or a numerical failure, and is reported, never raised. A
+steady offset (MPC3 under current) is not divergence: the final error shows it. Every random
+source is seeded: run i of a grid point uses INS seed ``scenario seed + i``.
 """
 
 from __future__ import annotations
@@ -30,9 +32,8 @@ import numpy as np
 from auv_hil.errors import ConfigError
 
 KEYS = ("noise", "V_c", "beta_c", "d_c", "added_mass", "damping", "mismatch", "ref_x", "ref_y",
-        "ref_psi")
-DIVERGED_POS_M = 2.0
-DIVERGED_ATT_RAD = 1.0
+        "ref_z", "ref_psi")
+REF_KEYS = (("ref_x", 0), ("ref_y", 1), ("ref_z", 2), ("ref_psi", 5))
 
 
 def parse_vary(text: str) -> tuple[str, list[float]]:
@@ -59,22 +60,21 @@ def parse_vary(text: str) -> tuple[str, list[float]]:
 
 @dataclass(frozen=True)
 class Case:
-    """One offline run: scenario, controller preset, varied values, seed index."""
+    """One offline run: scenario, controller preset, varied values, seed index, and the run
+    length (s; None: the scenario's)."""
 
     scenario: str
     controller: str
     params: tuple[tuple[str, float], ...]
     seed: int
+    duration_s: float | None = None
 
 
-def run_case(case: Case) -> dict:
-    """Run one case in this process; never raises for a diverging run."""
-    from auv_hil.controllers import make_controller
+def case_scenario(case: Case):
+    """The scenario of a case: the named one with the case's current, final reference, INS
+    noise factor, INS seed and run length."""
     from auv_hil.model.current import Current
-    from auv_hil.model.dynamics import Model
     from auv_hil.model.scenario import load_scenario
-    from auv_hil.model.vehicle import load_vehicle
-    from auv_hil.offline.closed_loop import metrics, run_closed_loop
 
     p = dict(case.params)
     sc = load_scenario(case.scenario)
@@ -83,11 +83,25 @@ def run_case(case: Case) -> dict:
         cur = Current("paper", p.get("V_c", cur.V_c), p.get("beta_c", cur.beta_c),
                       p.get("d_c", cur.d_c), cur.offset_on_heave)
     refs = sc.ref_etas.copy()
-    for k, i in (("ref_x", 0), ("ref_y", 1), ("ref_psi", 5)):
+    for k, i in REF_KEYS:
         if k in p:
             refs[-1, i] = p[k]
     sc = sc.with_(current=cur, ref_etas=refs, ins_sigma=sc.ins_sigma * p.get("noise", 1.0),
                   seed=sc.seed + case.seed)
+    if case.duration_s is not None:
+        sc = sc.with_(duration_s=float(case.duration_s))
+    return sc
+
+
+def run_case(case: Case) -> dict:
+    """Run one case in this process; never raises for a diverging run."""
+    from auv_hil.controllers import make_controller
+    from auv_hil.model.dynamics import Model
+    from auv_hil.model.vehicle import load_vehicle
+    from auv_hil.offline.closed_loop import metrics, run_closed_loop
+
+    p = dict(case.params)
+    sc = case_scenario(case)
     veh = load_vehicle(sc.vehicle)
     per = None
     if p.get("mismatch", 0.0) > 0:
@@ -96,29 +110,43 @@ def run_case(case: Case) -> dict:
         per = {k: 1.0 + p["mismatch"] * rng.uniform(-1, 1) for k in keys}
     ctrl_model = Model.from_vehicle(veh.scaled(p.get("added_mass", 1.0), p.get("damping", 1.0),
                                                per))
-    out = {"controller": case.controller, "params": p, "seed": sc.seed}
+    out = {"scenario": case.scenario, "controller": case.controller, "params": p,
+           "seed": sc.seed, "duration_s": sc.duration_s}
     try:
         ctrl = make_controller(case.controller, ctrl_model, sc.Ts)
         log = run_closed_loop(sc, Model.from_vehicle(veh), ctrl)
-        out.update(metrics(log))
-        out["qp_failures"] = int(log.qp_failures)
-        out["saturated_s"] = float(log.saturated_steps * sc.Ts)
-        err = np.abs(log.x[:, :6] - log.ref)
-        out["diverged"] = bool(not np.all(np.isfinite(err)) or err[:, :3].max() > DIVERGED_POS_M
-                               or err[:, 3:].max() > DIVERGED_ATT_RAD)
-    except (ArithmeticError, ValueError) as exc:
-        out.update({"rmse": None, "final_error": None, "qp_failures": None,
-                    "saturated_s": None, "diverged": True, "error": str(exc)[:200]})
+    except (ArithmeticError, ValueError) as exc:   # the run could not be set up or started
+        out.update({"rmse": None, "final_error": None, "peak_error": None,
+                    "peak_attitude": None, "settle_s": None, "qp_failures": None,
+                    "saturated_s": None, "diverged": True, "divergence_reason": "numerical",
+                    "diverged_at_s": 0.0, "error": str(exc)[:200]})
+        return out
+    out.update(metrics(log))
+    out["qp_failures"] = int(log.qp_failures)
+    out["saturated_s"] = float(log.saturated_steps * sc.Ts)
+    if log.failure:
+        out["error"] = log.failure[:200]
     return out
 
 
-def build_cases(scenario: str, controllers: list[str], seeds: int,
-                vary: list[tuple[str, list[float]]]) -> list[Case]:
-    """The full grid: controllers x product of the varied values x seeds."""
+def build_cases(scenarios: list[str], controllers: list[str], seeds: int,
+                vary: list[tuple[str, list[float]]],
+                points: list[dict[str, float]] | None = None,
+                duration_s: float | None = None) -> list[Case]:
+    """scenarios x controllers x (product of the varied values) x sample points x seeds.
+
+    ``points`` (from ``envelope.sample``) are sampled parameter sets: point j with seed index
+    s runs on INS seed offset ``j * seeds + s``, so every run of the set has its own noise."""
     keys = [k for k, _ in vary]
     grids = list(itertools.product(*[v for _, v in vary])) if vary else [()]
-    return [Case(scenario, c, tuple(zip(keys, g, strict=True)), s)
-            for c in controllers for g in grids for s in range(seeds)]
+    pts = points if points is not None else [{}]
+    clash = set(keys) & {k for pt in pts for k in pt}
+    if clash:
+        raise ConfigError(f"--vary {', '.join(sorted(clash))}: sampled by --envelope already")
+    return [Case(sc, c, tuple(zip(keys, g, strict=True)) + tuple(pt.items()),
+                 j * seeds + s, duration_s)
+            for sc in scenarios for c in controllers for g in grids
+            for j, pt in enumerate(pts) for s in range(seeds)]
 
 
 def _progress(done: int, total: int) -> None:
@@ -161,16 +189,17 @@ def _pct(vals: list[float]) -> dict[str, float | None]:
 
 
 def summarise(runs: list[dict]) -> list[dict]:
-    """Per controller and grid point: divergence rate, median and p95 of RMSE and final error
-    over the runs that did not diverge numerically."""
+    """Per scenario, controller and grid point: divergence rate, median and p95 of RMSE and
+    final error over the runs that have them."""
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
-        groups.setdefault((r["controller"], tuple(sorted(r["params"].items()))), []).append(r)
+        key = (r["scenario"], r["controller"], tuple(sorted(r["params"].items())))
+        groups.setdefault(key, []).append(r)
     out = []
-    for (ctrl, params), rs in groups.items():
+    for (sc, ctrl, params), rs in groups.items():
         ok = [r for r in rs if r["rmse"] is not None]
         axes = list(ok[0]["rmse"]) if ok else []
-        out.append({"controller": ctrl, "params": dict(params), "n": len(rs),
+        out.append({"scenario": sc, "controller": ctrl, "params": dict(params), "n": len(rs),
                     "divergence_rate": sum(r["diverged"] for r in rs) / len(rs),
                     "rmse": {a: _pct([r["rmse"][a] for r in ok]) for a in axes},
                     "final_error": {a: _pct([r["final_error"][a] for r in ok]) for a in axes}})
@@ -178,18 +207,21 @@ def summarise(runs: list[dict]) -> list[dict]:
 
 
 def noise_margin(summary: list[dict], min_stable: float = 0.95) -> dict[str, float | None]:
-    """Per controller: the largest noise factor up to which every grid point kept at least
-    ``min_stable`` of its seeds stable (None if even the smallest did not)."""
+    """Per controller (``scenario/controller`` when there are several scenarios): the largest
+    noise factor up to which every grid point kept at least ``min_stable`` of its seeds stable
+    (None if even the smallest did not)."""
     out: dict[str, float | None] = {}
-    for ctrl in sorted({s["controller"] for s in summary}):
+    scs = {s.get("scenario") for s in summary}
+    for sc, ctrl in sorted({(s.get("scenario"), s["controller"]) for s in summary}, key=str):
         pts = sorted((s["params"]["noise"], s["divergence_rate"]) for s in summary
-                     if s["controller"] == ctrl and "noise" in s["params"])
+                     if s["controller"] == ctrl and s.get("scenario") == sc
+                     and "noise" in s["params"])
         best = None
         for noise, rate in pts:
             if rate > 1 - min_stable:
                 break
             best = noise
-        out[ctrl] = best
+        out[ctrl if len(scs) == 1 else f"{sc}/{ctrl}"] = best
     return out
 
 
@@ -199,21 +231,22 @@ def pos_rmse(r: dict) -> float:
 
 
 def plot(report: dict, path: str) -> None:
-    """Against the first varied quantity, one line per controller: position RMSE (median over
-    the seeds that did not diverge, 5-95 % band) and the divergence rate."""
+    """Against the first varied quantity, one line per scenario and controller: position RMSE
+    (median over the runs that did not diverge, 5-95 % band) and the divergence rate."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     if not report["vary"]:
-        raise ConfigError("--plot needs at least one --vary quantity")
+        raise ConfigError("--plot needs at least one --vary quantity (or --envelope)")
     key = next(iter(report["vary"]))
     values = report["vary"][key]
+    scenarios = report["scenarios"]
     fig, (ax, axd) = plt.subplots(1, 2, figsize=(12, 4.5))
-    for ctrl in report["controllers"]:
+    for sc, ctrl in itertools.product(scenarios, report["controllers"]):
         xs, med, lo, hi, rate = [], [], [], [], []
         for v in values:
-            rs = [r for r in report["runs"] if r["controller"] == ctrl
+            rs = [r for r in report["runs"] if r["controller"] == ctrl and r["scenario"] == sc
                   and math.isclose(r["params"][key], v)]
             good = [pos_rmse(r["rmse"]) for r in rs if not r["diverged"]]
             rate.append(100.0 * sum(r["diverged"] for r in rs) / max(len(rs), 1))
@@ -222,42 +255,74 @@ def plot(report: dict, path: str) -> None:
                 med.append(np.median(good))
                 lo.append(np.percentile(good, 5))
                 hi.append(np.percentile(good, 95))
-        line, = ax.plot(xs, med, marker="o", label=ctrl)
+        label = ctrl if len(scenarios) == 1 else f"{ctrl} ({sc})"
+        line, = ax.plot(xs, med, marker="o", label=label)
         ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.2)
-        axd.plot(values, rate, marker="o", color=line.get_color(), label=ctrl)
+        axd.plot(values, rate, marker="o", color=line.get_color(), label=label)
     if min(values) > 0 and max(values) / min(values) > 20:
         ax.set_xscale("log")
         axd.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(key)
     ax.set_ylabel("position RMSE / mm (median, 5-95 % band)")
-    ax.set_title(f"{report['scenario']}: {report['seeds']} seeds per point")
+    ax.set_title(f"{', '.join(scenarios)}: {report['seeds']} seeds per point")
     axd.axhline(5.0, color="grey", linestyle="--", linewidth=0.8)
     axd.set_xlabel(key)
     axd.set_ylabel("diverged runs / % (dashed: 5 %)")
     axd.set_title("divergence rate")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    try:
+        fig.savefig(path, dpi=90)
+    except OSError as exc:
+        raise ConfigError(f"cannot write plot {path}: {exc}") from None
+    finally:
+        plt.close(fig)
 
 
-def campaign(scenario: str, controllers: list[str], seeds: int,
+def campaign(scenario: str | list[str], controllers: list[str], seeds: int,
              vary: list[tuple[str, list[float]]], workers: int | None = None,
-             dask_scheduler: str | None = None) -> dict:
-    """Run a campaign and return the report (runs, summary, and the noise margin if varied)."""
+             dask_scheduler: str | None = None, envelope: dict | None = None,
+             duration_s: float | None = None) -> dict:
+    """Run a campaign and return the report: runs, summary, the noise margin if noise is
+    varied, and the envelope table if ``envelope`` (``{"n", "seed", "sampler"}``) is given.
+    ``scenario``: one name or path, or several (each run on every one)."""
+    from auv_hil.model.scenario import load_scenario
+    from auv_hil.offline import envelope as env
+    from auv_hil.offline import metrics as mt
+
     if seeds < 1:
         raise ConfigError("--seeds must be >= 1")
-    from auv_hil.model.scenario import load_scenario
-    load_scenario(scenario)  # fail early, in this process, on a bad scenario
-    runs = execute(build_cases(scenario, controllers, seeds, vary), workers, dask_scheduler)
-    summary = summarise(runs)
-    report = {"scenario": scenario, "controllers": controllers, "seeds": seeds,
-              "vary": {k: v for k, v in vary}, "diverged_if": {
-                  "position_error_m_above": DIVERGED_POS_M,
-                  "attitude_error_rad_above": DIVERGED_ATT_RAD,
-                  "or": "a numerical failure"},
-              "runs": runs, "summary": summary}
+    if duration_s is not None and not duration_s > 0:
+        raise ConfigError(f"--duration must be > 0 s, got {duration_s}")
+    scenarios = [scenario] if isinstance(scenario, str) else list(scenario)
+    if not scenarios:
+        raise ConfigError("--scenario: give at least one scenario")
+    for sc in scenarios:
+        load_scenario(sc)  # fail early, in this process, on a bad scenario
+    points = None
+    if envelope is not None:
+        duration_s = env.DURATION_S if duration_s is None else duration_s
+        points = env.sample(envelope["n"], envelope.get("seed", 0),
+                            envelope.get("sampler", "sobol"))
+    cases = build_cases(scenarios, controllers, seeds, vary, points, duration_s)
+    runs = execute(cases, workers, dask_scheduler)
+    report = {"scenario": ",".join(scenarios), "scenarios": scenarios,
+              "controllers": controllers, "seeds": seeds, "duration_s": duration_s,
+              "vary": {k: v for k, v in vary},
+              "diverged_if": {"roll-over": f"tilt above {mt.ROLLOVER_TILT_RAD:.4f} rad",
+                              "runaway": f"farther from the target of its segment than at the "
+                              f"step, plus {mt.RUNAWAY_M} m",
+                              "numerical": "the plant's state not finite, or the run could not "
+                              "start"},
+              "runs": runs}
+    if envelope is not None:
+        report["envelope"] = {**env.BOUNDS_DOC, "n": envelope["n"],
+                              "seed": envelope.get("seed", 0),
+                              "sampler": envelope.get("sampler", "sobol")}
+        report["envelope_summary"] = env.summarise(runs)
+    if vary or envelope is None:
+        report["summary"] = summarise(runs)
     if any(k == "noise" for k, _ in vary):
-        report["noise_margin"] = noise_margin(summary)
+        report["noise_margin"] = noise_margin(report["summary"])
     return report
