@@ -141,6 +141,8 @@ def _campaign(sub) -> None:
     p.add_argument("--dask-scheduler", metavar="tcp://HOST:PORT",
                    help="run on an existing Dask distributed cluster instead")
     p.add_argument("--json", metavar="FILE", required=True)
+    p.add_argument("--summary-json", metavar="FILE",
+                   help="also write the report without its per-run list (small enough to keep)")
     p.add_argument("--plot", metavar="PNG", help="with --vary: RMSE and divergence rate "
                    "against the first varied key; with --envelope: the divergence map")
     p.set_defaults(func=_run_campaign)
@@ -165,6 +167,8 @@ def _run_campaign(args: argparse.Namespace) -> int:
     rep = campaign(args.scenario, args.controllers, seeds, vary, args.workers,
                    args.dask_scheduler, envelope, args.duration)
     write_json(args.json, rep)
+    if args.summary_json:
+        write_json(args.summary_json, {k: v for k, v in rep.items() if k != "runs"})
     for s in rep.get("summary", []):
         fe = s["final_error"]
         worst = max((fe[a]["median"] or 0.0) for a in ("x_mm", "y_mm", "z_mm")) if fe else 0.0
