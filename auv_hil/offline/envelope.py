@@ -177,8 +177,8 @@ def divergence_map(report: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     scs, ctrls = report["scenarios"], report["controllers"]
-    fig, axes = plt.subplots(len(scs), len(ctrls), figsize=(3.6 * len(ctrls), 4.0 * len(scs)),
-                             squeeze=False, sharex=True, sharey=True)
+    fig, axes = plt.subplots(len(scs), len(ctrls), figsize=(3.6 * len(ctrls), 4.1 * len(scs) + 0.6),
+                             squeeze=False, sharex=True, sharey=True, layout="constrained")
     for i, sc in enumerate(scs):
         for j, ctrl in enumerate(ctrls):
             ax = axes[i][j]
@@ -190,10 +190,9 @@ def divergence_map(report: dict, path: str) -> None:
                     ax.scatter([r["params"]["ref_y"] for r in sel],
                                [r["params"]["ref_x"] for r in sel],
                                s=[8 + 20 * abs(r["params"]["ref_z"]) for r in sel],
-                               c=_COLOURS[o], label=f"{o} ({len(sel)})", alpha=0.8,
-                               edgecolors="none")
-            div = sum(r["diverged"] for r in rs)
-            ax.set_title(f"{ctrl}\n{sc}: {div}/{len(rs)} diverged", fontsize=9)
+                               c=_COLOURS[o], alpha=0.8, edgecolors="none")
+            counts = ", ".join(f"{o} {outs.count(o)}" for o in OUTCOMES if outs.count(o))
+            ax.set_title(f"{ctrl} @ {sc}\n{counts}", fontsize=8)
             ax.set_aspect("equal")
             ax.set_xlim(*np.array(BOUNDS["ref_y"]) * 1.1)
             ax.set_ylim(*np.array(BOUNDS["ref_x"]) * 1.1)
@@ -202,10 +201,12 @@ def divergence_map(report: dict, path: str) -> None:
                 ax.set_xlabel("target y (east) / m")
             if j == 0:
                 ax.set_ylabel("target x (north) / m")
-            ax.legend(fontsize=6, loc="lower left", framealpha=0.6)
+    handles = [plt.Line2D([], [], marker="o", linestyle="", color=_COLOURS[o], label=o)
+               for o in OUTCOMES]
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(OUTCOMES), fontsize=8,
+               frameon=False)
     fig.suptitle("Docking envelope: targets by outcome (start at the origin, +; marker size "
                  "grows with |z|)", fontsize=10)
-    fig.tight_layout()
     try:
         fig.savefig(path, dpi=90)
     except OSError as exc:
