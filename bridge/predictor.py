@@ -15,7 +15,7 @@ import numpy as np
 
 from auv_hil.model.current import Current
 from auv_hil.model.dynamics import Model
-from auv_hil.model.rk4 import rk4_step
+from auv_hil.model.rk4 import euler_state, quat_state, rk4_step_quat
 
 _NO_CURRENT = Current()
 
@@ -28,22 +28,28 @@ class Predictor:
         if compiled:
             from auv_hil.model.compiled import pack_current, pack_model
             self._p, self._c = pack_model(model), pack_current(_NO_CURRENT)
-            self._out = np.empty(12)
+            self._out = np.empty(13)
 
     def __call__(self, eta: np.ndarray, nu: np.ndarray, tau: np.ndarray,
                  delta: float) -> tuple[np.ndarray, np.ndarray]:
-        """(eta, nu) after ``delta`` seconds (>= 0) under the wrench tau; unchanged if the
-        prediction fails (pitch singularity, non-finite)."""
+        """(eta, nu) after ``delta`` seconds (>= 0) under the wrench tau, integrated as the
+        plant integrates (attitude as a unit quaternion); unchanged if the prediction fails
+        (non-finite)."""
         if delta <= 0:
             return eta, nu
         n = max(1, int(np.ceil(delta / self.max_step)))
         h = delta / n
-        x = np.concatenate((eta, nu))
+        s = quat_state(np.concatenate((eta, nu)))
         if self.compiled:
-            from auv_hil.model.compiled import rk4_steps
-            if rk4_steps(self._p, self._c, x, np.asarray(tau, float), 0.0, h, n, self._out) < n:
+            from auv_hil.model.compiled import rk4_quat_steps
+            if rk4_quat_steps(self._p, self._c, s, np.asarray(tau, float), 0.0, h, n,
+                              self._out) < n:
                 return eta, nu
-            return self._out[:6].copy(), self._out[6:].copy()
-        for i in range(n):
-            x = rk4_step(self.model, x, tau, _NO_CURRENT, i * h, h)
-        return x[:6], x[6:]
+            s = self._out
+        else:
+            for i in range(n):
+                s = rk4_step_quat(self.model, s, tau, _NO_CURRENT, i * h, h)
+            if not np.all(np.isfinite(s)):
+                return eta, nu
+        x = euler_state(s)
+        return x[:6].copy(), x[6:].copy()

@@ -130,22 +130,19 @@ def test_quaternion_stays_unit_over_60_s_of_tumbling(naminow):
 def test_euler_outputs_agree_with_the_euler_angle_plant_over_the_paper_run(naminow):
     """Away from the singularity the quaternion plant gives the Euler-angle plant's states: the
     wrenches of MPC1's closed-loop paper run (max-current, 30 s) replayed through the
-    Euler-angle RK4 kernel (``rk4_steps``, the plant before the quaternion) agree to 1e-6."""
+    Euler-angle RK4 (``rk4.rk4_step``, the plant before the quaternion) agree to 1e-6."""
     from auv_hil.controllers import make_controller
-    from auv_hil.model.compiled import pack_current, pack_model, rk4_steps
+    from auv_hil.model.rk4 import rk4_step
     from auv_hil.model.scenario import load_scenario
     from auv_hil.offline.closed_loop import run_closed_loop
 
     sc = load_scenario("max-current")
     log = run_closed_loop(sc, naminow, make_controller("mpc1", naminow, sc.Ts))
-    pm, pc = pack_model(naminow), pack_current(sc.current)
     x = np.concatenate((sc.eta0, sc.nu0))
-    out = np.empty(12)
     worst = 0.0
     for k, tau in enumerate(log.tau):
-        assert rk4_steps(pm, pc, x, tau, k * sc.substeps * sc.dt, sc.dt, sc.substeps,
-                         out) == sc.substeps
-        x = out.copy()
+        for i in range(sc.substeps):
+            x = rk4_step(naminow, x, tau, sc.current, (k * sc.substeps + i) * sc.dt, sc.dt)
         worst = max(worst, np.abs(x - log.x[k + 1]).max())
     assert np.abs(log.x[:, 4]).max() < 0.5  # away from the singularity, as said
     assert worst < 1e-6, worst

@@ -1,9 +1,9 @@
 """Compiled (numba) model: the packed parameter layout, one kernel per model term, and RK4
-integration of paper eqs. (1)-(2) in the two forms of ``auv_hil.model.rk4``.
+integration of paper eqs. (1)-(2) with the attitude as a unit quaternion (``auv_hil.model.rk4``).
 
 The numpy code in ``kinematics``, ``dynamics`` and ``rk4`` is the readable reference; the tests
-compare these kernels against it to 1e-12. Every compiled user of the model (the plant's
-:func:`rk4_quat_steps`, the delay predictor's :func:`rk4_steps`, the controllers' kernels in
+compare these kernels against it to 1e-12. Every compiled user of the model (the plant's and the
+delay predictor's :func:`rk4_quat_steps`, the controllers' kernels in
 ``auv_hil.controllers.compiled``) reads one flat float64 vector made by :func:`pack_model`,
 through the named slices below, and evaluates the model through the same kernels:
 
@@ -13,9 +13,9 @@ through the named slices below, and evaluates the model through the same kernels
 * :func:`restoring`: g(eta) for a submerged body (Fossen 2011, eq. 4.6);
 * :func:`restoring_quat`: the same g from the rotation R(q) (eq. 4.5), for the plant.
 
-:func:`rk4_steps` integrates the Euler-angle state [eta; nu] (singular at theta = +-pi/2, as the
-controllers' model is); :func:`rk4_quat_steps`, the plant, integrates [p; q; nu] with a unit
-quaternion and is defined for every attitude.
+:func:`rk4_quat_steps` integrates [p; q; nu] with a unit quaternion and is defined for every
+attitude; the Euler-angle form (singular at theta = +-pi/2, as the controllers' model is) is kept
+as the numpy reference ``rk4.rk4_step`` only.
 
 Frames and units as in ``dynamics``: eta in NED (m, rad); nu, nu_c and tau in body FRD
 (m/s, rad/s; N, N m); body origin at the CB.
@@ -176,85 +176,6 @@ def _nu_c(c, t, out):
         out[1] = c[6]
         out[2] = c[7]
 
-
-@njit(cache=True)
-def _deriv(p, x, tau, nuc, dx):
-    """dx = [J(eta) nu; M^-1 (tau - C_RB(nu) nu - (C_A + D)(nu_r) nu_r - g(eta))], nu_r = nu - nu_c
-    (paper eqs. 1-2, as ``dynamics.state_derivative``); False near the pitch singularity."""
-    eta = x[0:6]
-    nu = x[6:12]
-    Jm = np.empty((6, 6))
-    if not kinematics(p, eta, Jm):
-        return False
-    nur = nu - nuc
-    Crb = np.zeros((6, 6))
-    coriolis_add(p[M_RB].reshape(6, 6), nu, Crb)
-    Cad = np.zeros((6, 6))
-    coriolis_add(p[M_A].reshape(6, 6), nur, Cad)
-    damping_add(p, nur, Cad)
-    g = np.empty(6)
-    restoring(p, eta, g)
-    rhs = np.empty(6)
-    for i in range(6):
-        e = 0.0
-        c = 0.0
-        a = 0.0
-        for j in range(6):
-            e += Jm[i, j] * nu[j]
-            c += Crb[i, j] * nu[j]
-            a += Cad[i, j] * nur[j]
-        dx[i] = e
-        rhs[i] = tau[i] - c - a - g[i]
-    Minv = p[MINV].reshape(6, 6)
-    for i in range(6):
-        acc = 0.0
-        for j in range(6):
-            acc += Minv[i, j] * rhs[j]
-        dx[6 + i] = acc
-    return True
-
-
-@njit(cache=True)
-def rk4_steps(p, c, x, tau, t0, dt, n, out):
-    """Integrate n RK4 steps of length dt (s) from (t0, x) under the held wrench tau into ``out``
-    (p from :func:`pack_model`, c from :func:`pack_current`).
-
-    Returns the number of steps completed: fewer than n means a step hit the pitch singularity
-    or produced a non-finite state (``out`` then holds the last good state)."""
-    k1 = np.empty(12)
-    k2 = np.empty(12)
-    k3 = np.empty(12)
-    k4 = np.empty(12)
-    tmp = np.empty(12)
-    c0 = np.empty(6)
-    ch = np.empty(6)
-    c1 = np.empty(6)
-    out[:] = x
-    for s in range(n):
-        t = t0 + s * dt
-        _nu_c(c, t, c0)
-        _nu_c(c, t + 0.5 * dt, ch)
-        _nu_c(c, t + dt, c1)
-        if not _deriv(p, out, tau, c0, k1):
-            return s
-        tmp[:] = out + 0.5 * dt * k1
-        if not _deriv(p, tmp, tau, ch, k2):
-            return s
-        tmp[:] = out + 0.5 * dt * k2
-        if not _deriv(p, tmp, tau, ch, k3):
-            return s
-        tmp[:] = out + dt * k3
-        if not _deriv(p, tmp, tau, c1, k4):
-            return s
-        tmp[:] = out + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        for i in range(12):
-            if not math.isfinite(tmp[i]):
-                return s
-        out[:] = tmp
-    return n
-
-
-# -- the plant: quaternion attitude (``auv_hil.model.rk4.rk4_step_quat``) ---------------------
 
 @njit(cache=True)
 def _rquat(q, R):

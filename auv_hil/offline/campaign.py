@@ -233,9 +233,8 @@ def pos_rmse(r: dict) -> float:
 def plot(report: dict, path: str) -> None:
     """Against the first varied quantity, one line per scenario and controller: position RMSE
     (median over the runs that did not diverge, 5-95 % band) and the divergence rate."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from auv_hil.offline.figures import pyplot, save
+    plt = pyplot()
 
     if not report["vary"]:
         raise ConfigError("--plot needs at least one --vary quantity (or --envelope)")
@@ -272,12 +271,7 @@ def plot(report: dict, path: str) -> None:
     axd.set_title("divergence rate")
     ax.legend()
     fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=90)
-    except OSError as exc:
-        raise ConfigError(f"cannot write plot {path}: {exc}") from None
-    finally:
-        plt.close(fig)
+    save(fig, path)
 
 
 def campaign(scenario: str | list[str], controllers: list[str], seeds: int,

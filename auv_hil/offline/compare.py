@@ -8,7 +8,6 @@ from __future__ import annotations
 import numpy as np
 
 from auv_hil.controllers import make_controller
-from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import Scenario, load_scenario
 from auv_hil.model.vehicle import load_vehicle
@@ -80,9 +79,8 @@ def markdown_table(report: dict) -> str:
 
 def plot(logs: dict[str, RunLog], title: str, path: str) -> None:
     """Outputs (reference dashed) and wrenches per controller, like the paper's Figs. 2-3."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from auv_hil.offline.figures import pyplot, save
+    plt = pyplot()
 
     n = len(logs)
     fig, axes = plt.subplots(n, 2, figsize=(12, 3.2 * n), squeeze=False)
@@ -104,9 +102,4 @@ def plot(logs: dict[str, RunLog], title: str, path: str) -> None:
         ax.legend(ncol=6, fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=90)
-    except OSError as exc:
-        raise ConfigError(f"cannot write plot {path}: {exc}") from None
-    finally:
-        plt.close(fig)
+    save(fig, path)

@@ -172,9 +172,8 @@ _COLOURS = {"docked": "tab:green", "not docked": "tab:orange", "roll-over": "tab
 def divergence_map(report: dict, path: str) -> None:
     """One panel per scenario (row) and controller (column): the targets' x-y, coloured by
     how the run ended, marker size by target depth |z|."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from auv_hil.offline.figures import pyplot, save
+    plt = pyplot()
 
     scs, ctrls = report["scenarios"], report["controllers"]
     fig, axes = plt.subplots(len(scs), len(ctrls), figsize=(3.6 * len(ctrls), 4.1 * len(scs) + 0.6),
@@ -207,9 +206,4 @@ def divergence_map(report: dict, path: str) -> None:
                frameon=False)
     fig.suptitle("Docking envelope: targets by outcome (start at the origin, +; marker size "
                  "grows with |z|)", fontsize=10)
-    try:
-        fig.savefig(path, dpi=90)
-    except OSError as exc:
-        raise ConfigError(f"cannot write plot {path}: {exc}") from None
-    finally:
-        plt.close(fig)
+    save(fig, path)

@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from auv_hil.link.wire import dialect as d
-from auv_hil.link.wire.attitude import euler_to_quat, quat_to_euler
+from auv_hil.model.kinematics import euler2q, q2euler
 
 WRENCH_FALLBACK = d.AUV_WRENCH_FLAGS_FALLBACK
 WRENCH_SATURATED = d.AUV_WRENCH_FLAGS_SATURATED
@@ -40,7 +40,7 @@ def covariance21(sigma6: np.ndarray) -> list[float]:
 def odometry(t_usec: int, eta: np.ndarray, nu: np.ndarray, sigma: np.ndarray,
              reset_counter: int = 0) -> d.MAVLink_odometry_message:
     """ODOMETRY carrying eta (NED) and nu (body FRD) with the INS covariances."""
-    q = euler_to_quat(*eta[3:6])
+    q = euler2q(*eta[3:6])
     return d.MAVLink_odometry_message(
         int(t_usec), d.MAV_FRAME_LOCAL_NED, d.MAV_FRAME_BODY_FRD, float(eta[0]), float(eta[1]),
         float(eta[2]), [float(v) for v in q], float(nu[0]), float(nu[1]), float(nu[2]),
@@ -65,7 +65,7 @@ def read_odometry(m) -> State:
     vals = [m.x, m.y, m.z, *m.q, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed]
     if not all(math.isfinite(v) for v in vals):
         raise ValueError("ODOMETRY has non-finite fields")
-    eta = np.concatenate(([m.x, m.y, m.z], quat_to_euler(m.q)))
+    eta = np.concatenate(([m.x, m.y, m.z], _euler_of(m.q)))
     nu = np.array([m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed], dtype=float)
     return State(int(m.time_usec), eta, nu, int(m.reset_counter))
 
@@ -73,8 +73,8 @@ def read_odometry(m) -> State:
 def state_on_wire(eta: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """What a receiver decodes from ODOMETRY of (eta, nu): float32 fields, attitude through the
     float32 quaternion. Used by the in-process loop to model the link exactly."""
-    q = _f32(euler_to_quat(*eta[3:6]))
-    return np.concatenate((_f32(eta[:3]), quat_to_euler(q))), _f32(nu)
+    q = _f32(euler2q(*eta[3:6]))
+    return np.concatenate((_f32(eta[:3]), _euler_of(q))), _f32(nu)
 
 
 def wrench(t_usec: int, frame: int, tau: np.ndarray, flags: int, target_system: int,
@@ -103,7 +103,7 @@ def heartbeat(mav_type: int) -> d.MAVLink_heartbeat_message:
 
 def gcs_messages(t_boot_ms: int, eta: np.ndarray, nu: np.ndarray, R: np.ndarray) -> list:
     """ATTITUDE_QUATERNION and LOCAL_POSITION_NED for ground stations (NED velocity = R nu)."""
-    q = euler_to_quat(*eta[3:6])
+    q = euler2q(*eta[3:6])
     v = R @ nu[:3]
     return [d.MAVLink_attitude_quaternion_message(int(t_boot_ms), *(float(x) for x in q),
                                                   float(nu[3]), float(nu[4]), float(nu[5]),
@@ -111,3 +111,13 @@ def gcs_messages(t_boot_ms: int, eta: np.ndarray, nu: np.ndarray, R: np.ndarray)
             d.MAVLink_local_position_ned_message(int(t_boot_ms), float(eta[0]), float(eta[1]),
                                                  float(eta[2]), float(v[0]), float(v[1]),
                                                  float(v[2]))]
+
+
+def _euler_of(q) -> np.ndarray:
+    """zyx Euler angles of a quaternion [w, x, y, z] as it comes off the wire (float32, so not
+    quite unit: normalised first); ValueError naming it if it is not a rotation."""
+    w, x, y, z = (float(v) for v in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not n > 0 or not math.isfinite(n):
+        raise ValueError(f"not a valid quaternion: {list(q)!r}")
+    return q2euler((w / n, x / n, y / n, z / n))
