@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from auv_hil.errors import NumericalError
 from auv_hil.model.dynamics import Model
 from auv_hil.model.kinematics import Rzyx
 from auv_hil.model.scenario import load_scenario
@@ -69,6 +70,7 @@ class PlantService:
         self.stop = stop if stop is not None else StopFlag()
         self.notify = notifier if notifier is not None else Notifier()
         self.failsafe = False
+        self.failure: str | None = None   # why the run ended early (a numerical failure)
         self.delay_steps = int(round(cfg.compute_delay_ms / 1e3 / self.sc.dt))
         n = self.sc.n_control
         self.rec_x = np.full((n + 1, 12), np.nan)
@@ -255,10 +257,15 @@ class PlantService:
         t0 = time.monotonic()
         self.notify.ready(self.status_line())
         try:
-            if self.cfg.clock == "lockstep":
-                self.run_lockstep()
-            else:
-                self.run_realtime()
+            try:
+                if self.cfg.clock == "lockstep":
+                    self.run_lockstep()
+                else:
+                    self.run_realtime()
+            except NumericalError as exc:   # the vehicle cannot be integrated any further
+                self.failure = str(exc)
+                self.frames_done = int(self.plant.t / self.sc.Ts + 1e-9)
+                log.error("plant: %s: the run ends at t = %.2f s", exc, self.plant.t)
         finally:
             self.wall_s = time.monotonic() - t0
             self.notify.stopping(self.status_line())
@@ -299,5 +306,5 @@ class PlantService:
                     "real_time_factor": sim / loop if loop > 0 else None,
                     "latency_ms": percentiles_ms(self.latencies),
                     "rx_latency_ms": percentiles_ms(self.rx_latencies),
-                    "failsafe_periods": self.failsafe_periods})
+                    "failsafe_periods": self.failsafe_periods, "plant_failure": self.failure})
         return out

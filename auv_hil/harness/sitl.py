@@ -121,9 +121,13 @@ def run_sitl(opt: SitlOptions) -> dict:
         ps = json.loads((d / "plant.json").read_text())
         bs = json.loads((d / "bridge.json").read_text())
         rec = np.load(d / "rec.npz")
-        log = RunLog(rec["t"], rec["x"], rec["ref"], rec["tau"], np.zeros(0))
-    if int(rec["frames"]) < sc.n_control:
-        raise ServiceError(f"sitl: only {int(rec['frames'])} of {sc.n_control} frames ran")
+        frames = int(rec["frames"])
+        failure = ps.get("plant_failure")
+        cut = frames + 1 if failure else len(rec["t"])   # a failed plant: its log ends there
+        log = RunLog(rec["t"][:cut], rec["x"][:cut], rec["ref"][:cut], rec["tau"][:cut - 1],
+                     np.zeros(0), failure=failure)
+    if frames < sc.n_control and not failure:
+        raise ServiceError(f"sitl: only {frames} of {sc.n_control} frames ran")
     sent = bs["cmds_sent"] + bs["cmd_resends"]
     lost = max(0, sent - ps["cmds_received"])
     out = {"transport": opt.transport, "clock": opt.clock, "controller": opt.controller,
