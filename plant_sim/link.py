@@ -155,6 +155,11 @@ class PlantLink:
     def has_peer(self) -> bool:
         return self.ep.has_peer
 
+    @property
+    def rejected_invalid(self) -> int:
+        """Commands refused as invalid, those the screen refused for another system included."""
+        return self.stats.cmds_rejected_invalid + self.ep.wrong_target
+
     def as_dict(self) -> dict:
         """The counters, the link's refusals included (a command for another system refused
         by the screen counts as received, refused and wrong target, as one the profile

@@ -4,6 +4,9 @@ Lockstep (deterministic): the plant publishes the INS state of frame k and advan
 period only when the wrench for frame k arrives. A wrench for an older frame is a duplicate
 (counted; the current state is re-sent, as ArduPilot's JSON SITL does); one for a later frame is
 a gap ("missed N frames", counted). With nothing for ``resend_timeout`` the last state is re-sent.
+A wrench for frame k that the plant refuses (non-finite, beyond its limits) gets the state re-sent
+at once; after ``LOCKSTEP_REFUSALS`` such answers the failsafe wrench holds for that period and the
+run goes on (a diverging controller ends its run instead of stalling it).
 The controller's compute delay is modelled in simulated time (``compute_delay_ms`` rounded to
 physics steps): tau_{k-1} is held that long into period k. The sequence of INS samples, the
 wire's float32 rounding and the hold are those of ``auv_hil.offline.closed_loop``, so a lockstep
@@ -40,6 +43,9 @@ from plant_sim.link import Command, PlantLink
 from plant_sim.plant import INS, Plant, hold_and_step
 
 log = logging.getLogger("plant_sim.plant")
+# Lockstep: refused answers to one frame (non-finite, beyond the limits) after which the plant
+# applies its failsafe wrench for that period and goes on, rather than wait for ever.
+LOCKSTEP_REFUSALS = 3
 
 
 class _Held:
@@ -101,7 +107,7 @@ class PlantService:
         n, Ts = sc.n_control, sc.Ts
         gcs_every = max(1, int(round(1.0 / (self.cfg.gcs_rate_hz * Ts))))
         applied = np.zeros(6)
-        k = 0
+        k = refusals = 0
         self._record(0)
         meas = self.ins.measure(self.plant.x)
         sent_at = -1e9
@@ -122,14 +128,23 @@ class PlantService:
                     if self._t_first is None:
                         self._t_first = time.monotonic()
                     tau = c.tau
-                    if c.refused:   # the vehicle never applies it: the failsafe holds instead
+                    if c.refused:
+                        refusals += 1
+                        if refusals < LOCKSTEP_REFUSALS:   # ask again at once
+                            link.send_state(k * Ts, meas, resend=True)
+                            sent_at = time.monotonic()
+                            continue
+                        # the controller insists: the vehicle never applies such a wrench,
+                        # its failsafe holds for the period instead
                         tau = np.array(self.cfg.failsafe_wrench, float)
                         link.stats.failsafe_events += 1
                         link.stats.failsafe_s += Ts
                         link.warn.warn("failsafe", f"plant: the wrench for frame {k} was "
-                                       "refused: failsafe wrench for that period")
+                                       f"refused {refusals} times: failsafe wrench for that "
+                                       "period")
                     else:
                         link.stats.cmds_accepted += 1
+                    refusals = 0
                     hold_and_step(self.plant, applied, tau, sc.substeps, self.delay_steps)
                     self.rec_tau[k] = applied = tau
                     self.latencies.append(self.delay_steps * sc.dt)
@@ -284,7 +299,7 @@ class PlantService:
         st, ep = self.link.stats, self.link.ep
         return (f"{self.cfg.clock} t={self.plant.t:.1f}s{' FAILSAFE' if self.failsafe else ''}; "
                 f"states {st.state_msgs_sent}, cmds accepted {st.cmds_accepted}, refused "
-                f"{st.cmds_rejected_invalid} invalid / {ep.bad_signature} signature, "
+                f"{self.link.rejected_invalid} invalid / {ep.bad_signature} signature, "
                 f"stale {st.cmds_stale}, malformed {ep.malformed} "
                 f"({ep.rates()['refused_per_s']:.0f}/s refused), failsafes {st.failsafe_events}")
 
