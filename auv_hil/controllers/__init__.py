@@ -1,9 +1,11 @@
-"""The three predictive controllers and the factory that builds them by preset name."""
+"""The three predictive controllers and the factory that builds them by preset name (behind
+the approach planner when the preset has one)."""
 
 from __future__ import annotations
 
 from dataclasses import fields
 
+from auv_hil.controllers.approach import ApproachController
 from auv_hil.controllers.base import Controller, StepInfo
 from auv_hil.controllers.mpc1 import MPC1
 from auv_hil.controllers.mpc2 import MPC2
@@ -14,8 +16,8 @@ from auv_hil.model.dynamics import Model
 
 ALGORITHMS = {"mpc1": MPC1, "mpc2": MPC2, "mpc3": MPC3}
 
-__all__ = ["Controller", "StepInfo", "MPC1", "MPC2", "MPC3", "MPCTuning", "PRESETS",
-           "make_controller"]
+__all__ = ["ApproachController", "Controller", "StepInfo", "MPC1", "MPC2", "MPC3", "MPCTuning",
+           "PRESETS", "make_controller"]
 
 
 def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
@@ -37,4 +39,6 @@ def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
         tuning = tuning.with_(**overrides)
     ctrl = ALGORITHMS[algo](model, Ts, tuning, fast=fast)
     ctrl.name = name
+    if tuning.approach is not None:
+        ctrl = ApproachController(ctrl, tuning.approach)
     return ctrl

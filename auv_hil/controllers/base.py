@@ -10,6 +10,9 @@ tau_{k-1}, the wrench the velocity-form controllers build each increment on (tau
 the caller passes ``tau_applied``: the wrench the vehicle actually applied over the last period
 (clipped or quantised by the link). Feeding the applied wrench back is the anti-windup of the
 velocity form.
+
+``eta_ref`` is the target (6,), held over the horizon as the paper holds ybar_k; the predictive
+controllers also take a preview (N, 6): the reference at k+1 ... k+N (``reference_horizon``).
 """
 
 from __future__ import annotations
@@ -29,6 +32,18 @@ NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, np.linalg.
 ArithmeticError: singular kinematics, a non-finite model evaluation), the other ArithmeticErrors,
 and ``LinAlgError`` (numpy, numba and scipy's ``solve_discrete_are`` without a stabilising
 solution). Anything else, a ``ConfigError`` in particular, propagates."""
+
+
+def reference_horizon(eta_ref: np.ndarray, N: int) -> np.ndarray:
+    """The reference over the prediction horizon, (N, 6) C-contiguous: row i-1 is ybar_{k+i|k}.
+    A (6,) target is held over the horizon (paper eq. 20: ybar_k); an (N, 6) array is a preview.
+    Any other shape raises ValueError."""
+    ref = np.asarray(eta_ref, float)
+    if ref.shape == (6,):
+        return np.ascontiguousarray(np.broadcast_to(ref, (N, 6)))
+    if ref.shape == (N, 6):
+        return np.ascontiguousarray(ref)
+    raise ValueError(f"eta_ref must be (6,) or a preview ({N}, 6), got shape {ref.shape}")
 
 
 @dataclass

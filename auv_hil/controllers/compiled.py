@@ -96,22 +96,45 @@ def augmented(A, B, H):
 
 
 @njit(cache=True)
-def qp_build(A, B, H, x, dy, yref, qdiag, Pt, Rdiag, N, Nu, theta_max):
-    """Hessian, gradient, pitch rows and their bounds of eq. (22) (see ``MPC1.qp_matrices``)."""
+def augmented_integrated(A, B, H):
+    """At, Bt of the integrated output increment: state [dnu; dy; y] (see ``mpc1``)."""
+    At = np.zeros((18, 18))
+    At[:6, :6] = A
+    At[6:12, :6] = H
+    At[12:, :6] = H
+    for i in range(6):
+        At[6 + i, 6 + i] = 1.0
+        At[12 + i, 6 + i] = 1.0
+        At[12 + i, 12 + i] = 1.0
+    Bt = np.zeros((18, 6))
+    Bt[:6] = B
+    return At, Bt
+
+
+@njit(cache=True)
+def qp_build(A, B, H, x, dy, yref, qdiag, Pt, Rdiag, N, Nu, theta_max, integrated):
+    """Hessian, gradient, pitch rows and their bounds of eq. (22) (see ``MPC1.qp_matrices``);
+    yref (N x 6) is the reference at k+1 ... k+N. ``integrated``: the output increment is
+    integrated over the horizon (H T_i in place of H S_i, the 18-row terminal state)."""
     nz = 6 * Nu
     pows = np.empty((N + 1, 6, 6))
     pows[0] = np.eye(6)
     for i in range(N):
         pows[i + 1] = A @ pows[i]
     HS = np.empty((N + 1, 6, 6))     # H S_i
+    HC = np.empty((N + 1, 6, 6))     # H S_i (held increment) or H T_i (integrated)
     S = np.zeros((6, 6))
+    T = np.zeros((6, 6))
     HS[0] = S
+    HC[0] = S
     for i in range(N):
         S = S + pows[i]
+        T = T + S
         HS[i + 1] = H @ S
-    HSB = np.empty((N, 6, 6))
+        HC[i + 1] = H @ T if integrated else HS[i + 1]
+    HCB = np.empty((N, 6, 6))
     for i in range(N):
-        HSB[i] = HS[i] @ B
+        HCB[i] = HC[i] @ B
     dnu = x[:6]
     y = x[6:]
     Hq = np.zeros((nz, nz))
@@ -123,21 +146,27 @@ def qp_build(A, B, H, x, dy, yref, qdiag, Pt, Rdiag, N, Nu, theta_max):
     for i in range(1, N + 1):
         G[:, :] = 0.0
         for j in range(min(i, Nu)):
-            G[:, 6 * j:6 * j + 6] = HSB[i - 1 - j]
-        free = y + HS[i] @ dnu + i * dy
-        e = free - yref
+            G[:, 6 * j:6 * j + 6] = HCB[i - 1 - j]
+        free = y + HC[i] @ dnu + i * dy
+        e = free - yref[i - 1]
         thr[i - 1] = G[4]
         thfree[i - 1] = free[4]
         if i < N:
             _accumulate(G, e, qdiag, Hq, fq)
-    # terminal [dnu_{k+N}; y_{k+N} - ybar] with weight Pt
-    GT = np.zeros((12, nz))
+    # terminal [dnu_{k+N}; (dy_{k+N} - dybar_{k+N};) y_{k+N} - ybar] with weight Pt
+    nt = 18 if integrated else 12
+    GT = np.zeros((nt, nz))
+    eT = np.empty(nt)
     for j in range(Nu):
         GT[:6, 6 * j:6 * j + 6] = pows[N - 1 - j] @ B
-    GT[6:] = G
-    eT = np.empty(12)
     eT[:6] = pows[N] @ dnu
-    eT[6:] = e
+    if integrated:
+        for j in range(Nu):
+            GT[6:12, 6 * j:6 * j + 6] = HS[N - 1 - j] @ B
+        dyref = yref[N - 1] - yref[N - 2] if N > 1 else np.zeros(6)
+        eT[6:12] = dy + HS[N] @ dnu - dyref
+    GT[nt - 6:] = G
+    eT[nt - 6:] = e
     Hq, fq = _finish(Hq, fq, GT, eT, Pt, Rdiag, Nu)
     return Hq, fq, thr, -theta_max - thfree, theta_max - thfree
 
@@ -173,7 +202,8 @@ def _accumulate(G, e, qdiag, Hq, fq):
 @njit(cache=True)
 def partial_build(Hk, eta, nu_cmd, yref, qdiag, Pt, rdiag, N, Nu, theta_max):
     """MPC3's QP (see ``mpc3.partial_prediction``): stages eta_{k+i} = eta_k + i Hk nu_{k-1}
-    + sum_{l<min(i,Nu)} (i-l) Hk dnu_l, terminal [eta_{k+N} - ybar; nu_{k+N-1}] weighted Pt."""
+    + sum_{l<min(i,Nu)} (i-l) Hk dnu_l, terminal [eta_{k+N} - ybar; nu_{k+N-1}] weighted Pt;
+    yref (N x 6) is the reference at k+1 ... k+N."""
     nz = 6 * Nu
     Hq = np.zeros((nz, nz))
     fq = np.zeros(nz)
@@ -187,7 +217,7 @@ def partial_build(Hk, eta, nu_cmd, yref, qdiag, Pt, rdiag, N, Nu, theta_max):
         for j in range(min(i, Nu)):
             G[:, 6 * j:6 * j + 6] = (i - j) * Hk
         free = eta + i * Hv
-        e = free - yref
+        e = free - yref[i - 1]
         thr[i - 1] = G[4]
         thfree[i - 1] = free[4]
         if i < N:
@@ -207,7 +237,8 @@ def partial_build(Hk, eta, nu_cmd, yref, qdiag, Pt, rdiag, N, Nu, theta_max):
 @njit(cache=True)
 def xi_build(E, F, xi, c, yref, qdiag, pT, rdiag, N, Nu, theta_max):
     """MPC2's QP (see ``mpc2.xi_prediction``): xi_{k+i+1} = E xi + F tau_{k+i} + c-part, with
-    c = F tau_{k-1} + d the constant input term; stage weight diag(q), terminal pT I on eta."""
+    c = F tau_{k-1} + d the constant input term; stage weight diag(q), terminal pT I on eta;
+    yref (N x 6) is the reference at k+1 ... k+N."""
     nz = 6 * Nu
     pows = np.empty((N + 1, 12, 12))
     pows[0] = np.eye(12)
@@ -230,7 +261,7 @@ def xi_build(E, F, xi, c, yref, qdiag, pT, rdiag, N, Nu, theta_max):
         for j in range(min(i, Nu)):
             G[:, 6 * j:6 * j + 6] = TF[i - j]
         free = pows[i][:6] @ xi + T[i][:6] @ c
-        e = free - yref
+        e = free - yref[i - 1]
         thr[i - 1] = G[4]
         thfree[i - 1] = free[4]
         _accumulate(G, e, qdiag if i < N else pq, Hq, fq)

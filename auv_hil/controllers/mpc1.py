@@ -18,6 +18,17 @@ Gt^T Q Gt and input weight R, re-solved every step at the measured operating poi
 DARE", Table 1); it weights the full terminal augmented error [dnu_{k+N}; y_{k+N} - ybar], i.e. it
 is the infinite-horizon LQR cost-to-go of the velocity-form model, so the tail beyond N is priced.
 
+The reference ybar may be held over the horizon (the paper's ybar_k) or previewed, ybar_{k+i|k}
+(``base.reference_horizon``; ``auv_hil.controllers.approach`` gives the planned approach).
+
+Output increment (``tuning.output_increment``): "held" is eq. (19) as published, dy_{k+i|k} =
+dy_k. It drops the velocity a move builds up: y_{k+i+1} - y_{k+i} = H nu_{k+i} = dy_{k+i} +
+H dnu_{k+i}, so a wrench move is predicted to shift the output in proportion to i instead of i^2
+and the controller over-reacts to large errors. "integrated" keeps that term: the state becomes
+[dnu; dy; y] with dy_{k+1} = dy_k + H_k dnu_k, y_{k+1} = y_k + dy_{k+1}, and the prediction is
+y_{k+i} = y_k + i dy_k + H T_i dnu_k + sum_j H T_{i-1-j} B dtau_j with T_i = sum_{m=1..i} S_m.
+Its terminal state is [dnu; dy - dybar; y - ybar] (18), weighted by the DARE of that pair.
+
 Constraints: the paper's pitch output bound |theta_{k+i|k}| <= theta_max on every predicted step;
 optional wrench and wrench-rate limits (off by default). Fallback when the QP fails: hold
 tau_{k-1} (dtau = 0), flag it, count it.
@@ -30,10 +41,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from auv_hil.controllers.base import PredictiveController
+from auv_hil.controllers.base import PredictiveController, reference_horizon
 from auv_hil.controllers.condense import condensed_cost
 from auv_hil.controllers.riccati import dare
 from auv_hil.controllers.tuning import MPC1_PAPER, MPCTuning
+from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
 from auv_hil.model.lpv import lpv_matrices
 
@@ -53,14 +65,20 @@ class Prediction(NamedTuple):
 
 
 def velocity_form_prediction(A: np.ndarray, B: np.ndarray, H: np.ndarray, N: int,
-                             Nu: int) -> Prediction:
-    """Prediction matrices of eq. (19) from the structure of At_k (see the module docstring)."""
+                             Nu: int, integrated: bool = False) -> Prediction:
+    """Prediction matrices of eq. (19) from the structure of At_k (see the module docstring);
+    ``integrated``: with the output increment integrated over the horizon (S_i -> T_i)."""
     pows = [np.eye(6)]
     for _ in range(N):
         pows.append(A @ pows[-1])
     S = [np.zeros((6, 6))]
     for i in range(N):
         S.append(S[-1] + pows[i])
+    if integrated:
+        T = [np.zeros((6, 6))]
+        for i in range(N):
+            T.append(T[-1] + S[i + 1])
+        S = T
     HSB = [H @ S[i] @ B for i in range(N)]
     Phi = np.zeros((6 * N, 12))
     Gamma = np.zeros((6 * N, 6 * Nu))
@@ -89,6 +107,16 @@ def augmented(A: np.ndarray, B: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, 
     return At, Bt, Dt, Gt
 
 
+def augmented_integrated(A: np.ndarray, B: np.ndarray,
+                         H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """At, Bt of the integrated output increment, state [dnu; dy; y] (18):
+    dnu' = A dnu + B dtau, dy' = dy + H dnu, y' = y + dy'."""
+    Z, eye = np.zeros((6, 6)), np.eye(6)
+    At = np.block([[A, Z, Z], [H, eye, Z], [H, eye, eye]])
+    Bt = np.vstack((B, Z, Z))
+    return At, Bt
+
+
 class MPC1(PredictiveController):
     """Complete velocity-form LPV-MPC (Algorithm 1). No estimator."""
 
@@ -99,8 +127,13 @@ class MPC1(PredictiveController):
         super().__init__(model, Ts, tuning, fast)
         self.profile: dict[str, list[float]] | None = None  # set to collect a time breakdown
         self._B = model.Minv * Ts
-        self._Qx = np.zeros((12, 12))
-        self._Qx[6:, 6:] = self.Q
+        if tuning.output_increment not in ("held", "integrated"):
+            raise ConfigError(f"output_increment must be 'held' (eq. 19) or 'integrated', got "
+                              f"{tuning.output_increment!r}")
+        self.integrated = tuning.output_increment == "integrated"
+        nx = 18 if self.integrated else 12
+        self._Qx = np.zeros((nx, nx))
+        self._Qx[nx - 6:, nx - 6:] = self.Q
         self._reset()
 
     def _reset(self) -> None:
@@ -110,12 +143,15 @@ class MPC1(PredictiveController):
         self.dare_fallbacks = 0
 
     def terminal_weight(self, A: np.ndarray, B: np.ndarray, H: np.ndarray) -> np.ndarray:
-        """12x12 terminal weight on [dnu; y - ybar]: state-dependent DARE, or p * blkdiag(0, I)."""
+        """Terminal weight on [dnu; y - ybar] (12x12; integrated: on [dnu; dy - dybar;
+        y - ybar], 18x18): state-dependent DARE, or p I on the output error."""
         if self.tuning.P == "dare":
-            At, Bt, _, Gt = augmented(A, B, H)
-            return dare(At, Bt, Gt.T @ self.Q @ Gt, self.R)
-        P = np.zeros((12, 12))
-        P[6:, 6:] = float(self.tuning.P) * np.eye(6)
+            At, Bt = (augmented_integrated(A, B, H) if self.integrated
+                      else augmented(A, B, H)[:2])
+            return dare(At, Bt, self._Qx, self.R)
+        n = self._Qx.shape[0]
+        P = np.zeros((n, n))
+        P[n - 6:, n - 6:] = float(self.tuning.P) * np.eye(6)
         return P
 
     def qp_matrices(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
@@ -126,13 +162,19 @@ class MPC1(PredictiveController):
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
         dy = eta - (self.eta_prev if self.eta_prev is not None else eta)
         x = np.concatenate((dnu, eta))
-        pr = velocity_form_prediction(A, B, Hk, N, t.Nu)
+        pr = velocity_form_prediction(A, B, Hk, N, t.Nu, self.integrated)
         free = pr.Phi @ x + pr.Psi @ dy                       # y_{k+i|k} with dtau = 0
-        e = free - np.tile(eta_ref, N)
+        refs = reference_horizon(eta_ref, N)
+        e = free - refs.ravel()
         Pt = self.terminal_weight(A, B, Hk)
         G = pr.Gamma
         GT = np.vstack((pr.GammaN, G[-6:]))                   # terminal [dnu; y] rows
         eT = np.concatenate((pr.PhiN @ x, e[-6:]))
+        if self.integrated:                                   # ... and dy_{k+N} - dybar
+            held = velocity_form_prediction(A, B, Hk, N, t.Nu)
+            dyref = refs[-1] - refs[-2] if N > 1 else np.zeros(6)
+            GT = np.vstack((pr.GammaN, held.Gamma[-6:], G[-6:]))
+            eT = np.concatenate((pr.PhiN @ x, dy + held.Phi[-6:, :6] @ dnu - dyref, e[-6:]))
         Hq, fq = condensed_cost(G, e, GT, eT, self.Q, Pt, self.Rbar)
         th = t.theta_max
         lo_u, hi_u = self.limits.bounds(self.tau_prev)
@@ -157,7 +199,8 @@ class MPC1(PredictiveController):
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
         dy = eta - (self.eta_prev if self.eta_prev is not None else eta)
         if t.P == "dare":
-            At, Bt = fm.augmented(A, self._B, Hk)
+            At, Bt = (fm.augmented_integrated(A, self._B, Hk) if self.integrated
+                      else fm.augmented(A, self._B, Hk))
             P, conv = (fm.dare_newton(At, Bt, self._Qx, self.R, self._P)
                        if self._P is not None else (None, False))
             if not conv:
@@ -170,8 +213,9 @@ class MPC1(PredictiveController):
             t2 = time.perf_counter()
             prof["terminal_us"].append((t2 - t1) * 1e6)
         Hq, fq, thr, lo_t, hi_t = fm.qp_build(A, self._B, Hk, np.concatenate((dnu, eta)), dy,
-                                              eta_ref, self._qd, P, self._rd, t.N, t.Nu,
-                                              t.theta_max)
+                                              reference_horizon(eta_ref, t.N), self._qd, P,
+                                              self._rd, t.N, t.Nu, t.theta_max,
+                                              self.integrated)
         if prof is not None:
             prof["prediction_us"].append((time.perf_counter() - t2) * 1e6)
         lo_u, hi_u = self.limits.bounds(self.tau_prev)

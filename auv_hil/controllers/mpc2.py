@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from auv_hil.controllers.base import PredictiveController
+from auv_hil.controllers.base import PredictiveController, reference_horizon
 from auv_hil.controllers.condense import condensed_cost
 from auv_hil.controllers.tuning import MPC2_PAPER, MPCTuning
 from auv_hil.errors import ConfigError
@@ -131,14 +131,15 @@ class MPC2(PredictiveController):
         E, F, dn = kf_model(self.model, xi[:6], xi[6:], self.Ts, self._packed)
         c = F @ self.tau_prev + dn + self.d_u
         lo_u, hi_u = self.limits.bounds(self.tau_prev)
+        refs = reference_horizon(eta_ref, tn.N)
         if self.fast:
             from auv_hil.controllers.compiled import xi_build
-            Hq, fq, thr, lo_t, hi_t = xi_build(E, F, xi, c, eta_ref, self._qd, float(tn.P),
+            Hq, fq, thr, lo_t, hi_t = xi_build(E, F, xi, c, refs, self._qd, float(tn.P),
                                                self._rd, tn.N, tn.Nu, tn.theta_max)
         else:
             Phi, Theta, G = xi_prediction(E, F, tn.N, tn.Nu)
             free = Phi @ xi + Theta @ c
-            e = free - np.tile(eta_ref, tn.N)
+            e = free - refs.ravel()
             Hq, fq = condensed_cost(G, e, G[-6:], e[-6:], self.Q, self.PT, self.Rbar)
             th = tn.theta_max
             thr, lo_t, hi_t = G[4::6], -th - free[4::6], th - free[4::6]

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from auv_hil.controllers.base import PredictiveController
+from auv_hil.controllers.base import PredictiveController, reference_horizon
 from auv_hil.controllers.condense import condensed_cost
 from auv_hil.controllers.riccati import dare
 from auv_hil.controllers.tuning import MPC3_PAPER, MPCTuning
@@ -100,15 +100,16 @@ class MPC3(PredictiveController):
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
         tn = self.tuning
         Hk = self._kinematics(eta)
+        refs = reference_horizon(eta_ref, tn.N)
         if self.fast:
             from auv_hil.controllers.compiled import partial_build
             Hq, fq, Ac, lo, hi = partial_build(
-                Hk, eta, self.nu_cmd, eta_ref, self._qd, self.terminal_weight(Hk), self._rd,
+                Hk, eta, self.nu_cmd, refs, self._qd, self.terminal_weight(Hk), self._rd,
                 tn.N, tn.Nu, tn.theta_max)
         else:
             G, V, GV = partial_prediction(Hk, tn.N, tn.Nu)
             free = np.tile(eta, tn.N) + V @ self.nu_cmd
-            e = free - np.tile(eta_ref, tn.N)
+            e = free - refs.ravel()
             GT = np.vstack((G[-6:], GV))
             eT = np.concatenate((e[-6:], self.nu_cmd))
             Hq, fq = condensed_cost(G, e, GT, eT, self.Q, self.terminal_weight(Hk), self.Rbar)

@@ -27,6 +27,22 @@ class Limits:
 
 
 @dataclass(frozen=True)
+class ApproachSettings:
+    """The approach planned in front of the MPC (``auv_hil.controllers.approach``).
+
+    ``speed``, ``accel``: per-axis limits of the planned reference [x y z phi theta psi]
+    (m/s, rad/s; m/s^2, rad/s^2), a scalar for all six; ``preview``: give the MPC the plan over
+    its horizon (else the plan at t, held over the horizon as the paper holds ybar_k)."""
+
+    speed: float | tuple[float, ...] = (0.4, 0.4, 0.4, 0.2, 0.2, 0.2)
+    accel: float | tuple[float, ...] = (0.1, 0.1, 0.1, 0.05, 0.05, 0.05)
+    preview: bool = True
+
+    def with_(self, **kw) -> ApproachSettings:
+        return replace(self, **kw)
+
+
+@dataclass(frozen=True)
 class MPCTuning:
     """Weights and horizons of one predictive controller.
 
@@ -34,7 +50,11 @@ class MPCTuning:
     ``"dare"`` for the state-dependent DARE terminal weight, or a scalar multiple of I on the output
     error; ``N``/``Nu``: prediction / control horizon; ``theta_max``: pitch output bound (rad);
     ``qp``: QP backend; MPC2-only: ``kf_q``/``kf_r`` Kalman process/measurement covariance scale,
-    ``kf_measure`` ``pose`` (eq. 11: the filter sees eta) or ``full`` (all 12 INS channels).
+    ``kf_measure`` ``pose`` (eq. 11: the filter sees eta) or ``full`` (all 12 INS channels);
+    MPC1-only: ``output_increment`` ``held`` (eq. 19: dy constant over the horizon) or
+    ``integrated`` (dy integrates the predicted velocity increments; see ``mpc1``);
+    ``approach``: an approach planned in front of the MPC (None: the target is used as given,
+    as in the paper).
     """
 
     N: int = 20
@@ -48,6 +68,8 @@ class MPCTuning:
     kf_q: float = 100.0
     kf_r: float = 1000.0
     kf_measure: str = "pose"
+    output_increment: str = "held"
+    approach: ApproachSettings | None = None
 
     def with_(self, **kw) -> MPCTuning:
         return replace(self, **kw)

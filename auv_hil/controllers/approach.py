@@ -1,0 +1,159 @@
+"""Approach planning in front of a predictive controller: a docking system never commands a step.
+
+:class:`ApproachController` wraps any :class:`~auv_hil.controllers.base.Controller` behind the
+same interface. Whenever the target ``eta_ref`` changes, and on the first step after a reset
+(a fresh bridge, a plant restart), it plans an :class:`ApproachPlan` from the *measured* pose to
+the target and gives the inner controller the planned reference instead of the step: with
+``preview`` on, the plan over the whole horizon, ybar_{k+i|k} = plan(t + i Ts), i = 1..N
+(``base.reference_horizon``), else the plan at t, held over the horizon as the paper holds ybar_k.
+The offline runner, ``compare``, campaigns and the bridge therefore all get the same approach,
+whether the target comes from a scenario's schedule or from an operator.
+
+The plan is a straight line in pose space eta (NED m, rad), s(t) in [0, 1] a trapezoidal profile
+from rest to rest, the slowest axis setting the pace: every axis i keeps
+|d eta_i / dt| <= speed_i and |d^2 eta_i / dt^2| <= accel_i and all arrive together. Angles
+are planned the short way round (the goal's roll, pitch and yaw are moved by whole turns to
+within pi of the measured attitude).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from auv_hil.controllers.base import Controller
+from auv_hil.controllers.tuning import ApproachSettings
+
+
+def short_way(goal: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """``goal`` (6,) with its angles (rad) moved by whole turns to within pi of ``start``."""
+    out = np.array(goal, float)
+    d = out[3:] - start[3:]
+    out[3:] = start[3:] + (d + math.pi) % (2 * math.pi) - math.pi
+    return out
+
+
+class ApproachPlan:
+    """eta(t) from ``start`` at ``t0`` (s) to ``goal``, straight in pose space, trapezoidal s(t)
+    with the per-axis speed (m/s, rad/s) and acceleration (m/s^2, rad/s^2) limits."""
+
+    def __init__(self, t0: float, start: np.ndarray, goal: np.ndarray,
+                 speed: np.ndarray, accel: np.ndarray) -> None:
+        self.t0 = float(t0)
+        self.start = np.array(start, float)
+        self.goal = short_way(goal, self.start)
+        self.delta = self.goal - self.start
+        d = np.abs(self.delta)
+        moving = d > 0
+        if not moving.any():
+            self.v = self.a = 1.0
+            self.t_acc = self.duration = 0.0
+            return
+        # the path parameter s in [0, 1]: its speed and acceleration bounds from each axis
+        self.v = float(np.min(speed[moving] / d[moving]))
+        self.a = float(np.min(accel[moving] / d[moving]))
+        if self.v * self.v / self.a >= 1.0:      # never reaches full speed: a triangle
+            self.t_acc = math.sqrt(1.0 / self.a)
+            self.v = self.a * self.t_acc
+            self.duration = 2.0 * self.t_acc
+        else:
+            self.t_acc = self.v / self.a
+            self.duration = 1.0 / self.v + self.t_acc
+
+    def s(self, t: np.ndarray | float) -> np.ndarray:
+        """Path parameter in [0, 1] at time(s) t (s)."""
+        tau = np.clip(np.asarray(t, float) - self.t0, 0.0, self.duration)
+        if self.duration == 0.0:
+            return np.ones_like(tau)
+        ta, T, v, a = self.t_acc, self.duration, self.v, self.a
+        rise = 0.5 * a * tau ** 2
+        cruise = 0.5 * a * ta ** 2 + v * (tau - ta)
+        fall = 1.0 - 0.5 * a * (T - tau) ** 2
+        return np.where(tau < ta, rise, np.where(tau <= T - ta, cruise, fall))
+
+    def __call__(self, t: np.ndarray | float) -> np.ndarray:
+        """The planned pose at time t (6,), or at each of the times t (n, 6)."""
+        s = self.s(t)
+        return self.start + np.multiply.outer(s, self.delta)
+
+    def done(self, t: float) -> bool:
+        return t >= self.t0 + self.duration
+
+
+class ApproachController(Controller):
+    """``inner`` behind an approach planner (see the module docstring). QP failures, step
+    information, the previous wrench and fault injection are the inner controller's."""
+
+    def __init__(self, inner: Controller, settings: ApproachSettings) -> None:
+        # no Controller.__init__: every piece of controller state is the inner controller's
+        self.inner = inner
+        self.model, self.Ts = inner.model, inner.Ts
+        self.name = inner.name
+        self.settings = settings
+        self.speed = np.broadcast_to(np.asarray(settings.speed, float), (6,)).copy()
+        self.accel = np.broadcast_to(np.asarray(settings.accel, float), (6,)).copy()
+        self.N = inner.tuning.N if settings.preview else None
+        self.plan: ApproachPlan | None = None
+        self.target: np.ndarray | None = None
+        self.replans = 0
+
+    # the inner controller's state, read through
+    @property
+    def info(self):
+        return self.inner.info
+
+    @property
+    def qp_failures(self) -> int:
+        return self.inner.qp_failures
+
+    @property
+    def qp(self):
+        return self.inner.qp
+
+    @property
+    def tau_prev(self) -> np.ndarray:
+        return self.inner.tau_prev
+
+    def __getattr__(self, name: str):
+        # anything else (tuning, fast, profile, ...) is the inner controller's
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    def reset(self) -> None:
+        """Forget the plan too: the next step plans from the pose it measures."""
+        self.inner.reset()
+        self._reset()
+
+    def _reset(self) -> None:
+        self.plan = None
+        self.target = None
+
+    def inject_qp_failure(self, active) -> None:
+        self.inner.inject_qp_failure(active)
+
+    def _step(self, t, eta, nu, eta_ref):  # pragma: no cover -- step() is overridden
+        raise NotImplementedError
+
+    def reference(self, t: float, eta_meas: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
+        """The reference handed to the inner controller at time t (re-plans if the target
+        changed or there is no plan): (N, 6) with preview, else (6,)."""
+        target = np.asarray(eta_ref, float)
+        if target.shape != (6,):
+            raise ValueError(f"eta_ref must be a (6,) target, got shape {target.shape}")
+        if self.plan is None or not np.array_equal(target, self.target):
+            self.plan = ApproachPlan(t, eta_meas, target, self.speed, self.accel)
+            self.target = target.copy()
+            self.replans += 1
+        if self.N is None:
+            return self.plan(t)
+        return self.plan(t + self.Ts * np.arange(1, self.N + 1))
+
+    def step(self, t: float, eta_meas: np.ndarray, nu_meas: np.ndarray, eta_ref: np.ndarray,
+             tau_applied: np.ndarray | None = None) -> np.ndarray:
+        eta = np.asarray(eta_meas, float)
+        ref = np.asarray(eta_ref, float)
+        if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(ref))):
+            raise ValueError("controller input must be finite (eta, nu, eta_ref)")
+        return self.inner.step(t, eta, nu_meas, self.reference(float(t), eta, ref), tau_applied)
