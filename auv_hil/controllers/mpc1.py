@@ -131,6 +131,9 @@ class MPC1(PredictiveController):
             raise ConfigError(f"output_increment must be 'held' (eq. 19) or 'integrated', got "
                               f"{tuning.output_increment!r}")
         self.integrated = tuning.output_increment == "integrated"
+        if tuning.dy_from not in ("position", "velocity"):
+            raise ConfigError(f"dy_from must be 'position' (eq. 16) or 'velocity', got "
+                              f"{tuning.dy_from!r}")
         nx = 18 if self.integrated else 12
         self._Qx = np.zeros((nx, nx))
         self._Qx[nx - 6:, nx - 6:] = self.Q
@@ -154,13 +157,22 @@ class MPC1(PredictiveController):
         P[n - 6:, n - 6:] = float(self.tuning.P) * np.eye(6)
         return P
 
+    def output_increment(self, eta: np.ndarray, nu: np.ndarray, Hk: np.ndarray) -> np.ndarray:
+        """dy_k: the measured y_k - y_{k-1} (``dy_from = "position"``, eq. 16), or H_k nu_{k-1}
+        from the measured velocity (``"velocity"``: the increment the Euler kinematics (3) give,
+        with one velocity sample's noise, not the difference of two noisy positions). From a
+        reset: 0, or H_k nu_k."""
+        if self.tuning.dy_from == "position":
+            return eta - (self.eta_prev if self.eta_prev is not None else eta)
+        return Hk @ (self.nu_prev if self.nu_prev is not None else nu)
+
     def qp_matrices(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
         """Build (H, f, A_c, lo, hi) of eq. (22) at the measured state; updates no history."""
         t = self.tuning
         N = t.N
         A, B, _w, Hk = lpv_matrices(self.model, eta, nu, self.Ts)
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
-        dy = eta - (self.eta_prev if self.eta_prev is not None else eta)
+        dy = self.output_increment(eta, nu, Hk)
         x = np.concatenate((dnu, eta))
         pr = velocity_form_prediction(A, B, Hk, N, t.Nu, self.integrated)
         free = pr.Phi @ x + pr.Psi @ dy                       # y_{k+i|k} with dtau = 0
@@ -197,7 +209,7 @@ class MPC1(PredictiveController):
         if not ok:  # let the reference raise its clear pitch-singularity error
             return self.qp_matrices(eta, nu, eta_ref)
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
-        dy = eta - (self.eta_prev if self.eta_prev is not None else eta)
+        dy = self.output_increment(eta, nu, Hk)
         if t.P == "dare":
             At, Bt = (fm.augmented_integrated(A, self._B, Hk) if self.integrated
                       else fm.augmented(A, self._B, Hk))

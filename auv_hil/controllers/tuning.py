@@ -52,7 +52,8 @@ class MPCTuning:
     ``qp``: QP backend; MPC2-only: ``kf_q``/``kf_r`` Kalman process/measurement covariance scale,
     ``kf_measure`` ``pose`` (eq. 11: the filter sees eta) or ``full`` (all 12 INS channels);
     MPC1-only: ``output_increment`` ``held`` (eq. 19: dy constant over the horizon) or
-    ``integrated`` (dy integrates the predicted velocity increments; see ``mpc1``);
+    ``integrated`` (dy integrates the predicted velocity increments; see ``mpc1``), ``dy_from``
+    ``position`` (eq. 16: dy_k = y_k - y_{k-1}) or ``velocity`` (dy_k = H_k nu_{k-1});
     ``approach``: an approach planned in front of the MPC (None: the target is used as given,
     as in the paper).
     """
@@ -69,6 +70,7 @@ class MPCTuning:
     kf_r: float = 1000.0
     kf_measure: str = "pose"
     output_increment: str = "held"
+    dy_from: str = "position"
     approach: ApproachSettings | None = None
 
     def with_(self, **kw) -> MPCTuning:
@@ -81,20 +83,34 @@ MPC3_PAPER = MPCTuning(N=20, Nu=2, Q=1.0, R=20.0, P="dare")
 # MPC2: Table 1 lists Q as "(1, 1, 1)"; our reading is documented in mpc2.py.
 MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 
-# MPC1 for links with delay: the moments' move weights scaled up (roll 100x, pitch and yaw 10x)
-# to the vehicle's small rotational inertia (7.1 kg m^2 in roll). At the paper's R = 2e-3 I the
-# loop loses stability with one physics step (10 ms) of unmodelled delay; this tuning holds with
-# the bridge's delay predictor under a +-10 ms error in the delay, at the same no-current x RMSE.
-# It also keeps its wrench inside +-800 N / +-300 N m as QP constraints, well inside the plant's
-# absurd-wrench guard (2000 N / 1000 N m), so that a large error (a restart after failsafe, a
-# fresh start away from the target) saturates the command instead of having it refused.
-MPC1_ROBUST = MPC1_PAPER.with_(R=(2e-3, 2e-3, 2e-3, 0.2, 0.02, 0.02),
-                           limits=Limits(tau_max=(800.0, 800.0, 800.0, 300.0, 300.0, 300.0)))
+# MPC1 for a real vehicle: docks from anywhere in the envelope (docs/robustness.md has the
+# ablation). The paper's algorithm with
+# - the approach planned from the measured pose (rate and acceleration limits, ApproachSettings)
+#   and previewed over the horizon, instead of the step;
+# - the output increment integrated over the horizon (eq. 19 holds it constant, which predicts a
+#   wrench move's effect on the output in proportion to i instead of i^2), measured from the
+#   velocity, dy_k = H_k nu_{k-1} (one velocity sample's noise, not a difference of positions);
+# - move weights set per axis for one bandwidth, R_i = r / M_ii^2 with r = 20 (M_ii = 204 kg,
+#   428 kg, 428 kg, 275 kg m^2, 275 kg m^2), rounded; roll, with 7.1 kg m^2 of inertia, keeps
+#   R = 0.2 (100x the paper's), the weight that holds under the bridge's delay prediction;
+# - the wrench kept inside +-800 N / +-300 N m as QP constraints, well inside the plant's
+#   absurd-wrench guard (2000 N / 1000 N m), so that a large error saturates the command
+#   instead of having it refused.
+MPC1_ROBUST = MPC1_PAPER.with_(R=(5e-4, 1e-4, 1e-4, 0.2, 2.5e-4, 2.5e-4),
+                           limits=Limits(tau_max=(800.0, 800.0, 800.0, 300.0, 300.0, 300.0)),
+                           output_increment="integrated", dy_from="velocity",
+                           approach=ApproachSettings())
+# The benchmarks with the same approach in front of them (planned reference and its preview),
+# for a fair comparison over the envelope; their own tuning is the paper's.
+MPC2_APPROACH = MPC2_PAPER.with_(approach=ApproachSettings())
+MPC3_APPROACH = MPC3_PAPER.with_(approach=ApproachSettings())
 
 PRESETS: dict[str, tuple[str, MPCTuning]] = {
     "mpc1": ("mpc1", MPC1_PAPER),
     "mpc1-robust": ("mpc1", MPC1_ROBUST),
     "mpc2": ("mpc2", MPC2_PAPER),
     "mpc3": ("mpc3", MPC3_PAPER),
+    "mpc2-approach": ("mpc2", MPC2_APPROACH),
+    "mpc3-approach": ("mpc3", MPC3_APPROACH),
 }
 """Named controller configurations: name -> (algorithm, tuning)."""
