@@ -29,8 +29,7 @@ from auv_hil.controllers.tuning import ApproachSettings
 def short_way(goal: np.ndarray, start: np.ndarray) -> np.ndarray:
     """``goal`` (6,) with its angles (rad) moved by whole turns to within pi of ``start``."""
     out = np.array(goal, float)
-    d = out[3:] - start[3:]
-    out[3:] = start[3:] + (d + math.pi) % (2 * math.pi) - math.pi
+    out[3:] -= 2 * math.pi * np.round((out[3:] - start[3:]) / (2 * math.pi))
     return out
 
 

@@ -1,0 +1,174 @@
+"""The approach planner in front of the MPC, and mpc1-robust docking where the paper's MPC1 rolls
+over: the plan's limits and end points, re-planning from the measured pose, the preview handed to
+the MPC, the integrated output increment against the frozen LPV model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from auv_hil.controllers import ApproachController, make_controller
+from auv_hil.controllers.approach import ApproachPlan, short_way
+from auv_hil.controllers.base import reference_horizon
+from auv_hil.controllers.mpc1 import velocity_form_prediction
+from auv_hil.controllers.tuning import ApproachSettings
+from auv_hil.model.current import Current
+from auv_hil.model.scenario import load_scenario
+from auv_hil.offline.closed_loop import run_closed_loop
+
+SPEED = np.array([0.4, 0.4, 0.4, 0.2, 0.2, 0.2])
+ACCEL = np.array([0.1, 0.1, 0.1, 0.05, 0.05, 0.05])
+
+
+@pytest.mark.parametrize("goal", [[3.0, -3.0, 1.0, 0.0, 0.0, math.pi / 2],
+                                  [0.05, 0.0, 0.0, 0.0, 0.0, 0.0],        # a triangle profile
+                                  [-1.0, 2.5, -0.7, 0.1, -0.1, -1.2]])
+def test_plan_keeps_its_limits_and_ends_at_the_goal(goal):
+    start = np.array([0.2, 0.1, -0.3, 0.0, 0.02, 0.1])
+    plan = ApproachPlan(4.0, start, np.array(goal), SPEED, ACCEL)
+    dt = 1e-3
+    t = np.arange(0.0, 4.0 + plan.duration + 2.0, dt)
+    p = plan(t)
+    assert np.allclose(p[t <= 4.0], start) and np.allclose(p[-1], goal)
+    assert np.allclose(plan(4.0 + plan.duration), goal, atol=1e-12) and plan.done(t[-1])
+    v = np.diff(p, axis=0) / dt
+    a = np.diff(v, axis=0) / dt
+    assert np.all(np.abs(v) <= SPEED * (1 + 1e-6))
+    assert np.all(np.abs(a[1:-1]) <= ACCEL * (1 + 1e-3) + 1e-9)   # the kinks aside
+    # the slowest axis sets the pace: it reaches its speed or its acceleration limit
+    assert np.any(np.isclose(np.abs(v).max(axis=0), SPEED, rtol=1e-3)
+                  | np.isclose(np.abs(a[1:-1]).max(axis=0), ACCEL, rtol=1e-2))
+    # a straight line in pose space: every point is start + s (goal - start)
+    s = plan.s(t)
+    assert np.allclose(p, start + np.outer(s, np.array(goal) - start))
+    assert np.all(np.diff(s) >= -1e-15)
+
+
+def test_angles_are_planned_the_short_way():
+    start = np.array([0, 0, 0, 0.1, 0.0, 3.0])
+    g = short_way(np.array([0, 0, 0, 0.1 + 2 * math.pi, 0.0, -3.0]), start)
+    assert g[3] == pytest.approx(0.1) and g[5] == pytest.approx(-3.0 + 2 * math.pi)
+    assert abs(ApproachPlan(0.0, start, np.array([0, 0, 0, 0, 0, -3.0]), SPEED,
+                            ACCEL).delta[5]) < 0.3
+
+
+def test_a_zero_move_is_done_at_once():
+    start = np.ones(6) * 0.1
+    plan = ApproachPlan(1.0, start, start, SPEED, ACCEL)
+    assert plan.duration == 0.0 and np.allclose(plan([0.0, 1.0, 5.0]), start)
+
+
+class Recorder:
+    """A stand-in inner controller that records the reference it is given."""
+
+    name, qp, model, Ts = "rec", None, None, 0.1
+
+    class tuning:  # noqa: N801 -- the attribute the wrapper reads
+        N = 20
+
+    def __init__(self):
+        self.refs, self.resets = [], 0
+
+    def step(self, t, eta, nu, ref, tau_applied=None):
+        self.refs.append(np.array(ref))
+        return np.zeros(6)
+
+    def reset(self):
+        self.resets += 1
+
+
+def test_replans_from_the_measured_pose_on_a_new_target_and_after_a_reset():
+    inner = Recorder()
+    ctrl = ApproachController(inner, ApproachSettings())
+    here, target = np.array([1.0, 2.0, 0.5, 0, 0, 0.3]), np.array([2.0, 2.0, 0.5, 0, 0, 0.3])
+    ctrl.step(0.0, here, np.zeros(6), target)
+    ref = inner.refs[-1]
+    assert ref.shape == (20, 6)                       # the preview over the horizon
+    assert np.allclose(ref[0], here, atol=1e-3)       # starts where the vehicle is
+    assert np.all(np.diff(ref[:, 0]) > 0) and np.allclose(ref[:, 1:], here[1:])
+    for k in range(1, 50):                            # same target: the same plan goes on
+        ctrl.step(0.1 * k, here, np.zeros(6), target)
+    assert ctrl.replans == 1
+    assert inner.refs[-1][0, 0] > ref[-1, 0]
+    moved = np.array([1.5, 2.5, 0.5, 0, 0, 0.3])      # a new target: planned from where it is
+    ctrl.step(5.0, moved, np.zeros(6), here)
+    assert ctrl.replans == 2 and np.allclose(inner.refs[-1][0], moved, atol=1e-3)
+    ctrl.reset()                                      # a reset: planned again, from here
+    ctrl.step(6.0, target, np.zeros(6), here)
+    assert inner.resets == 1 and ctrl.replans == 3
+    assert np.allclose(inner.refs[-1][0], target, atol=1e-3)
+    with pytest.raises(ValueError):
+        ctrl.step(7.0, here, np.zeros(6), np.full(6, np.nan))
+
+
+def test_without_preview_the_plan_at_t_is_held():
+    inner = Recorder()
+    ctrl = ApproachController(inner, ApproachSettings(preview=False))
+    ctrl.step(0.0, np.zeros(6), np.zeros(6), np.array([1.0, 0, 0, 0, 0, 0]))
+    assert inner.refs[-1].shape == (6,) and np.allclose(inner.refs[-1], 0.0)
+
+
+def test_reference_horizon_holds_a_target_and_checks_a_preview():
+    assert np.array_equal(reference_horizon(np.arange(6.0), 3), np.tile(np.arange(6.0), (3, 1)))
+    with pytest.raises(ValueError):
+        reference_horizon(np.zeros((4, 6)), 3)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_integrated_increment_is_the_frozen_lpv_model_and_held_is_not(seed):
+    """nu_{k+1} = A nu_k + B tau_k, y_{k+1} = y_k + H nu_k with A, H frozen: the integrated
+    prediction reproduces it exactly from (dnu_k, dy_k = H nu_{k-1}, y_k); eq. 19 does not."""
+    rng = np.random.default_rng(seed)
+    N, Nu = 20, 2
+    A = np.eye(6) + 0.05 * rng.standard_normal((6, 6))
+    B = 0.01 * rng.standard_normal((6, 6))
+    H = 0.1 * rng.standard_normal((6, 6))
+    nu_prev, nu, y = rng.standard_normal(6), rng.standard_normal(6), rng.standard_normal(6)
+    tau_prev = rng.standard_normal(6)
+    U = rng.standard_normal(6 * Nu)
+    # the frozen model's own past: nu_k = A nu_{k-1} + B tau_{k-1} + w, w what makes it so
+    w = nu - A @ nu_prev - B @ tau_prev
+    v, yy, tau, ys = nu.copy(), y.copy(), tau_prev.copy(), []
+    for i in range(N):
+        if i < Nu:
+            tau = tau + U[6 * i:6 * i + 6]
+        yy = yy + H @ v
+        v = A @ v + B @ tau + w
+        ys.append(yy)
+    x0 = np.concatenate((nu - nu_prev, y))
+    dy = H @ nu_prev
+    want = np.concatenate(ys)
+    pr = velocity_form_prediction(A, B, H, N, Nu, integrated=True)
+    assert np.allclose(pr.Phi @ x0 + pr.Gamma @ U + pr.Psi @ dy, want, rtol=1e-9, atol=1e-9)
+    held = velocity_form_prediction(A, B, H, N, Nu)
+    assert not np.allclose(held.Phi @ x0 + held.Gamma @ U + held.Psi @ dy, want, atol=1e-3)
+
+
+def _run(name, target, current, seed=None):
+    sc = load_scenario("max-current-realistic-ins")
+    refs = sc.ref_etas.copy()
+    refs[-1] = target
+    sc = sc.with_(ref_etas=refs, current=current)
+    from auv_hil.model.dynamics import Model
+    from auv_hil.model.vehicle import load_vehicle
+    model = Model.from_vehicle(load_vehicle(sc.vehicle))
+    return run_closed_loop(sc, model, make_controller(name, model, sc.Ts), seed)
+
+
+@pytest.mark.parametrize("target", [[1.0, -0.5, 0.3, 0.0, 0.0, 0.3],     # issue 13: mpc1 rolls
+                                    [0.0, -0.5, 0.3, 0.0, 0.0, 0.0],     # sway + heave
+                                    [-3.0, 3.0, 1.0, 0.0, 0.0, -math.pi / 2]])
+def test_mpc1_robust_docks_where_the_paper_mpc1_rolls_over(target):
+    cur = Current("paper", 0.3, math.pi / 10, 0.1)
+    log = _run("mpc1-robust", target, cur)
+    err = log.x[:, :6] - log.ref
+    tail = log.t >= log.t[-1] - 5.0
+    assert log.qp_failures == 0
+    assert np.abs(log.x[:, 3:5]).max() < 0.1                      # never near a roll-over
+    assert np.abs(err[tail, :3]).mean(axis=0).max() < 5e-3        # docked within 5 mm ...
+    assert np.abs(err[tail, 3:]).mean(axis=0).max() < 5e-3        # ... and 5 mrad
+    d = np.asarray(target[:3])
+    over = (log.x[:, :3] @ d) / (d @ d)                           # progress along the step
+    assert over.max() < 1.05                                      # no overshoot beyond 5 %
