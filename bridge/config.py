@@ -13,6 +13,7 @@ from auv_hil.link.wire.signing import load_key
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from bridge.autopilot import AUTOPILOTS
+from bridge.operator import DEFAULT_ENVELOPE
 
 
 @dataclass
@@ -44,6 +45,8 @@ class BridgeConfig:
     signing_key: str | None = None
     insecure: bool = False
     busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
+    gcs: str | None = None      # udp://HOST:PORT of the operator's ground station (bridge.operator)
+    operator_envelope: tuple[float, ...] = DEFAULT_ENVELOPE   # |x| |y| |z| (m) |yaw| (rad) at most
 
     def validate(self) -> None:
         if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
@@ -54,6 +57,12 @@ class BridgeConfig:
         if self.autopilot == "ardusub":
             ardusub.require_realtime(self.clock)
         ardusub.check_scale(self.manual_max_wrench)
+        if self.gcs is not None and not self.gcs.startswith("udp://"):
+            raise ConfigError(f"gcs {self.gcs!r}: the ground-station link is udp://HOST:PORT")
+        env = self.operator_envelope
+        if len(env) != 4 or not all(v > 0 and v < float("inf") for v in env):
+            raise ConfigError(f"operator_envelope must be 4 positive finite numbers (|x| |y| |z| "
+                              f"in m, |yaw| in rad), got {env!r}")
 
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""
@@ -63,11 +72,14 @@ class BridgeConfig:
         sc = load_scenario(self.scenario)
         load_vehicle(sc.vehicle)
         parse_url(self.connect)
-        check_exposure([self.connect, self.zenoh_connect], self.signing_key is not None,
+        if self.gcs:
+            parse_url(self.gcs)
+        check_exposure([self.connect, self.zenoh_connect, self.gcs], self.signing_key is not None,
                        self.insecure, "bridge")
         if self.signing_key:
             load_key(self.signing_key)
         check_output_dirs(self.tlog, self.stats_json, self.record)
         return (f"controller {self.controller}, scenario {sc.name} (vehicle {sc.vehicle}), "
                 f"{self.clock}, autopilot {self.autopilot}, connect {self.connect}, "
-                f"{'signed' if self.signing_key else 'unsigned'}")
+                f"{'signed' if self.signing_key else 'unsigned'}"
+                + (f", operator targets from {self.gcs}" if self.gcs else ""))

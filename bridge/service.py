@@ -40,6 +40,7 @@ from auv_hil.service.sdnotify import Notifier
 from bridge.autopilot import ArduSubLink, NativeLink
 from bridge.clock import VehicleClock
 from bridge.config import BridgeConfig
+from bridge.operator import Operator
 from bridge.predictor import Predictor
 
 log = logging.getLogger("auv_hil.bridge")
@@ -94,6 +95,10 @@ class BridgeService:
             "bridge", cfg.connect, "controller", self.link.sysid, self.link.compid,
             cfg.target_system, cfg.zenoh_connect, cfg.signing_key, cfg.insecure, cfg.impairment,
             cfg.tlog, busy_poll_us=cfg.busy_poll_us), screen)
+        # the operator's ground station (--gcs): its targets replace the schedule's
+        self.operator = (Operator(cfg.gcs, cfg.target_system, self.link.sysid, self.link.compid,
+                                  cfg.signing_key, cfg.insecure, cfg.operator_envelope)
+                         if cfg.gcs else None)
         self.clock = VehicleClock()
         self.stats = BridgeStats()
         self.stop = stop if stop is not None else StopFlag()
@@ -105,6 +110,18 @@ class BridgeService:
         self._last_t: int | None = None
         self._cached: bytes | None = None
         self.delays: list[float] = []
+
+    def reference(self, t: float) -> np.ndarray:
+        """The target at vehicle time t (s): the scenario's schedule, or the operator's."""
+        ref = self.sc.eta_ref(t)
+        return ref if self.operator is None else self.operator.reference(ref)
+
+    def _operator_tick(self) -> None:
+        """Take the ground station's targets; send it our heartbeat and the target in force."""
+        if self.operator is not None:
+            t = 0.0 if self._last_t is None else self._last_t / 1e6
+            self.operator.poll(self.sc.eta_ref(t))
+            self.operator.publish(self.link.heartbeat, round(t * 1e3), self.reference(t))
 
     def vehicle_time(self) -> float | None:
         """The vehicle's clock now (s), from the minimum-RTT TIMESYNC exchange."""
@@ -160,7 +177,7 @@ class BridgeService:
         if delay > 0:
             eta, nu = self.predict(eta, nu, self._applied, delay)
             self.delays.append(delay)
-        tau = self.ctrl.step(t + delay, eta, nu, self.sc.eta_ref(t + delay),
+        tau = self.ctrl.step(t + delay, eta, nu, self.reference(t + delay),
                              tau_applied=self._applied)
         self.step_us.append((time.perf_counter() - t0) * 1e6)
         flags = (msg.WRENCH_FALLBACK if self.ctrl.info.fallback else 0) | (
@@ -200,6 +217,7 @@ class BridgeService:
         while not self.stop:
             self.notify.tick(self.status_line)
             self.ep.heartbeat(self.link.heartbeat)
+            self._operator_tick()
             for st in self._states(0.2):
                 kind = self._accept(st)
                 if kind == "stale":
@@ -222,6 +240,7 @@ class BridgeService:
         while not self.stop:
             self.notify.tick(self.status_line)
             self.ep.heartbeat(self.link.heartbeat)
+            self._operator_tick()
             if (req := self.clock.request()) is not None:
                 self.ep.send(req)
             for st in self._states(0.05):
@@ -269,6 +288,8 @@ class BridgeService:
                 np.savez(self.cfg.record, t=r[:, 0], eta=r[:, 1:7], nu=r[:, 7:13],
                          tau=r[:, 13:19], applied=r[:, 19:25])
             self.ep.close()
+            if self.operator is not None:
+                self.operator.close()
             self.notify.close()
         return out
 
@@ -301,6 +322,8 @@ class BridgeService:
         tr = self.ep.transport
         s["impair_dropped"] = getattr(tr, "dropped", 0) + getattr(tr, "outage_dropped", 0)
         s["impair_sent"] = getattr(tr, "sent", 0)
+        if self.operator is not None:
+            s.update(self.operator.counters())
         s["predicted_delay_ms"] = ({"median": float(np.median(self.delays)) * 1e3,
                                     "p99": float(np.percentile(self.delays, 99)) * 1e3}
                                    if self.delays else None)

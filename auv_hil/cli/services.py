@@ -103,6 +103,12 @@ def _bridge(sub) -> None:
     p.add_argument("--record", metavar="NPZ",
                    help="write per step t, eta, nu (as received), tau (controller) and applied "
                    "(as the vehicle decodes it) on exit")
+    p.add_argument("--gcs", metavar="udp://HOST:PORT",
+                   help="operator's ground station: send it HEARTBEAT and POSITION_TARGET_LOCAL_"
+                   "NED, take SET_POSITION_TARGET_LOCAL_NED from it (default: the schedule)")
+    p.add_argument("--operator-envelope", type=floats(4, "--operator-envelope"),
+                   metavar="X,Y,Z,YAW", help="refuse operator targets beyond |x|, |y|, |z| (m) "
+                   "and |yaw| (rad); default 3,3,1,1.5708")
     p.add_argument("--inject-qp-failure", action="append", default=[],
                    type=floats(2, "--inject-qp-failure"), metavar="START,DURATION",
                    help="fault injection: every QP fails in this window of vehicle time (s)")
@@ -129,7 +135,9 @@ def _run_bridge(args) -> int:
                        inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
                        signing_key=args.signing_key, insecure=args.insecure,
-                       busy_poll_us=args.busy_poll_us)
+                       busy_poll_us=args.busy_poll_us, gcs=args.gcs,
+                       **({"operator_envelope": tuple(args.operator_envelope)}
+                          if args.operator_envelope else {}))
     return serve("bridge", cfg, BridgeService, args)
 
 

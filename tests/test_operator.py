@@ -1,0 +1,210 @@
+"""The operator's target over ``bridge --gcs``: SET_POSITION_TARGET_LOCAL_NED per type_mask,
+refused and counted when not finite, outside the envelope, for another system or frame, or
+unsigned on a signed link; and in real time, a target sent with pymavlink docked to 5 mm while
+a NaN target after it is refused and the vehicle holds the first."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from auv_hil.harness.procs import free_port, service_cmd, service_env
+from auv_hil.link.wire import dialect as d
+from auv_hil.link.wire import messages as M
+from auv_hil.link.wire.codec import Codec
+from auv_hil.link.wire.signing import load_key
+from bridge.operator import Operator, TargetRefused, target_from
+
+POS_YAW = (d.POSITION_TARGET_TYPEMASK_VX_IGNORE | d.POSITION_TARGET_TYPEMASK_VY_IGNORE
+           | d.POSITION_TARGET_TYPEMASK_VZ_IGNORE | d.POSITION_TARGET_TYPEMASK_AX_IGNORE
+           | d.POSITION_TARGET_TYPEMASK_AY_IGNORE | d.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+           | d.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+NAN = float("nan")
+
+
+def _set(x, y, z, yaw, mask=POS_YAW, system=1, component=0, frame=d.MAV_FRAME_LOCAL_NED):
+    return d.MAVLink_set_position_target_local_ned_message(
+        0, system, component, frame, mask, x, y, z, NAN, NAN, NAN, NAN, NAN, NAN, yaw, NAN)
+
+
+CURRENT = np.array([0.1, 0.2, 0.3, 0.01, 0.02, 0.4])
+
+
+def test_position_and_yaw_are_taken_per_type_mask():
+    assert np.allclose(target_from(_set(1.0, -1.0, 0.5, 0.3), CURRENT, 1, 191),
+                       [1.0, -1.0, 0.5, 0.01, 0.02, 0.3])      # roll, pitch kept
+    only_z = POS_YAW | d.POSITION_TARGET_TYPEMASK_X_IGNORE | d.POSITION_TARGET_TYPEMASK_Y_IGNORE \
+        | d.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    # the ignored fields may hold anything, NaN included (QGC and ArduPilot send NaN there)
+    assert np.allclose(target_from(_set(NAN, 9e9, -0.8, NAN, only_z), CURRENT, 1, 191),
+                       [0.1, 0.2, -0.8, 0.01, 0.02, 0.4])
+    assert np.allclose(target_from(_set(1.0, 1.0, 1.0, 1.0, component=191), CURRENT, 1, 191)
+                       [[0, 5]], [1.0, 1.0])
+
+
+@pytest.mark.parametrize("m, reason", [
+    (_set(NAN, 0.0, 0.0, 0.0), "non_finite"),
+    (_set(0.0, 0.0, 0.0, math.inf), "non_finite"),
+    (_set(3.5, 0.0, 0.0, 0.0), "out_of_envelope"),
+    (_set(0.0, 0.0, -1.2, 0.0), "out_of_envelope"),
+    (_set(0.0, 0.0, 0.0, 2.0), "out_of_envelope"),
+    (_set(0.0, 0.0, 0.0, 0.0, system=2), "wrong_target"),
+    (_set(0.0, 0.0, 0.0, 0.0, system=0), "wrong_target"),     # broadcast: not for the vehicle
+    (_set(0.0, 0.0, 0.0, 0.0, component=1), "wrong_component"),
+    (_set(0.0, 0.0, 0.0, 0.0, frame=d.MAV_FRAME_BODY_NED), "frame"),
+    (_set(0.0, 0.0, 0.0, 0.0, mask=0x0DFF), "nothing_to_set"),
+])
+def test_bad_targets_are_refused_with_their_reason(m, reason):
+    with pytest.raises(TargetRefused) as exc:
+        target_from(m, CURRENT, 1, 191)
+    assert exc.value.reason == reason
+
+
+def _gcs_socket():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(2.0)
+    return s
+
+
+def _poll_until(op, scheduled, n, what):
+    for _ in range(200):
+        op.poll(scheduled)
+        if what(op) >= n:
+            return
+        time.sleep(0.005)
+
+
+def test_signed_operator_link_refuses_unsigned_targets(tmp_path):
+    key = tmp_path / "link.key"
+    key.write_text(os.urandom(32).hex() + "\n")
+    key.chmod(0o600)
+    gcs = _gcs_socket()
+    op = Operator(f"udp://127.0.0.1:{gcs.getsockname()[1]}", 1, 254, 191, str(key))
+    try:
+        scheduled = np.zeros(6)
+        op.publish(lambda: M.heartbeat(d.MAV_TYPE_ONBOARD_CONTROLLER), 1500, scheduled)
+        signed = Codec(255, 190)
+        signed.setup_signing(load_key(key))
+        got = []
+        for _ in range(2):      # the heartbeat and the target in force, both signed
+            data, bridge_addr = gcs.recvfrom(65535)
+            assert data[2] & 0x01
+            got += [m.get_type() for m in signed.parse(data)]
+        assert sorted(got) == ["HEARTBEAT", "POSITION_TARGET_LOCAL_NED"]
+        gcs.sendto(Codec(255, 190).pack(_set(1.0, 0.5, 0.2, 0.1)), bridge_addr)   # unsigned
+        _poll_until(op, scheduled, 1, lambda o: o.ep.bad_signature)
+        assert op.ep.bad_signature == 1 and op.target is None
+        gcs.sendto(signed.pack(_set(1.0, 0.5, 0.2, 0.1)), bridge_addr)
+        _poll_until(op, scheduled, 1, lambda o: o.stats.targets_accepted)
+        assert np.allclose(op.reference(scheduled), [1.0, 0.5, 0.2, 0.0, 0.0, 0.1])
+        # the new target goes out at once, not a second later
+        op.publish(lambda: M.heartbeat(d.MAV_TYPE_ONBOARD_CONTROLLER), 1600,
+                   op.reference(scheduled))
+        m = signed.parse(gcs.recvfrom(65535)[0])[0]
+        assert m.get_type() == "POSITION_TARGET_LOCAL_NED"
+        assert (m.x, m.y, m.z) == pytest.approx((1.0, 0.5, 0.2)) and m.time_boot_ms == 1600
+    finally:
+        op.close()
+        gcs.close()
+
+
+SCENARIO = """
+name = "operator-test"
+vehicle = "naminow-d"
+duration_s = 14.0
+Ts = 0.1
+physics_rate_hz = 100.0
+seed = 3
+
+[[reference]]
+t = 0.0
+eta = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+[current]
+kind = "paper"
+V_c = 0.2
+beta_c = 0.471238898038469
+d_c = 0.2
+
+[ins]
+sigma = [1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4]
+"""
+
+
+def _wait_vehicle_time(gcs, t_ms: float, deadline: float) -> mavutil.mavlink.MAVLink_message:
+    """The first POSITION_TARGET_LOCAL_NED from the bridge stamped at or after t_ms."""
+    while time.monotonic() < deadline:
+        m = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=1.0)
+        if m is not None and m.time_boot_ms >= t_ms:
+            return m
+    raise AssertionError(f"no POSITION_TARGET_LOCAL_NED at vehicle time {t_ms} ms")
+
+
+def test_operator_target_is_docked_and_a_nan_target_refused(tmp_path, monkeypatch):
+    monkeypatch.setenv("MAVLINK20", "1")
+    sc = tmp_path / "operator.toml"
+    sc.write_text(SCENARIO)
+    gcs_port = free_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="common",
+                                     source_system=255, source_component=190)
+    url = f"udp://127.0.0.1:{free_port()}"
+    pstats, bstats, rec = tmp_path / "plant.json", tmp_path / "bridge.json", tmp_path / "p.npz"
+    env = service_env()
+    plant = subprocess.Popen(service_cmd("plant", "--scenario", str(sc), "--clock", "realtime",
+                                         "--listen", url, "--stats-json", str(pstats),
+                                         "--record", str(rec)), env=env,
+                             stderr=subprocess.DEVNULL)
+    bridge = subprocess.Popen(service_cmd("bridge", "--controller", "mpc1-robust", "--connect",
+                                          url, "--scenario", str(sc), "--clock", "realtime",
+                                          "--gcs", f"udp://127.0.0.1:{gcs_port}",
+                                          "--stats-json", str(bstats)), env=env,
+                              stderr=subprocess.DEVNULL)
+    target = [0.6, -0.4, 0.3, 0.2]
+    try:
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=120)
+        assert hb is not None and hb.get_srcSystem() == 254
+        gcs.mav.heartbeat_send(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0)  # as QGC does
+        deadline = time.monotonic() + 120
+        _wait_vehicle_time(gcs, 1000, deadline)
+        gcs.mav.set_position_target_local_ned_send(0, 1, 0, d.MAV_FRAME_LOCAL_NED, POS_YAW,
+                                                   target[0], target[1], target[2], 0, 0, 0,
+                                                   0, 0, 0, target[3], 0)
+        echo = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=3)
+        while echo is not None and abs(echo.x - target[0]) > 1e-6:
+            echo = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=3)
+        assert echo is not None and echo.time_boot_ms < 3000      # on change, not at 1 Hz
+        assert (echo.y, echo.z, echo.yaw) == pytest.approx(target[1:], abs=1e-6)
+        _wait_vehicle_time(gcs, 8000, deadline)
+        gcs.mav.set_position_target_local_ned_send(0, 1, 0, d.MAV_FRAME_LOCAL_NED, POS_YAW,
+                                                   NAN, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0.0, 0)
+        assert plant.wait(timeout=60) == 0
+    finally:
+        bridge.send_signal(signal.SIGTERM)
+        bridge.wait(timeout=20)
+        plant.kill()
+        gcs.close()
+    b = json.loads(bstats.read_text())
+    assert b["operator_targets_accepted"] == 1
+    assert b["operator_targets_refused"] == 1
+    assert b["operator_refused_by_reason"] == {"non_finite": 1}
+    assert b["operator_target"] == pytest.approx([*target[:3], 0.0, 0.0, target[3]])
+    assert b["operator_heartbeats"] >= 1
+    r = np.load(rec)
+    t, x = r["t"], r["x"]
+    want = np.array([*target[:3], 0.0, 0.0, target[3]])
+    tail = t >= t[-1] - 3.0                  # the NaN target came at 8 s: the vehicle held
+    err = np.abs(x[tail, :6] - want).mean(axis=0)
+    print("final error vs the operator's target (m, rad):", err)
+    assert err[:3].max() < 5e-3 and err[3:].max() < 5e-3, err
+    assert np.abs(x[:, 3:5]).max() < 0.1
+    assert json.loads(pstats.read_text())["failsafe_events"] == 0
