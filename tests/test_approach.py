@@ -172,3 +172,82 @@ def test_mpc1_robust_docks_where_the_paper_mpc1_rolls_over(target):
     d = np.asarray(target[:3])
     over = (log.x[:, :3] @ d) / (d @ d)                           # progress along the step
     assert over.max() < 1.05                                      # no overshoot beyond 5 %
+
+
+RESTART_SCENARIO = """
+name = "restart-test"
+vehicle = "naminow-d"
+duration_s = 18.0
+Ts = 0.1
+physics_rate_hz = 100.0
+seed = 5
+
+[[reference]]
+t = 0.0
+eta = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+[current]                 # horizontal: in failsafe the buoyant hull rises, nothing pushes it
+kind = "constant"
+velocity = [0.2, 0.2, 0.0]
+
+[ins]
+sigma = [1e-3, 1e-3, 1e-3, 5e-4, 5e-4, 5e-4, 5e-3, 5e-3, 5e-3, 1e-3, 1e-3, 1e-3]
+"""
+
+
+def test_a_restarted_bridge_redocks_a_risen_hull_without_overshoot(tmp_path):
+    """Bridge SIGKILL mid-run: the plant fails safe (zero wrench) and the buoyant hull rises
+    about 1 m until a new bridge is up. The new controller plans the way back from where the
+    hull is: overshoot at most 20 % of the distance, no roll-over, docked again."""
+    import json
+    import signal
+    import subprocess
+    import time
+
+    from auv_hil.harness.procs import free_port, service_cmd, service_env
+
+    sc = tmp_path / "restart.toml"
+    sc.write_text(RESTART_SCENARIO)
+    url = f"udp://127.0.0.1:{free_port()}"
+    ready, stats, rec = tmp_path / "ready", tmp_path / "plant.json", tmp_path / "rec.npz"
+    env = service_env()
+    plant = subprocess.Popen(service_cmd("plant", "--scenario", str(sc), "--clock", "realtime",
+                                         "--listen", url, "--ready-file", str(ready),
+                                         "--stats-json", str(stats), "--record", str(rec)),
+                             env=env, stderr=subprocess.DEVNULL)
+    bridge_args = ("bridge", "--controller", "mpc1-robust", "--connect", url, "--scenario",
+                   str(sc), "--clock", "realtime")
+    b1 = subprocess.Popen(service_cmd(*bridge_args), env=env, stderr=subprocess.DEVNULL)
+    b2 = None
+    try:
+        deadline = time.monotonic() + 120
+        while not ready.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(2.0)
+        b1.send_signal(signal.SIGKILL)
+        b1.wait()
+        time.sleep(3.0)                  # + the new bridge's start-up: about 1 m of rise
+        b2 = subprocess.Popen(service_cmd(*bridge_args), env=env, stderr=subprocess.DEVNULL)
+        assert plant.wait(timeout=60) == 0
+    finally:
+        for b in (b1, b2):
+            if b is not None and b.poll() is None:
+                b.send_signal(signal.SIGTERM)
+                b.wait(timeout=20)
+        plant.kill()
+    s = json.loads(stats.read_text())
+    assert s["failsafe_events"] == 1 and s["cmds_rejected_invalid"] == 0
+    back = s["failsafe_periods"][0]["exit_s"]
+    assert back is not None
+    r = np.load(rec)
+    t, x = r["t"], r["x"]
+    after = t >= back
+    z0 = x[after][0, 2]
+    print(f"new bridge in control at t = {back:.2f} s with the hull at z = {z0:.3f} m; "
+          f"after: z max {x[after, 2].max():.3f} m, min {x[after, 2].min():.3f} m")
+    assert z0 < -0.6                                  # it did rise, towards a metre
+    overshoot = max(0.0, x[after, 2].max()) / abs(z0)  # past the target depth (z = 0, down)
+    assert overshoot <= 0.2, overshoot
+    assert np.abs(x[:, 3:5]).max() < 0.5              # no roll-over
+    tail = t >= t[-1] - 1.0
+    assert np.abs(x[tail, :3]).mean(axis=0).max() < 0.02   # docked again
