@@ -69,7 +69,8 @@ class Recorder:
         N = 20
 
     def __init__(self):
-        self.refs, self.resets = [], 0
+        from auv_hil.controllers.base import StepInfo
+        self.refs, self.resets, self.info = [], 0, StepInfo()
 
     def step(self, t, eta, nu, ref, tau_applied=None):
         self.refs.append(np.array(ref))

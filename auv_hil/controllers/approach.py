@@ -19,6 +19,7 @@ within pi of the measured attitude).
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -151,8 +152,13 @@ class ApproachController(Controller):
 
     def step(self, t: float, eta_meas: np.ndarray, nu_meas: np.ndarray, eta_ref: np.ndarray,
              tau_applied: np.ndarray | None = None) -> np.ndarray:
+        """The inner controller's step on the planned reference; ``info.step_us`` is the
+        whole step, planning included."""
+        t0 = time.perf_counter()
         eta = np.asarray(eta_meas, float)
         ref = np.asarray(eta_ref, float)
         if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(ref))):
             raise ValueError("controller input must be finite (eta, nu, eta_ref)")
-        return self.inner.step(t, eta, nu_meas, self.reference(float(t), eta, ref), tau_applied)
+        tau = self.inner.step(t, eta, nu_meas, self.reference(float(t), eta, ref), tau_applied)
+        self.inner.info.step_us = (time.perf_counter() - t0) * 1e6
+        return tau
