@@ -336,3 +336,22 @@ def test_make_controller_refuses_unknown_names_and_fields(naminow):
     with pytest.raises(ConfigError, match="Nu"):
         make_controller("mpc1", naminow, 0.1, N=2, Nu=3)
     assert not make_controller("mpc2", naminow, 0.1, fast=False).fast
+    with pytest.raises(ConfigError, match="output_increment"):
+        make_controller("mpc1", naminow, 0.1, output_increment="constant")
+    with pytest.raises(ConfigError, match="dy_from"):
+        make_controller("mpc1", naminow, 0.1, dy_from="gps")
+
+
+def test_paper_presets_have_no_approach_and_the_others_wrap_the_same_algorithm(naminow):
+    from auv_hil.controllers import MPC1, MPC2, MPC3, ApproachController
+
+    for name, algo in (("mpc1", MPC1), ("mpc2", MPC2), ("mpc3", MPC3)):
+        c = make_controller(name, naminow, 0.1)
+        assert type(c) is algo and c.tuning.approach is None
+        assert c.tuning.output_increment == "held" and c.tuning.dy_from == "position"
+    for name, algo in (("mpc1-robust", MPC1), ("mpc2-approach", MPC2), ("mpc3-approach", MPC3)):
+        c = make_controller(name, naminow, 0.1)
+        assert isinstance(c, ApproachController) and type(c.inner) is algo
+        assert c.name == name and c.tuning is c.inner.tuning
+    # the approach can be switched off by a tuning override: the bare algorithm
+    assert type(make_controller("mpc1-robust", naminow, 0.1, approach=None)) is MPC1
