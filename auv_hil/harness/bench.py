@@ -39,14 +39,15 @@ def controllers(sc, model) -> dict:
     for name in ("mpc1", "mpc1-robust", "mpc2", "mpc3"):
         ctrl = make_controller(name, model, sc.Ts)
         warm_up(ctrl, sc.Ts, sc.eta0, sc.nu0, sc.eta_ref(sc.duration_s))
-        if isinstance(ctrl, MPC1):
-            ctrl.profile = {k: [] for k in ("model_us", "terminal_us", "prediction_us",
-                                            "qp_us")}
+        mpc = getattr(ctrl, "inner", ctrl)   # behind an approach planner, the MPC itself
+        if isinstance(mpc, MPC1):
+            mpc.profile = {k: [] for k in ("model_us", "terminal_us", "prediction_us",
+                                           "qp_us")}
         log = run_closed_loop(sc, model, ctrl)
         out[name] = {"step_us": _stats(log.step_us), "wall_s": log.wall_s}
-        if isinstance(ctrl, MPC1):
-            out[name]["breakdown_us"] = {k: _stats(v[1:]) for k, v in ctrl.profile.items()}
-            out[name]["dare_fallbacks"] = ctrl.dare_fallbacks
+        if isinstance(mpc, MPC1):
+            out[name]["breakdown_us"] = {k: _stats(v[1:]) for k, v in mpc.profile.items()}
+            out[name]["dare_fallbacks"] = mpc.dare_fallbacks
     return out
 
 
