@@ -12,6 +12,7 @@ from auv_hil.link.wire import ardusub
 from auv_hil.link.wire.signing import load_key
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
+from auv_hil.service.flags import KERNELS
 from bridge.autopilot import AUTOPILOTS
 from bridge.operator import DEFAULT_ENVELOPE
 
@@ -45,11 +46,14 @@ class BridgeConfig:
     signing_key: str | None = None
     insecure: bool = False
     busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
+    kernels: str = "compiled"   # "numpy": the numpy reference, numba never loaded
     ready_file: str | None = None   # written once warmed up and linked (as READY=1)
     gcs: str | None = None      # udp://HOST:PORT of the operator's ground station (bridge.operator)
     operator_envelope: tuple[float, ...] = DEFAULT_ENVELOPE   # |x| |y| |z| (m) |yaw| (rad) at most
 
     def validate(self) -> None:
+        if self.kernels not in KERNELS:
+            raise ConfigError(f"kernels must be one of {KERNELS}, got {self.kernels!r}")
         if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
             raise ConfigError(f"busy_poll_us must be in [0, {MAX_BUSY_POLL_US}] us, got "
                               f"{self.busy_poll_us}")

@@ -26,7 +26,7 @@ class Predictor:
     def __init__(self, model: Model, max_step: float = 0.01, compiled: bool = True) -> None:
         self.model, self.max_step, self.compiled = model, max_step, compiled
         if compiled:
-            from auv_hil.model.compiled import pack_current, pack_model
+            from auv_hil.model.packing import pack_current, pack_model
             self._p, self._c = pack_model(model), pack_current(_NO_CURRENT)
             self._out = np.empty(13)
 

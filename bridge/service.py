@@ -77,14 +77,15 @@ class BridgeService:
                      else NativeLink(cfg.target_system, cfg.target_component))
         self.sc = load_scenario(cfg.scenario)
         self.model = model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
-        self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp)
+        compiled = cfg.kernels == "compiled"
+        self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp, fast=compiled)
         # every kernel compiled (or loaded) before the link comes up and READY=1 is sent
         warm_up(self.ctrl, self.sc.Ts, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
         self._t_now = 0.0   # vehicle time of the state being served (for fault windows)
         if cfg.inject_qp_failure:
             self.ctrl.inject_qp_failure(lambda: any(
                 a <= self._t_now < a + dur for a, dur in cfg.inject_qp_failure))
-        self.predict = Predictor(model)
+        self.predict = Predictor(model, compiled=compiled)
         self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
         screen = FrameScreen((d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_TIMESYNC,
                               *self.link.state_ids), source=cfg.target_system)

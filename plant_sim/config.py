@@ -8,6 +8,7 @@ from auv_hil.errors import ConfigError
 from auv_hil.link.endpoint import MAX_BUSY_POLL_US
 from auv_hil.link.transport.impair import Impairment
 from auv_hil.link.wire import ardusub
+from auv_hil.service.flags import KERNELS
 
 CLOCKS = ("lockstep", "realtime")
 PROFILES = ("auv-hil", "ardusub")
@@ -43,9 +44,12 @@ class PlantConfig:
     ready_file: str | None = None
     profile: str = "auv-hil"
     busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
+    kernels: str = "compiled"   # "numpy": the numpy reference, numba never loaded
     manual_max_wrench: tuple[float, ...] = ardusub.DEFAULT_MANUAL_MAX
 
     def validate(self) -> None:
+        if self.kernels not in KERNELS:
+            raise ConfigError(f"kernels must be one of {KERNELS}, got {self.kernels!r}")
         if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
             raise ConfigError(f"busy_poll_us must be in [0, {MAX_BUSY_POLL_US}] us, got "
                               f"{self.busy_poll_us}")

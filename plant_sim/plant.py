@@ -37,7 +37,7 @@ class Plant:
         self._s0 = quat_state(np.concatenate((np.asarray(eta0, float), np.asarray(nu0, float))))
         self.compiled = compiled
         if compiled:
-            from auv_hil.model.compiled import pack_current, pack_model
+            from auv_hil.model.packing import pack_current, pack_model
             self._p, self._c = pack_model(model), pack_current(current)
             self._out = np.empty(13)
         self.reset()

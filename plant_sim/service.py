@@ -70,7 +70,9 @@ class PlantService:
         if cfg.duration is not None:
             self.sc = self.sc.with_(duration_s=float(cfg.duration))
         self.model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
-        self.plant = Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0)
+        compiled = cfg.kernels == "compiled"
+        self.plant = Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0,
+                           compiled=compiled)
         self.ins = INS(self.sc.ins_sigma, self.sc.seed, self.sc.ins_noise)
         self.link = PlantLink(cfg, self.sc.ins_sigma if self.sc.ins_noise else np.zeros(12))
         self.stop = stop if stop is not None else StopFlag()
@@ -89,7 +91,8 @@ class PlantService:
         self.wall_s = 0.0
         self._t_first: float | None = None   # wall time the controller first answered
         self._t_last: float | None = None
-        Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0).step(
+        Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0,
+              compiled=compiled).step(
             np.zeros(6), 1)  # load the compiled kernel before the clock starts
 
     # -- helpers ------------------------------------------------------------------------------

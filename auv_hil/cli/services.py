@@ -73,7 +73,8 @@ def _run_plant(args) -> int:
                       compute_delay_ms=args.compute_delay_ms,
                       wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
                       impairment=impairment_from(args), signing_key=args.signing_key,
-                      insecure=args.insecure, busy_poll_us=args.busy_poll_us)
+                      insecure=args.insecure, busy_poll_us=args.busy_poll_us,
+                      kernels=args.kernels)
     return serve("plant", cfg, PlantService, args)
 
 
@@ -139,6 +140,7 @@ def _run_bridge(args) -> int:
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
                        signing_key=args.signing_key, insecure=args.insecure,
                        busy_poll_us=args.busy_poll_us, ready_file=args.ready_file,
+                       kernels=args.kernels,
                        gcs=args.gcs,
                        **({"operator_envelope": tuple(args.operator_envelope)}
                           if args.operator_envelope else {}))

@@ -168,7 +168,6 @@ class PredictiveController(Controller):
         from auv_hil.controllers.condense import InputConstraints
         from auv_hil.controllers.qp import make_qp
         from auv_hil.controllers.tuning import diag6
-        from auv_hil.model.compiled import pack_model
 
         super().__init__(model, Ts)
         self.fast = fast
@@ -183,6 +182,8 @@ class PredictiveController(Controller):
                                        lim.dtau_max if lim else None)
         self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
         # the packed model for the compiled kernels; the reference path (fast=False) has none
+        if fast:
+            from auv_hil.model.packing import pack_model
         self._packed = pack_model(model) if fast else None
         self._qd = np.ascontiguousarray(np.diag(self.Q))
         self._rd = np.ascontiguousarray(np.diag(self.R))

@@ -12,6 +12,9 @@ What the reference does with general matrices, this does with the structure of t
   1e-13 relative, so P equals the exact solution to rounding; when it does not converge (first
   step, after a reset, a closed loop that is not stable under the warm start) the caller falls
   back to scipy's exact solver.
+
+The kernels here compile the model's kernels into themselves: their cache is dropped when the
+model's source is newer (``auv_hil.controllers.kernel_cache``).
 """
 
 from __future__ import annotations
@@ -19,7 +22,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from auv_hil.controllers.kernel_cache import drop_stale
 from auv_hil.model.compiled import M_A, M_RB, MINV, coriolis_add, damping_add, kinematics
+
+drop_stale()   # before numba loads any of the kernels below from its cache
 
 
 @njit(cache=True)

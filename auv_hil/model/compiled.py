@@ -21,8 +21,8 @@ Frames and units as in ``dynamics``: eta in NED (m, rad); nu, nu_c and tau in bo
 (m/s, rad/s; N, N m); body origin at the CB.
 
 numba's on-disk cache (``cache=True``) checks only the file of the cached function: the
-controllers' kernels, which compile these four into themselves, do not see an edit here. After
-changing this file, delete ``auv_hil/controllers/__pycache__/*.nbi`` and ``*.nbc``.
+controllers' kernels, which compile these four into themselves, would not see an edit here, so
+``auv_hil.controllers.kernel_cache`` drops their cache when this file is newer.
 """
 
 from __future__ import annotations
@@ -32,45 +32,21 @@ import math
 import numpy as np
 from numba import njit
 
-from auv_hil.model.current import Current
-from auv_hil.model.dynamics import Model
-
-# Packed model layout: p = pack_model(model), float64, SIZE entries; 6x6 blocks row-major.
-MINV = slice(0, 36)        # M^-1 = (M_RB + M_A)^-1
-M_RB = slice(36, 72)       # rigid-body inertia about the body origin (kg, kg m, kg m^2)
-M_A = slice(72, 108)       # added mass, M_A = -[derivatives] (Fossen's sign convention)
-W = 108                    # weight (N)
-B = 109                    # buoyancy (N)
-R_G = slice(110, 113)      # centre of gravity in body FRD (m)
-R_B = slice(113, 116)      # centre of buoyancy in body FRD (m)
-DAMP = slice(116, 126)     # quadratic damping derivatives, in DAMPING_KEYS order
-SIN_MARGIN = 126           # sin(pitch margin): |cos theta| below it is refused
-SIZE = 127
-
-DAMPING_KEYS = ("Xuu", "Yvv", "Zww", "Kpp", "Mqq", "Nrr", "Yrr", "Zqq", "Mww", "Nvv")
-"""Order of the damping coefficients in ``p[DAMP]`` (SNAME names; N s^2/m^2, N m s^2, ...)."""
-
-_KIND = {"none": 0, "constant": 1, "paper": 2}
-
-
-def pack_model(model: Model) -> np.ndarray:
-    """The flat float64 parameter vector of a model, laid out as the slices above."""
-    p = np.empty(SIZE)
-    p[MINV] = model.Minv.ravel()
-    p[M_RB] = model.M_RB.ravel()
-    p[M_A] = model.M_A.ravel()
-    p[W], p[B] = model.W, model.B
-    p[R_G] = model.r_g
-    p[R_B] = model.r_b
-    p[DAMP] = [model.dmp[k] for k in DAMPING_KEYS]
-    p[SIN_MARGIN] = math.sin(model.pitch_margin)
-    return p
-
-
-def pack_current(cur: Current) -> np.ndarray:
-    """Flat parameter vector of a current model: kind, V_c, beta_c, d_c, offset flag, nu_c."""
-    return np.array([_KIND[cur.kind], cur.V_c, cur.beta_c, cur.d_c,
-                     1.0 if cur.offset_on_heave else 0.0, *cur.velocity])
+from auv_hil.model.packing import (  # noqa: F401  (the layout, read by every kernel)
+    DAMP,
+    DAMPING_KEYS,
+    M_A,
+    M_RB,
+    MINV,
+    R_B,
+    R_G,
+    SIN_MARGIN,
+    SIZE,
+    B,
+    W,
+    pack_current,
+    pack_model,
+)
 
 
 @njit(cache=True)

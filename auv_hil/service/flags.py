@@ -45,6 +45,7 @@ def number(lo: float, hi: float = float("inf"), lo_open: bool = False):
 
 positive = number(0.0, lo_open=True)
 nonneg = number(0.0)
+KERNELS = ("compiled", "numpy")
 fraction = number(0.0, 1.0)
 
 
@@ -139,6 +140,10 @@ def add_service_args(p: argparse.ArgumentParser) -> None:
     from auv_hil.link.endpoint import MAX_BUSY_POLL_US
     p.add_argument("-v", "--verbose", action="store_true")
     add_cpu_arg(p)
+    p.add_argument("--kernels", choices=KERNELS, default="compiled",
+                   help="compiled (default): numba kernels, loaded from the cache; numpy: the "
+                   "numpy reference, same results to 1e-9, slower steps, no numba and no "
+                   "kernel cache (a service of about 100 MB less memory, for small computers)")
     p.add_argument("--busy-poll-us", type=number(0.0, MAX_BUSY_POLL_US), default=0.0,
                    metavar="US", help="before each blocking wait on the link, poll it without "
                    "sleeping for up to US microseconds (default 0: never spin). For a service "
