@@ -211,9 +211,9 @@ def _run_bench(args) -> int:
     from auv_hil.harness.bench import print_report, run_bench
     from auv_hil.service.runtime import write_json
     res = run_bench(with_sitl=not args.no_sitl, with_flood=not args.no_flood)
-    print_report(res)
-    if args.json:
+    if args.json:   # first: a report that fails to print loses no measurement
         write_json(args.json, res)
+    print_report(res)
     return 0
 
 

@@ -231,6 +231,8 @@ def print_report(r: dict) -> None:
         print(f"| {k[:-3]} | {v['median']:.1f} | {v['p99']:.1f} |")
     print("\n| QP backend | solve median us | p99 us | max rel. error vs DAQP |\n|---|---|---|---|")
     for k, v in r["qp"].items():
+        if not isinstance(v, dict):   # the wrapper's own cost, printed below
+            continue
         print(f"| {k} | {v['solve_us']['median']:.0f} | {v['solve_us']['p99']:.0f} | "
               f"{v['max_rel_err_vs_daqp']:.1e} |")
     pl = r["plant"]
