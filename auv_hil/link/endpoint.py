@@ -113,7 +113,8 @@ class Endpoint:
         self.codec = Codec(spec.sysid, spec.compid)
         if spec.signing_key:
             self.codec.setup_signing(load_key(spec.signing_key))
-        t = open_transport(spec.url, spec.side, spec.topic_sysid, spec.zenoh_connect)
+        t = open_transport(spec.url, spec.side, spec.topic_sysid, spec.zenoh_connect,
+                           polled=spec.busy_poll_us > 0)
         self.transport: Transport = (spec.impairment or Impairment()).wrap(t)
         self.gcs = UdpSender(spec.gcs) if spec.gcs else None
         self.tlog = Tlog(spec.tlog)

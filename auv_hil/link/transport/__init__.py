@@ -8,7 +8,7 @@ from auv_hil.link.transport.base import SIDES, Transport, parse_url
 
 
 def open_transport(url: str, side: str, sysid: int = 1,
-                   zenoh_connect: str | None = None) -> Transport:
+                   zenoh_connect: str | None = None, polled: bool = False) -> Transport:
     """Open the transport named by ``url`` for the vehicle or the controller side."""
     if side not in SIDES:
         raise ValueError(f"side must be one of {SIDES}")
@@ -17,6 +17,6 @@ def open_transport(url: str, side: str, sysid: int = 1,
         from auv_hil.link.transport.udp import UdpTransport
         return UdpTransport(host, port, listen=(side == "vehicle"))
     from auv_hil.link.transport.zenoh_link import ZenohTransport
-    return ZenohTransport(host, port, side, sysid, zenoh_connect)
+    return ZenohTransport(host, port, side, sysid, zenoh_connect, polled)
 
 __all__ = ["Transport", "open_transport", "parse_url"]

@@ -14,9 +14,13 @@ from __future__ import annotations
 
 import json
 import queue
+import time
 
 from auv_hil.errors import ConfigError, ServiceError
 from auv_hil.link.transport.base import Transport
+
+POLL_SPIN_S = 0.02    # polled mode: spin at most this long per wait by default ...
+POLL_NAP_S = 0.0005   # ... then nap this long between polls
 
 
 def key(sysid: int, stream: str) -> str:
@@ -41,7 +45,7 @@ def zenoh_config(mode: str, listen: list[str], connect: list[str], lowlatency: b
 
 class ZenohTransport(Transport):
     def __init__(self, host: str, port: int, side: str, sysid: int,
-                 zenoh_connect: str | None = None) -> None:
+                 zenoh_connect: str | None = None, polled: bool = False) -> None:
         import zenoh
 
         self.url = f"zenoh://{host}:{port}"
@@ -61,8 +65,12 @@ class ZenohTransport(Transport):
         self._closed = False
         self.pub = self.session.declare_publisher(
             key(sysid, out), express=True, congestion_control=zenoh.CongestionControl.DROP)
-        self.sub = self.session.declare_subscriber(
-            key(sysid, inn), lambda s: self._q.put(s.payload.to_bytes()))
+        if polled:   # Zenoh's own FIFO channel, filled without Python: try_recv polls it
+            self.sub = self.session.declare_subscriber(key(sysid, inn))
+        else:        # a callback into a queue that recv can wait on with a timeout
+            self.sub = self.session.declare_subscriber(
+                key(sysid, inn), lambda s: self._q.put(s.payload.to_bytes()))
+        self.polled = polled
 
     def send(self, data: bytes) -> bool:
         try:
@@ -75,10 +83,44 @@ class ZenohTransport(Transport):
         """The next sample's payload, or None after ``timeout`` s; ServiceError once closed."""
         if self._closed:
             raise ServiceError(f"{self.url}: receive on a closed session")
+        if self.polled:
+            return self._poll(timeout, POLL_SPIN_S)
         try:
             return self._q.get(timeout=timeout)
         except queue.Empty:
             return None
+
+    def _poll(self, timeout: float | None, spin: float) -> bytes | None:
+        """Polled mode: spin on Zenoh's channel (no Python thread is involved in delivery, so
+        spinning takes nothing from it) for up to ``spin`` s of the wait, then nap between
+        polls until ``timeout``, so a long timeout does not burn its whole length."""
+        start = time.monotonic()
+        end = start + (1e9 if timeout is None else max(timeout, 0.0))
+        while True:
+            sample = self.sub.try_recv()
+            if sample is not None:
+                return sample.payload.to_bytes()
+            now = time.monotonic()
+            if now >= end:
+                return None
+            if now - start > spin:
+                time.sleep(min(POLL_NAP_S, end - now))
+
+    def recv_many(self, timeout: float | None, limit: int,
+                  spin: float = 0.0) -> list[tuple[bytes, object]]:
+        if not self.polled:
+            return super().recv_many(timeout, limit, spin)
+        if self._closed:
+            raise ServiceError(f"{self.url}: receive on a closed session")
+        first = self._poll(timeout, spin or POLL_SPIN_S)
+        out: list[tuple[bytes, object]] = []
+        while first is not None:
+            out.append((first, None))
+            if len(out) >= limit:
+                break
+            sample = self.sub.try_recv()
+            first = None if sample is None else sample.payload.to_bytes()
+        return out
 
     def close(self, timeout: float = 2.0) -> None:
         """Close the session, waiting at most ``timeout`` s: a session whose router just went
