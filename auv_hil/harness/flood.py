@@ -161,8 +161,15 @@ def run_flood(opt: FloodOptions) -> dict:
             env=env, stderr=subprocess.PIPE, text=True))
         plant, relay_p, bridge = procs
         try:
-            plant.wait(timeout=sc.duration_s + 120)
-            bridge.terminate()         # before the relay ends: no state timeout at the end
+            # the plant writes its stats as its run ends: stop the bridge then, before it can
+            # count the plant's silence on the way out as a state timeout
+            deadline = time.monotonic() + sc.duration_s + 120
+            while plant.poll() is None and not (d_ / "plant.json").exists():
+                if time.monotonic() > deadline:
+                    raise subprocess.TimeoutExpired(plant.args, sc.duration_s + 120)
+                time.sleep(0.02)
+            bridge.terminate()
+            plant.wait(timeout=60)
             relay_p.wait(timeout=30)   # it floods 2 s past the plant's run, then reports
         except subprocess.TimeoutExpired:
             raise ServiceError("flood: the plant or the relay did not finish") from None
