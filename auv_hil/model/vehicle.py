@@ -1,7 +1,8 @@
 """Vehicle parameters as data: load, validate and assemble the constant inertia matrices.
 
-A vehicle file is TOML with three tables (``rigid_body``, ``added_mass``, ``damping``); every
-parameter is an inline table ``{ value, unit, source }``. The unit is checked against the unit the
+A vehicle file is TOML with three tables (``rigid_body``, ``added_mass``, ``damping``) and two
+optional ones (``linear_damping``, ``thrusters``: ``auv_hil.model.thrusters``); every parameter
+is an inline table ``{ value, unit, source }``. The unit is checked against the unit the
 model expects, so a file written in other units fails loudly instead of silently.
 
 Frames: body-fixed FRD axes with the origin at the centre of buoyancy (CB); ``r_g`` and ``r_b`` are
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from auv_hil.errors import ConfigError
+from auv_hil.model.thrusters import Thrusters, thrusters_from_section
 from auv_hil.model.tomlcheck import Section, builtin_names, data_file, load_toml
 
 # key -> expected unit, per table
@@ -26,6 +28,9 @@ _ADDED = {"Xudot": "kg", "Yvdot": "kg", "Zwdot": "kg", "Kpdot": "kg*m^2", "Mqdot
           "Nrdot": "kg*m^2", "Yrdot": "kg*m", "Zqdot": "kg*m", "Mwdot": "kg*m", "Nvdot": "kg*m"}
 _DAMP = {"Xuu": "kg/m", "Yvv": "kg/m", "Zww": "kg/m", "Kpp": "kg*m^2", "Mqq": "kg*m^2",
          "Nrr": "kg*m^2", "Yrr": "kg*m", "Zqq": "kg*m", "Mww": "kg", "Nvv": "kg"}
+# optional: linear damping, D_L = -diag(Xu, Yv, Zw, Kp, Mq, Nr), so D_L nu = -[Xu u, ...]
+_LINEAR = {"Xu": "kg/s", "Yv": "kg/s", "Zw": "kg/s", "Kp": "kg*m^2/s", "Mq": "kg*m^2/s",
+           "Nr": "kg*m^2/s"}
 _POSITIVE = {"m", "g", "B", "rho", "length", "diameter", "Ix", "Iy", "Iz"}
 
 
@@ -41,6 +46,9 @@ class Vehicle:
     Attributes hold the rigid-body quantities (``m`` kg, ``W``/``B`` N, ``r_g``/``r_b`` m,
     ``I0`` kg m^2 about the body origin), the SNAME added-mass derivatives ``added`` and the
     quadratic damping derivatives ``damping`` (dicts keyed as in the file), and ``sources``.
+    ``linear_damping`` (Xu ... Nr, empty when the file has none) and ``thrusters`` (None when
+    the file has none) are optional; the controllers' model does not use them (yet): the
+    ardupilot-json plant does.
     """
 
     name: str
@@ -57,6 +65,8 @@ class Vehicle:
     damping: dict[str, float]
     sources: dict[str, str] = field(default_factory=dict)
     path: str = ""
+    linear_damping: dict[str, float] = field(default_factory=dict)
+    thrusters: Thrusters | None = None
 
     @property
     def W(self) -> float:
@@ -99,7 +109,8 @@ class Vehicle:
         added = {k: v * added_scale * per.get(k, 1.0) for k, v in self.added.items()}
         damp = {k: v * damping_scale * per.get(k, 1.0) for k, v in self.damping.items()}
         return Vehicle(self.name, self.m, self.g, self.B, self.rho, self.length, self.diameter,
-                       self.r_g, self.r_b, self.I0, added, damp, self.sources, self.path)
+                       self.r_g, self.r_b, self.I0, added, damp, self.sources, self.path,
+                       self.linear_damping, self.thrusters)
 
 
 def _param(sec: Section, key: str, unit: str, n: int | None = None) -> tuple[object, str]:
@@ -130,6 +141,16 @@ def vehicle_from_dict(data: dict, where: str) -> Vehicle:
             n = 3 if key in ("r_g", "r_b") else None
             vals[key], sources[key] = _param(sec, key, unit, n)
         sec.done()
+    linear: dict[str, float] = {}
+    if top.has("linear_damping"):
+        sec = top.section("linear_damping")
+        for key, unit in _LINEAR.items():
+            linear[key], sources[key] = _param(sec, key, unit)
+            if linear[key] > 0:
+                raise sec.err(key, f"linear damping derivative must be <= 0 (it dissipates "
+                              f"energy), got {linear[key]}")
+        sec.done()
+    thrusters = thrusters_from_section(top.section("thrusters")) if top.has("thrusters") else None
     top.done()
     I0 = np.array([[vals["Ix"], -vals["Ixy"], -vals["Ixz"]],
                    [-vals["Ixy"], vals["Iy"], -vals["Iyz"]],
@@ -138,7 +159,7 @@ def vehicle_from_dict(data: dict, where: str) -> Vehicle:
                   length=vals["length"], diameter=vals["diameter"],
                   r_g=np.array(vals["r_g"]), r_b=np.array(vals["r_b"]), I0=I0,
                   added={k: vals[k] for k in _ADDED}, damping={k: vals[k] for k in _DAMP},
-                  sources=sources, path=where)
+                  sources=sources, path=where, linear_damping=linear, thrusters=thrusters)
     check_physical(veh, where)
     return veh
 
