@@ -10,7 +10,8 @@ from auv_hil.link.transport.impair import Impairment
 from auv_hil.link.wire import ardusub
 
 CLOCKS = ("lockstep", "realtime")
-PROFILES = ("auv-hil", "ardusub")
+PROFILES = ("auv-hil", "ardusub", "ardupilot-json")
+RELEASES = ("thrust", "start")   # ardupilot-json: when the moored vehicle is let go
 # An absurd-wrench guard, not a thruster model: commands beyond it are refused, never applied.
 DEFAULT_MAX_WRENCH = (2000.0, 2000.0, 2000.0, 1000.0, 1000.0, 1000.0)
 
@@ -44,6 +45,8 @@ class PlantConfig:
     profile: str = "auv-hil"
     busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
     manual_max_wrench: tuple[float, ...] = ardusub.DEFAULT_MANUAL_MAX
+    release: str = "thrust"     # ardupilot-json: "thrust" (first thruster outside its dead
+                                # band) or "start" (at once)
 
     def validate(self) -> None:
         if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
@@ -53,6 +56,15 @@ class PlantConfig:
             raise ConfigError(f"profile must be one of {PROFILES}, got {self.profile!r}")
         if self.profile == "ardusub":
             ardusub.require_realtime(self.clock)
+        if self.profile == "ardupilot-json":
+            if self.clock != "lockstep":
+                raise ConfigError("ardupilot-json is lockstep on the firmware's frame counter: "
+                                  "leave clock unset (or lockstep)")
+            if not self.listen.startswith("udp://"):
+                raise ConfigError(f"ardupilot-json listens on udp://HOST:PORT (SITL's JSON "
+                                  f"physics port, 9002 + 10 x instance), got {self.listen}")
+        if self.release not in RELEASES:
+            raise ConfigError(f"release must be one of {RELEASES}, got {self.release!r}")
         ardusub.check_scale(self.manual_max_wrench)
         if self.clock not in CLOCKS:
             raise ConfigError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
@@ -77,6 +89,9 @@ class PlantConfig:
         self.validate()
         sc = load_scenario(self.scenario)
         load_vehicle(sc.vehicle)
+        if self.profile == "ardupilot-json":
+            from plant_sim.json_physics import require_thrusters
+            require_thrusters(sc.vehicle)
         for url in (self.listen, self.gcs):
             if url:
                 parse_url(url)

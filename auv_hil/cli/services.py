@@ -26,9 +26,17 @@ def _plant(sub) -> None:
     p.add_argument("--scenario", required=True, help="built-in scenario or TOML path")
     p.add_argument("--clock", choices=("lockstep", "realtime"),
                    help="default lockstep (realtime with --profile ardusub)")
-    p.add_argument("--profile", choices=("auv-hil", "ardusub"), default="auv-hil",
+    p.add_argument("--profile", choices=("auv-hil", "ardusub", "ardupilot-json"),
+                   default="auv-hil",
                    help="ardusub: behave like an ArduSub flight controller (ATTITUDE + "
-                   "LOCAL_POSITION_NED out, MANUAL_CONTROL in; real time)")
+                   "LOCAL_POSITION_NED out, MANUAL_CONTROL in; real time). ardupilot-json: be "
+                   "ArduPilot SITL's external physics (--model JSON): servo PWM in, IMU and "
+                   "position out, lockstep on the firmware's frames; --listen its JSON port "
+                   "(udp://127.0.0.1:9002)")
+    p.add_argument("--release", choices=("thrust", "start"), default="thrust",
+                   help="ardupilot-json: hold the vehicle still at the scenario's start until a "
+                   "thruster first runs (thrust, the default) or not at all (start); the "
+                   "scenario's clock starts then")
     p.add_argument("--listen", required=True, metavar="URL",
                    help="udp://HOST:PORT or zenoh://HOST:PORT to serve the controller on")
     p.add_argument("--gcs", metavar="udp://HOST:PORT", help="also stream to a ground station")
@@ -73,7 +81,11 @@ def _run_plant(args) -> int:
                       compute_delay_ms=args.compute_delay_ms,
                       wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
                       impairment=impairment_from(args), signing_key=args.signing_key,
-                      insecure=args.insecure, busy_poll_us=args.busy_poll_us)
+                      insecure=args.insecure, busy_poll_us=args.busy_poll_us,
+                      release=args.release)
+    if args.profile == "ardupilot-json":
+        from plant_sim.json_physics import JsonPhysicsService
+        return serve("plant", cfg, JsonPhysicsService, args)
     return serve("plant", cfg, PlantService, args)
 
 

@@ -1,0 +1,301 @@
+"""``auv-hil plant --profile ardupilot-json``: the plant as ArduPilot's external physics.
+
+ArduSub's SITL (``--model JSON``) sends a servo packet per physics frame and waits for the state
+(``plant_sim.json_protocol``): this loop is lockstep on its frame counter at its frame rate
+(1200 Hz for Sub). Per frame: the thrusters' PWM -> thrust -> tau (``auv_hil.model.thrusters``),
+one RK4 step of the vehicle with its linear damping under the scenario's current, and the reply
+(``plant_sim.json_kernel``). One rule each:
+
+* a packet that is short, has a bad magic, a zero frame rate or a thruster pulse outside the
+  curve's range is refused, counted by kind (``refused_by_kind``), logged (rate-limited) and not
+  answered; the next good one is served;
+* the same frame_count again is a re-send: the last reply goes out again, nothing is stepped;
+* a frame_count ahead by more than one is a gap ("missed N input frames", counted): the physics
+  catches up by as many steps;
+* a frame_count that goes back is a firmware restart: the vehicle is put back where the
+  scenario starts and moored again.
+
+Mooring: until ``release`` ("thrust": the first frame with a thruster outside its dead band, i.e.
+when the autopilot first drives it after arming; "start": at once) the vehicle is held still at
+the scenario's initial pose, as on a cradle while the firmware boots and its estimator converges.
+The scenario's clock (reference, current, the recorded truth) starts at the release and the run
+ends ``duration`` later: the truth is recorded at every control instant (``--record``), the stats
+written, and the process exits 0. With ``--gcs`` the truth also streams as ODOMETRY (with
+ATTITUDE_QUATERNION and LOCAL_POSITION_NED) to a ground station.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+
+from auv_hil.errors import ConfigError, ServiceError
+from auv_hil.link.transport.base import parse_url
+from auv_hil.link.transport.udp import UdpSender
+from auv_hil.link.wire import dialect as d
+from auv_hil.link.wire import messages as msg
+from auv_hil.link.wire.codec import Codec
+from auv_hil.model.compiled import pack_current, pack_model
+from auv_hil.model.dynamics import Model
+from auv_hil.model.kinematics import Rzyx
+from auv_hil.model.scenario import load_scenario
+from auv_hil.model.vehicle import load_vehicle
+from auv_hil.service.runtime import RateLimitedLog, StopFlag, Tlog, percentiles_ms, write_stats
+from auv_hil.service.sdnotify import Notifier
+from plant_sim.config import PlantConfig
+from plant_sim.json_kernel import SENSORS, frame_step, linear_damping, still_sensors
+from plant_sim.json_protocol import BadPacket, ServoPacket, check_pwm, encode_reply, parse_servo
+
+log = logging.getLogger("plant_sim.json")
+MAX_DATAGRAM = 2048
+
+
+def require_thrusters(vehicle: str):
+    """The vehicle's thrusters; ConfigError if its file has no [thrusters] table."""
+    veh = load_vehicle(vehicle)
+    if veh.thrusters is None:
+        raise ConfigError(f"vehicle {veh.name} ({veh.path}) has no [thrusters] table: the "
+                          "ardupilot-json profile maps the firmware's PWM through it")
+    return veh
+
+
+class JsonPhysicsService:
+    """The lockstep loop on SITL's frames (see the module docstring)."""
+
+    def __init__(self, cfg: PlantConfig, stop: StopFlag | None = None,
+                 notifier: Notifier | None = None) -> None:
+        cfg.validate()
+        self.cfg = cfg
+        self.sc = load_scenario(cfg.scenario)
+        if cfg.duration is not None:
+            self.sc = self.sc.with_(duration_s=float(cfg.duration))
+        veh = require_thrusters(self.sc.vehicle)
+        self.th = veh.thrusters
+        self.model = Model.from_vehicle(veh)
+        self._p, self._c = pack_model(self.model), pack_current(self.sc.current)
+        self._lin = linear_damping(veh)
+        self._lo = self.th.pwm_neutral - self.th.pwm_half_range
+        self._hi = self.th.pwm_neutral + self.th.pwm_half_range
+        self.x0 = np.concatenate((self.sc.eta0, self.sc.nu0))
+        self.stop = stop if stop is not None else StopFlag()
+        self.notify = notifier if notifier is not None else Notifier()
+        self.warn = RateLimitedLog()
+        _, host, port = parse_url(cfg.listen)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, port))
+        except OSError as exc:
+            self.sock.close()
+            raise ConfigError(f"{cfg.listen}: cannot bind: {exc}") from None
+        self.gcs = UdpSender(cfg.gcs) if cfg.gcs else None
+        self.codec = Codec(cfg.sysid, cfg.compid)
+        self.tlog = Tlog(cfg.tlog)
+        n = self.sc.n_control
+        self.rec_x = np.full((n + 1, 12), np.nan)
+        self.rec_ref = np.full((n + 1, 6), np.nan)
+        self.rec_tau = np.full((n + 1, 6), np.nan)
+        self.rec_sitl_t = np.full(n + 1, np.nan)
+        self.counts = {"packets": 0, "frames": 0, "resends": 0, "frames_gap": 0,
+                       "restarts": 0, "refused": 0, "gcs_msgs_sent": 0}
+        self.refused_by_kind: dict[str, int] = {}
+        self.frame_us: list[float] = []
+        self.frame_rate: int | None = None
+        self.wall_s = 0.0
+        self._t_first: float | None = None
+        self._t_last: float | None = None
+        self._gcs_hb = -1e9            # firmware time of the last heartbeat to the GCS
+        self._sens = np.empty(SENSORS)
+        self._xn = np.empty(12)
+        self._restart()
+        # compile (or load) the kernel before the firmware's clock starts
+        frame_step(self._p, self._c, self._lin, self.x0.copy(), np.zeros(6), 0.0, 1e-3,
+                   self._xn, self._sens)
+
+    # -- state --------------------------------------------------------------------------------
+    def _restart(self) -> None:
+        """Back to the scenario's start, moored, waiting for the firmware's first frame."""
+        self.x = self.x0.copy()
+        self.last_fc: int | None = None
+        self.last_reply: bytes | None = None
+        self.moored = True
+        self.release_fc: int | None = None
+        self.k = 0                       # control instants recorded so far
+        self.tau = np.zeros(6)
+        self.sens = still_sensors(self.x)
+        self._gcs_next = 0.0
+        self.rec_x[:] = np.nan
+        self.rec_ref[:] = np.nan
+        self.rec_tau[:] = np.nan
+        self.rec_sitl_t[:] = np.nan
+
+    @property
+    def done(self) -> bool:
+        return self.k > self.sc.n_control
+
+    def scenario_time(self, fc: int, rate: int) -> float | None:
+        return None if self.release_fc is None else (fc - self.release_fc) / rate
+
+    # -- one frame ----------------------------------------------------------------------------
+    def _refuse(self, exc: BadPacket) -> None:
+        self.counts["refused"] += 1
+        self.refused_by_kind[exc.kind] = self.refused_by_kind.get(exc.kind, 0) + 1
+        self.warn.warn(exc.kind, f"plant: servo packet refused ({exc.kind}): {exc}")
+
+    def handle(self, data: bytes) -> bytes | None:
+        """The reply to one datagram, or None if it was refused (counted)."""
+        self.counts["packets"] += 1
+        try:
+            pkt = parse_servo(data)
+            check_pwm(pkt, self.th.n, self._lo, self._hi)
+        except BadPacket as exc:
+            self._refuse(exc)
+            return None
+        fc = pkt.frame_count
+        if self.last_fc is not None and fc < self.last_fc:
+            self.counts["restarts"] += 1
+            log.warning("plant: frame count went back (%d -> %d): the firmware restarted; "
+                        "the vehicle is back at the start, moored", self.last_fc, fc)
+            self._restart()
+        if self.last_fc is not None and fc == self.last_fc and self.last_reply is not None:
+            self.counts["resends"] += 1
+            return self.last_reply
+        steps = 1 if self.last_fc is None else fc - self.last_fc
+        if steps > 1:
+            self.counts["frames_gap"] += steps - 1
+            self.warn.warn("gap", f"plant: missed {steps - 1} input frame(s) (got {fc}, "
+                           f"after {self.last_fc})")
+        self.last_fc = fc
+        self.frame_rate = pkt.frame_rate
+        self._step(pkt, steps)
+        self.last_reply = encode_reply(fc / pkt.frame_rate, self.sens, self.x)
+        return self.last_reply
+
+    def _step(self, pkt: ServoPacket, steps: int) -> None:
+        th, rate = self.th, pkt.frame_rate
+        pwm = pkt.pwm[:th.n]
+        if self.moored:
+            if self.cfg.release == "thrust" and not any(
+                    p and abs(p - th.pwm_neutral) >= th.deadband for p in pwm):
+                return
+            self.moored = False
+            self.release_fc = pkt.frame_count - 1   # the frame before: scenario t = 0
+            log.warning("plant: released at firmware frame %d (%.3f s): the scenario starts",
+                        self.release_fc, self.release_fc / rate)
+            self._record(0, pkt.frame_count - 1, rate)
+        self.tau = th.wrench(pwm)
+        dt = 1.0 / rate
+        t0 = self.scenario_time(self.last_fc, rate) - steps * dt
+        for i in range(steps):
+            t = t0 + i * dt
+            if not frame_step(self._p, self._c, self._lin, self.x, self.tau, t, dt, self._xn,
+                              self._sens):
+                raise ServiceError(f"plant: the state became non-finite or hit the pitch "
+                                   f"singularity at scenario t = {t:.3f} s: {self.x!r}")
+            self.x, self._xn = self._xn, self.x
+            self.counts["frames"] += 1
+        self.sens = self._sens
+        t = self.scenario_time(self.last_fc, rate)
+        while not self.done and t >= (self.k) * self.sc.Ts - 0.5 / rate:
+            self._record(self.k, self.last_fc, rate)
+        if self.gcs is not None and t >= self._gcs_next:
+            self._gcs_next = t + 1.0 / self.cfg.gcs_rate_hz
+            self._send_truth(self.last_fc / rate)
+
+    def _record(self, k: int, fc: int, rate: int) -> None:
+        self.rec_x[k] = self.x
+        self.rec_ref[k] = self.sc.eta_ref(k * self.sc.Ts)
+        self.rec_tau[k] = self.tau
+        self.rec_sitl_t[k] = fc / rate
+        self.k = k + 1
+
+    def _send_truth(self, t_sitl: float) -> None:
+        eta, nu = self.x[:6], self.x[6:]
+        out = [msg.odometry(round(t_sitl * 1e6), eta, nu, np.zeros(12)),
+               *msg.gcs_messages(round(t_sitl * 1e3), eta, nu, Rzyx(*eta[3:6]))]
+        if t_sitl - self._gcs_hb >= 1.0 or t_sitl < self._gcs_hb:
+            out.insert(0, msg.heartbeat(d.MAV_TYPE_SUBMARINE))
+            self._gcs_hb = t_sitl
+        for m in out:
+            frame = self.codec.pack(m)
+            self.tlog.write(frame)
+            self.gcs.send(frame)
+            self.counts["gcs_msgs_sent"] += 1
+
+    # -- run ----------------------------------------------------------------------------------
+    def run(self) -> dict:
+        t0 = time.monotonic()
+        self.notify.ready(self.status_line())
+        if self.cfg.ready_file:
+            Path(self.cfg.ready_file).write_text(f"{time.time():.6f}\n")
+        gc_was = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()    # no reference cycles are made per frame; a gen-2 pass is a stall
+        sock, recv, send = self.sock, self.sock.recvfrom, self.sock.sendto
+        sock.settimeout(0.2)
+        try:
+            while not self.stop and not self.done:
+                self.notify.tick(self.status_line)
+                try:
+                    data, addr = recv(MAX_DATAGRAM)
+                except TimeoutError:
+                    continue
+                t1 = time.perf_counter()
+                reply = self.handle(data)
+                if reply is not None:
+                    send(reply, addr)
+                    if self._t_first is None and not self.moored:
+                        self._t_first = time.monotonic()
+                    if len(self.frame_us) < 2_000_000:
+                        self.frame_us.append((time.perf_counter() - t1) * 1e6)
+            self._t_last = time.monotonic()
+        finally:
+            if gc_was:
+                gc.enable()
+            gc.unfreeze()
+            self.wall_s = time.monotonic() - t0
+            self.notify.stopping(self.status_line())
+            stats = self.stats()
+            write_stats(self.cfg.stats_json, stats)
+            if self.cfg.record:
+                np.savez(self.cfg.record, t=np.arange(len(self.rec_x)) * self.sc.Ts,
+                         x=self.rec_x, ref=self.rec_ref, tau=self.rec_tau[:-1],
+                         sitl_t=self.rec_sitl_t, frames=max(self.k - 1, 0))
+            self.close()
+        return stats
+
+    def close(self) -> None:
+        self.sock.close()
+        if self.gcs is not None:
+            self.gcs.close()
+        self.tlog.close()
+        self.notify.close()
+
+    def status_line(self) -> str:
+        c = self.counts
+        t = self.scenario_time(self.last_fc or 0, self.frame_rate or 1)
+        return (f"ardupilot-json {'moored' if self.moored else f't={t:.1f}s'}; frames "
+                f"{c['frames']}, packets {c['packets']}, refused {c['refused']}, re-sends "
+                f"{c['resends']}, gaps {c['frames_gap']}, restarts {c['restarts']}")
+
+    def stats(self) -> dict:
+        """Counters and timing. ``real_time_factor`` is firmware time over wall time from the
+        release to the end (the speed-up the loop kept); ``frame_us`` the time to serve one
+        frame (parse, step, reply), median and p99."""
+        rate = self.frame_rate or 0
+        sim = (self.last_fc - self.release_fc) / rate if self.release_fc is not None and rate \
+            else 0.0
+        loop = (self._t_last - self._t_first) if self._t_first and self._t_last else 0.0
+        fu = percentiles_ms([u / 1e6 for u in self.frame_us])
+        return {"profile": "ardupilot-json", **self.counts,
+                "refused_by_kind": dict(self.refused_by_kind), "frame_rate": rate,
+                "released_at_s": (self.release_fc / rate if self.release_fc is not None
+                                  and rate else None),
+                "sim_s": sim, "frames_recorded": max(self.k - 1, 0), "wall_s": self.wall_s,
+                "loop_wall_s": loop, "real_time_factor": sim / loop if loop > 0 else None,
+                "frame_us": {k: (None if v is None else v * 1e3) for k, v in fu.items()}}
