@@ -6,20 +6,33 @@ for a
 wrench; the ArduSub side also returns the wrench the vehicle will actually apply (clipped and
 quantised), so the controller's tau_{k-1} is what was applied (a velocity-form MPC builds each
 increment on it: feeding back the clipped value is its anti-windup).
+
+Against ArduSub's firmware the ArduSub side also runs :class:`bridge.ardusub_session.
+ArduSubSession` (stream rates, parameters, mode, arming, disarm on exit, why it waits) and, when
+the vehicle reports its joystick gain and the vehicle file has thrusters, maps the wrench through
+ArduSub's mixer and the thrust curve (``auv_hil.link.ardusub_mixer``) instead of the linear
+``manual_max_wrench`` scale (which ``--manual-max-wrench`` still forces). Its states are stamped
+from the first one it commands on (the scenario's clock starts there, as the ardupilot-json
+plant's starts at the first thrust), positions shifted by ``origin`` (LOCAL_POSITION_NED is
+relative to the EKF origin, where the vehicle's estimator started).
 """
 
 from __future__ import annotations
 
 import logging
+import time
 
 import numpy as np
 
 from auv_hil.link import ardusub as ardusub_state
+from auv_hil.link.ardusub_mixer import ThrusterScale
 from auv_hil.link.wire import ardusub
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
 from auv_hil.link.wire.messages import State
+from auv_hil.model.thrusters import Thrusters
 from auv_hil.service.runtime import RateLimitedLog
+from bridge.ardusub_session import ArduSubSession
 
 log = logging.getLogger("auv_hil.bridge")
 AUTOPILOTS = ("auv-hil", "ardusub")
@@ -50,17 +63,41 @@ class NativeLink:
     def counters(self) -> dict:
         return {}
 
+    def outgoing(self) -> list:
+        return []
+
+    def closing(self) -> list:
+        return []
+
+    def delay(self, st: State) -> float | None:
+        return None
+
 
 class ArduSubLink:
     """An ArduSub vehicle: we are a GCS (sysid 255) sending MANUAL_CONTROL with six axes."""
 
     sysid, compid, mav_type = 255, d.MAV_COMP_ID_MISSIONPLANNER, d.MAV_TYPE_GCS
     name = "ardusub"
-    state_ids = (d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+    state_ids = (d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                 d.MAVLINK_MSG_ID_COMMAND_ACK, d.MAVLINK_MSG_ID_PARAM_VALUE,
+                 d.MAVLINK_MSG_ID_STATUSTEXT)
 
-    def __init__(self, target_system: int, manual_max: tuple[float, ...]) -> None:
+    def __init__(self, target_system: int, manual_max: tuple[float, ...],
+                 thrusters: Thrusters | None = None, manual_max_given: bool = False,
+                 arm: bool = True, origin: tuple[float, ...] = (0.0, 0.0, 0.0),
+                 firmware_delay_s: float = 0.012) -> None:
         self.target_system = target_system
         self.w_max = np.asarray(manual_max, float)
+        self.thrusters, self.manual_max_given = thrusters, manual_max_given
+        self.origin = np.asarray(origin, float)
+        self.session = ArduSubSession(target_system, self.sysid, arm=arm,
+                                      fw_latency_s=firmware_delay_s)
+        self.scale: ThrusterScale | None = None
+        self._scale_chosen = False
+        self._waiting: str | None = "starting"
+        self.t0_us: int | None = None       # vehicle time of the first state commanded on
+        self._arrival = 0.0                  # wall time the newest state arrived
+        self._turnaround = 0.0               # EWMA of state arrival -> command (wall s)
         self.assembler = ardusub_state.StateAssembler()
         self.warn = RateLimitedLog()
         self.saturated_cmds = 0
@@ -73,10 +110,68 @@ class ArduSubLink:
                                            d.MAV_STATE_ACTIVE, 3)
 
     def state(self, m) -> State | None:
+        """A state while the vehicle may be commanded (armed in MANUAL, ready), else None;
+        every message also goes to the session."""
+        self.session.on_message(m)
         if m.get_type() == "HEARTBEAT":
             self._vehicle_heartbeat(m)
             return None
-        return self.assembler.add(m)
+        st = self.assembler.add(m)
+        if st is None or not self.ready():
+            return None
+        if self.t0_us is None or st.t_usec < self.t0_us:
+            self.t0_us = st.t_usec
+        self._arrival = time.monotonic()
+        eta = st.eta.copy()
+        eta[:3] += self.origin
+        return State(st.t_usec - self.t0_us, eta, st.nu, st.reset_counter)
+
+    def ready(self) -> bool:
+        """Whether to command now; says why not when that changes (and every few seconds)."""
+        why = self.session.waiting_for()
+        if why is None:
+            if not self._scale_chosen:
+                self._choose_scale()
+            if self._waiting is not None:
+                log.warning("bridge: commanding system %d (armed in MANUAL)",
+                            self.target_system)
+        else:
+            self.t0_us = None               # a new run (and a controller reset) when it resumes
+            if why != self._waiting:
+                log.warning("bridge: not commanding: %s", why)
+            else:
+                self.warn.warn("waiting", f"bridge: not commanding: {why}")
+        self._waiting = why
+        return why is None
+
+    def _choose_scale(self) -> None:
+        self._scale_chosen = True
+        gain = self.session.js_gain
+        if self.manual_max_given or self.thrusters is None or gain is None:
+            log.warning("bridge: MANUAL_CONTROL scale: linear, a full deflection = %s (%s)",
+                        self.w_max.tolist(), "--manual-max-wrench" if self.manual_max_given
+                        else "no thrusters in the vehicle file" if self.thrusters is None
+                        else "the vehicle reports no JS_GAIN_DEFAULT")
+            return
+        self.scale = ThrusterScale(self.thrusters, gain)
+        log.warning("bridge: MANUAL_CONTROL scale from the vehicle's thrusters and ArduSub's "
+                    "joystick gain %.2f: a full deflection = %s", gain,
+                    np.round(self.scale.max_wrench, 2).tolist())
+
+    def outgoing(self) -> list:
+        """The session's requests due now (and the waiting reason, logged on change)."""
+        self.ready()
+        return self.session.outgoing()
+
+    def closing(self) -> list:
+        return self.session.closing()
+
+    def delay(self, st: State) -> float | None:
+        """The delay estimate against the firmware (its clock may run at a speed-up, so
+        TIMESYNC's mapping does not hold); None for a vehicle that is not ArduPilot's."""
+        if not self.session.firmware:
+            return None
+        return self.session.delay(time.monotonic() - self._arrival + self._turnaround)
 
     def _vehicle_heartbeat(self, m) -> None:
         if m.type == d.MAV_TYPE_GCS:
@@ -90,7 +185,11 @@ class ArduSubLink:
                            "MANUAL_CONTROL reaches the thrusters only when armed in MANUAL")
 
     def command(self, st: State, frame: int, tau: np.ndarray, flags: int):
-        axes, clipped = ardusub.wrench_to_manual(tau, self.w_max)
+        self._turnaround += 0.1 * (time.monotonic() - self._arrival - self._turnaround)
+        if self.scale is not None:
+            axes, clipped = self.scale.to_manual(tau)
+        else:
+            axes, clipped = ardusub.wrench_to_manual(tau, self.w_max)
         if clipped.any():
             self.saturated_cmds += 1
             names = [a for a, c in zip(ardusub.AXES, clipped, strict=True) if c]
@@ -99,6 +198,8 @@ class ArduSubLink:
             self.warn.warn("saturated", f"bridge: wrench {np.round(tau, 1).tolist()} saturates "
                            f"MANUAL_CONTROL on {''.join(names)} (max {self.w_max.tolist()})")
         m = ardusub.manual_control(self.target_system, axes)
+        if self.scale is not None:
+            return m, self.scale.applied(axes)
         return m, ardusub.manual_to_wrench(m, self.w_max)
 
     def counters(self) -> dict:
@@ -107,4 +208,9 @@ class ArduSubLink:
                 "states_unpaired": self.assembler.unpaired,
                 "states_skewed": self.assembler.skewed,
                 "vehicle_heartbeats": self.vehicle_heartbeats,
-                "vehicle_not_manual": self.vehicle_not_manual}
+                "vehicle_not_manual": self.vehicle_not_manual,
+                "manual_scale": "thrusters" if self.scale is not None else "linear",
+                "manual_max_wrench": (self.scale.max_wrench if self.scale is not None
+                                      else self.w_max).tolist(),
+                "t0_vehicle_s": None if self.t0_us is None else self.t0_us / 1e6,
+                "origin": self.origin.tolist(), **self.session.counters()}

@@ -44,6 +44,13 @@ class BridgeConfig:
     signing_key: str | None = None
     insecure: bool = False
     busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
+    # ardusub: manual_max_wrench given by the user (else the scale comes from the thrusters and
+    # the vehicle's joystick gain when it reports one); arm in MANUAL once it has a position;
+    # the scenario-frame NED position (m) of the vehicle's EKF origin
+    manual_max_given: bool = False
+    arm: bool = True
+    local_origin: tuple[float, ...] = (0.0, 0.0, 0.0)
+    firmware_delay_ms: float = 12.0   # ardusub firmware: MANUAL_CONTROL -> thrust (vehicle ms)
 
     def validate(self) -> None:
         if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
@@ -54,6 +61,9 @@ class BridgeConfig:
         if self.autopilot == "ardusub":
             ardusub.require_realtime(self.clock)
         ardusub.check_scale(self.manual_max_wrench)
+        if len(self.local_origin) != 3:
+            raise ConfigError(f"local_origin needs 3 values [x y z] (m), got "
+                              f"{self.local_origin}")
 
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""

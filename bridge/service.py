@@ -69,11 +69,14 @@ class BridgeService:
                  notifier: Notifier | None = None) -> None:
         cfg.validate()
         self.cfg = cfg
-        self.link = (ArduSubLink(cfg.target_system, cfg.manual_max_wrench)
+        self.sc = load_scenario(cfg.scenario)
+        veh = load_vehicle(self.sc.vehicle)
+        self.link = (ArduSubLink(cfg.target_system, cfg.manual_max_wrench, veh.thrusters,
+                                 cfg.manual_max_given, cfg.arm, cfg.local_origin,
+                                 cfg.firmware_delay_ms / 1e3)
                      if cfg.autopilot == "ardusub"
                      else NativeLink(cfg.target_system, cfg.target_component))
-        self.sc = load_scenario(cfg.scenario)
-        self.model = model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
+        self.model = model = Model.from_vehicle(veh)
         self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp)
         # throw-away steps compile (or load) every kernel before the link comes up and READY=1
         # is sent: the first step from a reset takes another path than the steady state, which a
@@ -117,6 +120,8 @@ class BridgeService:
             return 0.0
         if self.cfg.predict not in ("auto", "on"):
             return float(self.cfg.predict) / 1e3
+        if (link_delay := self.link.delay(st)) is not None:   # the link knows better
+            return min(max(link_delay, 0.0), self.cfg.max_predict)
         vt = self.clock.now()
         if vt is None:
             return 0.0
@@ -224,6 +229,8 @@ class BridgeService:
             self.ep.heartbeat(self.link.heartbeat)
             if (req := self.clock.request()) is not None:
                 self.ep.send(req)
+            for m in self.link.outgoing():
+                self.ep.send(m)
             for st in self._states(0.05):
                 kind = self._accept(st)
                 if kind not in ("new", "reset"):
@@ -261,6 +268,8 @@ class BridgeService:
             else:
                 self.run_realtime()
         finally:
+            for m in self.link.closing():   # e.g. disarm what we armed
+                self.ep.send(m)
             self.notify.stopping(self.status_line())
             out = self.summary()
             write_stats(self.cfg.stats_json, out)

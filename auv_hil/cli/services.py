@@ -106,6 +106,15 @@ def _bridge(sub) -> None:
     p.add_argument("--autopilot", choices=("auv-hil", "ardusub"), default="auv-hil",
                    help="ardusub: talk to an ArduSub flight controller as a GCS (sysid 255): "
                    "state from ATTITUDE + LOCAL_POSITION_NED, wrench as MANUAL_CONTROL")
+    p.add_argument("--no-arm", action="store_true",
+                   help="ardusub: do not set MANUAL and arm the vehicle once it has a position "
+                   "(and do not disarm it on exit); wait until someone else does")
+    p.add_argument("--local-origin", type=floats(3, "--local-origin"), default=[0.0] * 3,
+                   metavar="X,Y,Z", help="ardusub: where the vehicle's EKF origin is in the "
+                   "scenario's NED frame (m); added to LOCAL_POSITION_NED (default 0,0,0)")
+    p.add_argument("--firmware-delay-ms", type=nonneg, default=12.0, metavar="MS",
+                   help="ardusub firmware: its delay from MANUAL_CONTROL to the thrusters in "
+                   "vehicle time, for the delay predictor (default 12, measured on SITL)")
     p.add_argument("--qp", choices=("daqp", "osqp"))
     p.add_argument("--target-system", type=int, default=1,
                    help="MAVLink system id of the vehicle to control")
@@ -141,7 +150,10 @@ def _run_bridge(args) -> int:
                        inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
                        signing_key=args.signing_key, insecure=args.insecure,
-                       busy_poll_us=args.busy_poll_us)
+                       busy_poll_us=args.busy_poll_us,
+                       manual_max_given=args.manual_max_wrench is not None,
+                       arm=not args.no_arm, local_origin=tuple(args.local_origin),
+                       firmware_delay_ms=args.firmware_delay_ms)
     return serve("bridge", cfg, BridgeService, args)
 
 
@@ -168,13 +180,29 @@ def _sitl(sub) -> None:
     p.add_argument("--tlog", metavar="FILE", help="plant-side tlog of both directions")
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--signing-key", metavar="FILE", help="sign the link both ways with this key")
+    p.add_argument("--ardusub-sitl", metavar="PATH",
+                   help="with --autopilot ardusub: fly ArduSub's own SITL firmware (built with "
+                   "./waf configure --board sitl && ./waf sub), the plant as its JSON physics "
+                   "(default: $AUV_HIL_ARDUSUB_SITL; neither: our fake ArduSub profile)")
+    p.add_argument("--speedup", type=positive, metavar="N",
+                   help="with --ardusub-sitl: the firmware's --speedup (default 5)")
     add_impairment_args(p)
     p.set_defaults(func=_run_sitl)
 
 
 def _run_sitl(args) -> int:
+    from auv_hil.harness import ardusub_sitl
     from auv_hil.harness.sitl import SitlOptions, print_table, run_sitl
     from auv_hil.service.runtime import write_json
+    fw = ardusub_sitl.firmware_path(args.ardusub_sitl) if args.autopilot == "ardusub" else None
+    if fw:
+        res = run_sitl(SitlOptions(autopilot="ardusub", ardusub_sitl=fw, speedup=args.speedup,
+                                   controller=args.controller, scenario=args.scenario,
+                                   tlog=args.tlog, plot=args.plot))
+        ardusub_sitl.print_table([res])
+        if args.json:
+            write_json(args.json, res)
+        return 0
     res = run_sitl(SitlOptions(transport=args.transport,
                                clock=clock_for(args, args.autopilot == "ardusub"),
                                autopilot=args.autopilot, pin=not args.no_pin,
