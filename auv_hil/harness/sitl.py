@@ -34,6 +34,8 @@ class SitlOptions:
     signing_key: str | None = None
     autopilot: str = "auv-hil"
     pin: bool = True   # lockstep: both services on one CPU (see lockstep_cpu)
+    ardusub_sitl: str | None = None   # ArduSub SITL firmware: fly it (auv_hil.harness.ardusub_sitl)
+    speedup: float | None = None      # with ardusub_sitl: the firmware's --speedup
 
 
 def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
@@ -93,7 +95,14 @@ def _supervise(plant: subprocess.Popen, bridge: subprocess.Popen, limit: float) 
 
 
 def run_sitl(opt: SitlOptions) -> dict:
-    """Run one SITL session; returns the report dict (keys: docs/reproduction.md, SITL)."""
+    """Run one SITL session; returns the report dict (keys: docs/reproduction.md, SITL). With
+    ``autopilot = "ardusub"`` and ``ardusub_sitl`` set, ArduSub's own firmware is in the loop
+    (``auv_hil.harness.ardusub_sitl``)."""
+    if opt.autopilot == "ardusub" and opt.ardusub_sitl:
+        from auv_hil.harness import ardusub_sitl as fw
+        return fw.run_ardusub_sitl(fw.ArduSubSitlOptions(
+            opt.ardusub_sitl, opt.controller, opt.scenario,
+            speedup=opt.speedup or fw.DEFAULT_SPEEDUP, tlog=opt.tlog, plot=opt.plot))
     sc = load_scenario(opt.scenario)
     port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)
     url = f"{opt.transport}://127.0.0.1:{port}"

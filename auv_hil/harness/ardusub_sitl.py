@@ -1,0 +1,567 @@
+"""``auv-hil sitl --autopilot ardusub --ardusub-sitl PATH``: ArduSub's own SITL firmware in the
+loop, with the plant as its physics and the bridge flying it.
+
+    bridge --MANUAL_CONTROL--> relay --> ArduSub (MANUAL, mixer) --PWM--> plant (JSON physics)
+    bridge <--ATTITUDE, LOCAL_POSITION_NED-- relay <-- ArduSub (EKF) <--IMU, position-- plant
+
+Every process is started here, on 127.0.0.1, in a run directory of its own, and ended on exit
+even when one dies:
+
+* the plant, ``auv-hil plant --profile ardupilot-json`` on the firmware's JSON port
+  (9002 + 10 I for instance I), and the firmware, ``--model JSON``, pinned to one CPU together
+  (lockstep hand-overs on one core cost no cross-core wake-up: the README beside the firmware
+  measured 5x on two CPUs against 36-40x on one);
+* the firmware with its sea-level home, ``-w``, a defaults file written here (the vehicle's
+  FRAME_CONFIG and the EKF warm-up parameters ``WARMUP``), ``--serial0 udpclient:`` to the relay
+  and its other serial ports off (``none``: no TCP listener on 0.0.0.0);
+* the relay (a thread here): SITL's ``udpclient`` sends to a UDP address, and the bridge, a
+  client, sends to one; the relay joins the two as ``mavlink-router`` does on a BlueROV2's
+  companion computer, and records the firmware's link (``--tlog``);
+* the bridge, ``auv-hil bridge --autopilot ardusub`` with ``--local-origin`` at the scenario's
+  start (where the moored vehicle is when the EKF sets its origin), on the other CPU.
+
+The run ends when the plant has run the scenario (it starts at the first thrust after arming).
+The report is that of ``auv-hil sitl`` (RMSE, final error from the plant's truth) plus
+``estimator_error``: ArduSub's estimate (as the bridge received it) against the truth, mean
+|estimate - truth| over the last 5 s, same keys as ``final_error``. Vehicle time is the JSON
+physics time (the firmware's clock follows our timestamps; measured within 12 ms).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from auv_hil.errors import ConfigError, ServiceError
+from auv_hil.harness.procs import service_cmd, service_env
+from auv_hil.link.wire import dialect as d
+from auv_hil.model.scenario import load_scenario
+from auv_hil.model.vehicle import load_vehicle
+from auv_hil.offline.closed_loop import AXES, RunLog, metrics
+
+ENV = "AUV_HIL_ARDUSUB_SITL"
+HOME = "33.810313,-118.393867,0,0"     # sea level: SITL's default home is 584 m up
+WARMUP = {"EK3_YAW_M_NSE": 0.05, "EK3_NOAID_M_NSE": 0.5, "GPS_AUTO_CONFIG": 0}
+JSON_PORT, RCIN_PORT, SERIAL0_TCP = 9002, 5501, 5760   # + 10 x instance
+DEFAULT_SPEEDUP = 5.0
+FINAL_WINDOW_S = 5.0
+DIVERGED_POS_M = 2.0
+
+
+def firmware_path(flag: str | None) -> str | None:
+    """The firmware given by ``--ardusub-sitl`` or ``$AUV_HIL_ARDUSUB_SITL`` (None: neither)."""
+    return flag or os.environ.get(ENV) or None
+
+
+def check_firmware(path: str) -> Path:
+    """The firmware's path if it is an executable file, else ConfigError saying how to get one."""
+    p = Path(path).expanduser()
+    if not p.is_file() or not os.access(p, os.X_OK):
+        raise ConfigError(f"ArduSub SITL firmware {path!r}: not an executable file. Build it in "
+                          "ArduPilot with ./waf configure --board sitl && ./waf sub "
+                          "(build/sitl/bin/ardusub)")
+    return p.resolve()
+
+
+def defaults_file(run_dir: Path, frame_config: int, extra: dict | None = None) -> Path:
+    """The firmware's defaults file: the frame, the EKF warm-up parameters, ``extra``."""
+    params = {"FRAME_CONFIG": frame_config, **WARMUP, **(extra or {})}
+    path = run_dir / "defaults.parm"
+    path.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
+    return path
+
+
+def _port_free(port: int, kind: int, host: str) -> bool:
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind((host, port))
+            return True
+        except OSError:
+            return False
+
+
+def free_instance(first: int = 1, last: int = 200) -> int:
+    """An instance number I whose firmware ports (JSON 9002 + 10 I, RC in 5501 + 10 I,
+    SERIAL0 5760 + 10 I) are free now."""
+    for i in range(first, last):
+        if (_port_free(JSON_PORT + 10 * i, socket.SOCK_DGRAM, "127.0.0.1")
+                and _port_free(RCIN_PORT + 10 * i, socket.SOCK_DGRAM, "0.0.0.0")
+                and _port_free(SERIAL0_TCP + 10 * i, socket.SOCK_STREAM, "127.0.0.1")):
+            return i
+    raise ServiceError("ardusub sitl: no free SITL instance (ports 9002/5501/5760 + 10 I)")
+
+
+def split_frames(data: bytes) -> list[bytes]:
+    """The MAVLink 1 or 2 frames of one datagram, by their length fields (what is left over
+    after a frame that does not fit is dropped)."""
+    out, i, n = [], 0, len(data)
+    while i + 3 <= n:
+        if data[i] == 0xFD:
+            end = i + 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        elif data[i] == 0xFE:
+            end = i + 8 + data[i + 1]
+        else:
+            break
+        if end > n:
+            break
+        out.append(data[i:end])
+        i = end
+    return out
+
+
+def _msgid(frame: bytes) -> int:
+    return frame[7] | frame[8] << 8 | frame[9] << 16 if frame[0] == 0xFD else frame[5]
+
+
+def _sysid(frame: bytes) -> int:
+    return frame[5] if frame[0] == 0xFD else frame[3]
+
+
+class Relay(threading.Thread):
+    """UDP between the firmware (``udpclient`` to ``fw_port``) and the bridge (``--connect`` to
+    ``bridge_port``), both on 127.0.0.1; records a tlog of both directions and watches the
+    vehicle's heartbeat, clock and messages, and who sends MANUAL_CONTROL."""
+
+    WATCH_FW = (d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_STATUSTEXT)
+
+    def __init__(self, tlog: str | None) -> None:
+        super().__init__(daemon=True, name="ardusub-relay")
+        self.fw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.fw.bind(("127.0.0.1", 0))
+        self.br = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.br.bind(("127.0.0.1", 0))
+        for s in (self.fw, self.br):
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.fw_port, self.bridge_port = self.fw.getsockname()[1], self.br.getsockname()[1]
+        self.tlog = open(tlog, "wb") if tlog else None
+        self.parser = d.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.stop = threading.Event()
+        self.lock = threading.Lock()
+        self.fw_addr = self.br_addr = None
+        self.counts = {"to_bridge": 0, "to_firmware": 0, "manual_control": 0,
+                       "manual_control_sysids": {}}
+        self.vehicle_s = 0.0
+        self.armed = False
+        self.first_manual_s: float | None = None
+        self.events: list[tuple[float, str]] = []     # (vehicle s, STATUSTEXT or arm change)
+
+    def _watch(self, frame: bytes, from_fw: bool) -> None:
+        mid = _msgid(frame)
+        if from_fw and mid in self.WATCH_FW:
+            for m in self.parser.parse_buffer(frame) or []:
+                kind = m.get_type()
+                if kind == "ATTITUDE":
+                    self.vehicle_s = m.time_boot_ms / 1e3
+                elif kind == "HEARTBEAT" and m.type == d.MAV_TYPE_SUBMARINE:
+                    armed = bool(m.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
+                    if armed != self.armed:
+                        self.events.append((self.vehicle_s, "ARMED" if armed else "DISARMED"))
+                    self.armed = armed
+                elif kind == "STATUSTEXT":
+                    text = m.text if isinstance(m.text, str) else m.text.decode("replace")
+                    self.events.append((self.vehicle_s, text.rstrip("\x00")))
+        elif not from_fw and mid == d.MAVLINK_MSG_ID_MANUAL_CONTROL:
+            sid = _sysid(frame)
+            c = self.counts
+            c["manual_control"] += 1
+            c["manual_control_sysids"][sid] = c["manual_control_sysids"].get(sid, 0) + 1
+            if self.first_manual_s is None:
+                self.first_manual_s = self.vehicle_s
+
+    def run(self) -> None:
+        import select
+        while not self.stop.is_set():
+            ready, _, _ = select.select([self.fw, self.br], [], [], 0.2)
+            for s in ready:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:
+                    continue
+                from_fw = s is self.fw
+                if from_fw:
+                    self.fw_addr, dest, out = addr, self.br_addr, self.br
+                else:
+                    self.br_addr, dest, out = addr, self.fw_addr, self.fw
+                with self.lock:
+                    stamp = int(time.time() * 1e6).to_bytes(8, "big")
+                    for frame in split_frames(data):
+                        if self.tlog is not None:
+                            self.tlog.write(stamp + frame)
+                        self._watch(frame, from_fw)
+                if dest is not None:
+                    try:
+                        out.sendto(data, dest)
+                        self.counts["to_bridge" if from_fw else "to_firmware"] += 1
+                    except OSError:
+                        pass
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=2)
+        self.fw.close()
+        self.br.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+
+class JsonTap(threading.Thread):
+    """A recorder between the firmware and the plant on the JSON physics link: binds the
+    firmware's JSON port, forwards both ways to the plant at ``plant_port`` and keeps every
+    (firmware frame count, servo packet, reply) for :meth:`write` (for fixtures and diagnosis;
+    it costs the lockstep loop two extra hops per frame)."""
+
+    def __init__(self, port: int, plant_port: int, limit: int = 2_000_000) -> None:
+        super().__init__(daemon=True, name="json-tap")
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.up.bind(("127.0.0.1", 0))
+        self.up.connect(("127.0.0.1", plant_port))
+        self.stop = threading.Event()
+        self.exchanges: list[tuple[bytes, bytes]] = []
+        self.limit = limit
+
+    def run(self) -> None:
+        import select
+        fw, pending = None, None
+        while not self.stop.is_set():
+            ready, _, _ = select.select([self.sock, self.up], [], [], 0.2)
+            for s in ready:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:
+                    continue
+                if s is self.sock:
+                    fw, pending = addr, data
+                    self.up.send(data)
+                elif fw is not None:
+                    self.sock.sendto(data, fw)
+                    if pending is not None and len(self.exchanges) < self.limit:
+                        self.exchanges.append((pending, data))
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=2)
+        self.sock.close()
+        self.up.close()
+
+
+@dataclass
+class ArduSubSitlOptions:
+    firmware: str
+    controller: str = "mpc1-robust"
+    scenario: str = "bluerov2-docking"
+    speedup: float = DEFAULT_SPEEDUP
+    duration: float | None = None
+    tlog: str | None = None
+    plot: str | None = None
+    kill_bridge_at: float | None = None      # scenario s: SIGKILL the bridge then ...
+    restart_bridge_after: float = 3.0        # ... start a new one this long (vehicle s) after
+                                             #     the firmware disarmed
+    timeout: float = 600.0                   # wall s for the whole session
+    extra_params: dict = field(default_factory=dict)
+    keep_dir: str | None = None              # write the run directory here (else a temp dir)
+    bridge_args: list[str] = field(default_factory=list)   # more flags for the bridge
+    json_tap: bool = False                   # record the JSON physics link (Session.tap)
+
+
+def _cpus() -> tuple[int, int]:
+    """(the physics' CPU: firmware and plant, the bridge's CPU)."""
+    cpus = sorted(os.sched_getaffinity(0))
+    return cpus[-1], cpus[0]
+
+
+def _pin(cpu: int):
+    return lambda: os.sched_setaffinity(0, {cpu})
+
+
+class NotifySocket(threading.Thread):
+    """An sd_notify socket for the services started here, drained all the time (a full
+    datagram queue would block their STATUS= sends): which MAINPIDs said READY=1."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(daemon=True, name="ardusub-notify")
+        self.path = path
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(str(path))
+        self.sock.settimeout(0.2)
+        self.ready_pids: set[int] = set()
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                data = self.sock.recv(65535).decode(errors="replace")
+            except (TimeoutError, OSError):
+                continue
+            fields = dict(line.split("=", 1) for line in data.splitlines() if "=" in line)
+            if fields.get("READY") == "1" and fields.get("MAINPID", "").isdigit():
+                self.ready_pids.add(int(fields["MAINPID"]))
+
+    def wait_ready(self, proc: subprocess.Popen, what: str, limit: float) -> None:
+        """Until ``proc`` says READY=1 (a service loads its compiled kernels first)."""
+        end = time.monotonic() + limit
+        while proc.pid not in self.ready_pids:
+            if proc.poll() is not None:
+                raise ServiceError(f"ardusub sitl: the {what} exited ({proc.returncode}) "
+                                   f"before it was ready: {_tail(proc)}")
+            if time.monotonic() > end:
+                raise ServiceError(f"ardusub sitl: the {what} was not ready within "
+                                   f"{limit:.0f} s")
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=2)
+        self.sock.close()
+
+
+def _tail(proc: subprocess.Popen, path: Path | None = None) -> str:
+    p = path or getattr(proc, "log_path", None)
+    if p is None or not Path(p).exists():
+        return ""
+    return " | ".join(Path(p).read_text(errors="replace").strip().splitlines()[-6:])
+
+
+def _end(proc: subprocess.Popen | None, grace: float = 5.0) -> None:
+    """SIGTERM, then SIGKILL after ``grace`` s (a SITL that lost its physics ignores SIGTERM)."""
+    if proc is None or proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=grace)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5)
+
+
+class Session:
+    """The processes of one run and their ends."""
+
+    def __init__(self, opt: ArduSubSitlOptions, run_dir: Path) -> None:
+        self.opt, self.dir = opt, run_dir
+        self.sc = load_scenario(opt.scenario)
+        if opt.duration is not None:
+            self.sc = self.sc.with_(duration_s=float(opt.duration))
+        self.veh = load_vehicle(self.sc.vehicle)
+        if self.veh.thrusters is None:
+            raise ConfigError(f"vehicle {self.veh.name} has no [thrusters] table: ArduSub's "
+                              "PWM cannot be mapped to a wrench")
+        self.fw_path = check_firmware(opt.firmware)
+        self.physics_cpu, self.bridge_cpu = _cpus()
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.relay: Relay | None = None
+        self.tap: JsonTap | None = None
+        self.notify = NotifySocket(run_dir / "notify.sock")
+        self.notify.start()
+        self.failsafe: dict = {}
+
+    def _spawn(self, name: str, cmd: list[str], cpu: int, cwd: Path | None = None,
+               notify: bool = False) -> subprocess.Popen:
+        env = service_env()
+        if notify:
+            env["NOTIFY_SOCKET"] = str(self.dir / "notify.sock")
+        log_path = self.dir / f"{name}.log"
+        with open(log_path, "wb") as fh:
+            p = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=fh, stderr=subprocess.STDOUT,
+                                 preexec_fn=_pin(cpu))
+        p.log_path = log_path   # type: ignore[attr-defined]
+        self.procs[name] = p
+        return p
+
+    def start_bridge(self, tag: str) -> subprocess.Popen:
+        eta0 = self.sc.eta0
+        p = self._spawn(tag, service_cmd(
+            "bridge", "--autopilot", "ardusub", "--controller", self.opt.controller,
+            "--scenario", self.opt.scenario, "--connect",
+            f"udp://127.0.0.1:{self.relay.bridge_port}", "--stats-json",
+            str(self.dir / f"{tag}.json"), "--record", str(self.dir / f"{tag}.npz"),
+            "--local-origin", ",".join(f"{v:g}" for v in eta0[:3]), "-v",
+            *self.opt.bridge_args),
+            self.bridge_cpu, notify=True)
+        self.notify.wait_ready(p, tag, 180)
+        return p
+
+    def start(self) -> None:
+        opt, sc = self.opt, self.sc
+        inst = free_instance()
+        json_port = JSON_PORT + 10 * inst
+        if opt.json_tap:
+            from auv_hil.harness.procs import free_port
+            plant_port = free_port()
+            self.tap = JsonTap(json_port, plant_port)
+            self.tap.start()
+        plant = self._spawn("plant", service_cmd(
+            "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
+            f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
+            str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
+            "--duration", str(sc.duration_s), "-v"), self.physics_cpu, notify=True)
+        self.notify.wait_ready(plant, "plant", 180)
+        self.relay = Relay(opt.tlog)
+        self.relay.start()
+        self.start_bridge("bridge")
+        defaults = defaults_file(self.dir, self.veh.thrusters.frame_config, opt.extra_params)
+        self._spawn("firmware", [str(self.fw_path), "--model", "JSON:127.0.0.1", "--speedup",
+                                 f"{opt.speedup:g}", "--home", HOME, "--defaults",
+                                 str(defaults), "-I", str(inst), "-w", "--serial0",
+                                 f"udpclient:127.0.0.1:{self.relay.fw_port}", "--serial1",
+                                 "none", "--serial2", "none"], self.physics_cpu, cwd=self.dir)
+
+    def supervise(self) -> None:
+        """Until the plant has run the scenario; the bridge kill and restart when asked."""
+        opt, relay = self.opt, self.relay
+        t_end = time.monotonic() + opt.timeout
+        bridge: str | None = "bridge"        # the bridge that must be running (None: killed)
+        while self.procs["plant"].poll() is None:
+            if time.monotonic() > t_end:
+                raise ServiceError(f"ardusub sitl: the scenario did not finish within "
+                                   f"{opt.timeout:.0f} s ({self._status()})")
+            for name in ("firmware", bridge):
+                if name is not None and (p := self.procs[name]).poll() is not None:
+                    raise ServiceError(f"ardusub sitl: the {name} exited early "
+                                       f"({p.returncode}): {_tail(p)}")
+            fs = self.failsafe
+            if (opt.kill_bridge_at is not None and not fs and relay.first_manual_s is not None
+                    and relay.vehicle_s >= relay.first_manual_s + opt.kill_bridge_at):
+                self.procs["bridge"].kill()           # no disarm, no goodbye
+                self.procs["bridge"].wait()
+                bridge = None
+                fs["killed_at_vehicle_s"] = relay.vehicle_s
+            if bridge is None:
+                if not relay.armed and "disarmed_at_vehicle_s" not in fs:
+                    fs["disarmed_at_vehicle_s"] = relay.vehicle_s
+                dis = fs.get("disarmed_at_vehicle_s")
+                if dis is not None and relay.vehicle_s >= dis + opt.restart_bridge_after:
+                    fs["restarted_at_vehicle_s"] = relay.vehicle_s
+                    bridge = "bridge2"
+                    self.start_bridge(bridge)
+            time.sleep(0.05)
+        if self.procs["plant"].returncode != 0:
+            raise ServiceError(f"ardusub sitl: the plant exited with "
+                               f"{self.procs['plant'].returncode}: {_tail(self.procs['plant'])}")
+        self.final_bridge = bridge or "bridge"
+        if self.failsafe:
+            k = self.failsafe["killed_at_vehicle_s"]
+            self.failsafe["events"] = [(round(t, 3), e) for t, e in relay.events if t >= k]
+
+    def _status(self) -> str:
+        r = self.relay
+        return (f"vehicle t {r.vehicle_s:.1f} s, armed {r.armed}, MANUAL_CONTROL "
+                f"{r.counts['manual_control']}, last events "
+                f"{[e for _, e in r.events[-4:]]}")
+
+    def close(self) -> None:
+        for name in ("bridge2", "bridge"):       # the bridge first: it disarms on exit
+            _end(self.procs.get(name), 20.0)
+        _end(self.procs.get("firmware"), 5.0)
+        _end(self.procs.get("plant"), 5.0)
+        if self.relay is not None:
+            self.relay.close()
+        if self.tap is not None:
+            self.tap.close()
+        self.notify.close()
+
+
+def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
+                    est_eta: np.ndarray, t_end: float, window: float = FINAL_WINDOW_S) -> dict:
+    """Mean |estimate - truth| over the estimates in the last ``window`` s before ``t_end``
+    (vehicle time), truth interpolated at the estimates' times; keys of ``final_error``."""
+    ok = np.isfinite(truth_t)
+    tt, tx = truth_t[ok], truth_x[ok, :6]
+    sel = (est_t >= t_end - window) & (est_t <= t_end) & (est_t >= tt[0])
+    if not sel.any():
+        return {k: None for k in AXES}
+    out = {}
+    for i, k in enumerate(AXES):
+        truth = np.interp(est_t[sel], tt, np.unwrap(tx[:, i]) if i >= 3 else tx[:, i])
+        e = est_eta[sel, i] - truth
+        if i >= 3:
+            e = np.angle(np.exp(1j * e))
+        out[k] = float(np.mean(np.abs(e)) * 1000.0)
+    return out
+
+
+def run_ardusub_sitl(opt: ArduSubSitlOptions) -> dict:
+    """Run one session (see the module docstring); the report dict."""
+    t0 = time.monotonic()
+    tmp = None if opt.keep_dir else tempfile.TemporaryDirectory(prefix="auv-hil-ardusub-")
+    run_dir = Path(opt.keep_dir or tmp.name)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        s = Session(opt, run_dir)
+        try:
+            s.start()
+            s.supervise()
+        finally:
+            s.close()
+        out = _report(s, time.monotonic() - t0)
+        if s.tap is not None:
+            out["json_exchanges"] = s.tap.exchanges
+        return out
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
+def _report(s: Session, wall: float) -> dict:
+    d_, sc = s.dir, s.sc
+    ps = json.loads((d_ / "plant.json").read_text())
+    bname = s.final_bridge
+    if not (d_ / f"{bname}.json").exists():
+        raise ServiceError(f"ardusub sitl: the {bname} wrote no stats: {_tail(s.procs[bname])}")
+    bs = json.loads((d_ / f"{bname}.json").read_text())
+    rec = np.load(d_ / "rec.npz")
+    if int(rec["frames"]) < sc.n_control:
+        raise ServiceError(f"ardusub sitl: only {int(rec['frames'])} of {sc.n_control} control "
+                           "periods ran")
+    log = RunLog(rec["t"], rec["x"], rec["ref"], rec["tau"], np.zeros(0))
+    m = metrics(log)
+    br = np.load(d_ / f"{bname}.npz")
+    t0v = bs.get("t0_vehicle_s") or 0.0
+    est = estimator_error(rec["sitl_t"], rec["x"], br["t"] + t0v, br["eta"],
+                          float(np.nanmax(rec["sitl_t"])))
+    err = rec["x"][:, :3] - rec["ref"][:, :3]
+    diverged = bool(not np.all(np.isfinite(rec["x"])) or np.abs(err).max() > DIVERGED_POS_M)
+    relay = s.relay.counts
+    fw_events = [(round(t, 3), e) for t, e in s.relay.events]
+    return {"transport": "udp", "clock": "lockstep (firmware frames)",
+            "controller": s.opt.controller, "autopilot": "ardusub-sitl",
+            "scenario": sc.name, "vehicle": sc.vehicle, **m, "estimator_error": est,
+            "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
+            "real_time_factor": ps["real_time_factor"], "wall_s": ps["loop_wall_s"],
+            "session_wall_s": wall, "released_at_vehicle_s": ps["released_at_s"],
+            "state_msgs": bs["states_received"], "cmd_msgs": bs["cmds_sent"],
+            "cmds_lost": 0, "deadline_misses": bs["deadline_misses"],
+            "latency_ms": {"median": None, "p99": None},
+            "manual_control_sysids": {str(k): v for k, v in
+                                      relay["manual_control_sysids"].items()},
+            "failsafe": s.failsafe, "firmware_events": fw_events[-30:],
+            "services": {"plant": ps, "bridge": bs, "relay": relay}}
+
+
+def print_table(results: list[dict]) -> None:
+    """Markdown table of firmware-in-the-loop results."""
+    print("| controller | scenario | x / y / z RMSE mm | final pos. error mm | estimator pos. "
+          "error mm | final / estimator psi mrad | speed-up | wall s | states | cmds |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in results:
+        rm, fe, ee = r["rmse"], r["final_error"], r["estimator_error"]
+        fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
+        epos = (max(ee["x_mm"], ee["y_mm"], ee["z_mm"]) if ee["x_mm"] is not None
+                else float("nan"))
+        print(f"| {r['controller']} | {r['scenario']} (ardusub-sitl) | {rm['x_mm']:.2f} / "
+              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {epos:.2f} | "
+              f"{fe['psi_mrad']:.2f} / {ee['psi_mrad'] or float('nan'):.2f} | "
+              f"{r['real_time_factor']:.1f} | {r['session_wall_s']:.1f} | {r['state_msgs']} | "
+              f"{r['cmd_msgs']} |")
