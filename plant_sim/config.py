@@ -11,7 +11,7 @@ from auv_hil.link.wire import ardusub
 
 CLOCKS = ("lockstep", "realtime")
 PROFILES = ("auv-hil", "ardusub", "ardupilot-json")
-RELEASES = ("thrust", "start")   # ardupilot-json: when the moored vehicle is let go
+RELEASES = ("thrust", "start", "never")   # ardupilot-json: when the moored vehicle is let go
 # An absurd-wrench guard, not a thruster model: commands beyond it are refused, never applied.
 DEFAULT_MAX_WRENCH = (2000.0, 2000.0, 2000.0, 1000.0, 1000.0, 1000.0)
 
@@ -46,7 +46,9 @@ class PlantConfig:
     busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
     manual_max_wrench: tuple[float, ...] = ardusub.DEFAULT_MANUAL_MAX
     release: str = "thrust"     # ardupilot-json: "thrust" (first thruster outside its dead
-                                # band) or "start" (at once)
+                                # band), "start" (at once) or "never" (a bench test)
+    home_depth: float = 0.0     # ardupilot-json: depth (m) of the scenario's z = 0 below the
+                                # firmware's home (the sea surface)
 
     def validate(self) -> None:
         if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
@@ -63,6 +65,8 @@ class PlantConfig:
             if not self.listen.startswith("udp://"):
                 raise ConfigError(f"ardupilot-json listens on udp://HOST:PORT (SITL's JSON "
                                   f"physics port, 9002 + 10 x instance), got {self.listen}")
+        if not (0.0 <= self.home_depth <= 1000.0):
+            raise ConfigError(f"home_depth must be in [0, 1000] m, got {self.home_depth}")
         if self.release not in RELEASES:
             raise ConfigError(f"release must be one of {RELEASES}, got {self.release!r}")
         ardusub.check_scale(self.manual_max_wrench)

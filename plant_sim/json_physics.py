@@ -16,8 +16,11 @@ one RK4 step of the vehicle with its linear damping under the scenario's current
   scenario starts and moored again.
 
 Mooring: until ``release`` ("thrust": the first frame with a thruster outside its dead band, i.e.
-when the autopilot first drives it after arming; "start": at once) the vehicle is held still at
+when the autopilot first drives it after arming; "start": at once; "never": a bench test, the
+thrusters run in the air) the vehicle is held still at
 the scenario's initial pose, as on a cradle while the firmware boots and its estimator converges.
+The firmware's NED frame is the scenario's moved down by ``home_depth`` (its home is the sea
+surface, where its pressure sensor reads zero depth).
 The scenario's clock (reference, current, the recorded truth) starts at the release and the run
 ends ``duration`` later: the truth is recorded at every control instant (``--record``), the stats
 written, and the process exits 0. With ``--gcs`` the truth also streams as ODOMETRY (with
@@ -82,6 +85,7 @@ class JsonPhysicsService:
         self._lo = self.th.pwm_neutral - self.th.pwm_half_range
         self._hi = self.th.pwm_neutral + self.th.pwm_half_range
         self.x0 = np.concatenate((self.sc.eta0, self.sc.nu0))
+        self._home = np.array([0.0, 0.0, cfg.home_depth])   # scenario frame -> firmware's NED
         self.stop = stop if stop is not None else StopFlag()
         self.notify = notifier if notifier is not None else Notifier()
         self.warn = RateLimitedLog()
@@ -172,15 +176,15 @@ class JsonPhysicsService:
         self.last_fc = fc
         self.frame_rate = pkt.frame_rate
         self._step(pkt, steps)
-        self.last_reply = encode_reply(fc / pkt.frame_rate, self.sens, self.x)
+        self.last_reply = encode_reply(fc / pkt.frame_rate, self.sens, self.x[:3] + self._home)
         return self.last_reply
 
     def _step(self, pkt: ServoPacket, steps: int) -> None:
         th, rate = self.th, pkt.frame_rate
         pwm = pkt.pwm[:th.n]
         if self.moored:
-            if self.cfg.release == "thrust" and not any(
-                    p and abs(p - th.pwm_neutral) >= th.deadband for p in pwm):
+            if self.cfg.release == "never" or (self.cfg.release == "thrust" and not any(
+                    p and abs(p - th.pwm_neutral) >= th.deadband for p in pwm)):
                 return
             self.moored = False
             self.release_fc = pkt.frame_count - 1   # the frame before: scenario t = 0

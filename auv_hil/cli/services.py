@@ -33,10 +33,13 @@ def _plant(sub) -> None:
                    "ArduPilot SITL's external physics (--model JSON): servo PWM in, IMU and "
                    "position out, lockstep on the firmware's frames; --listen its JSON port "
                    "(udp://127.0.0.1:9002)")
-    p.add_argument("--release", choices=("thrust", "start"), default="thrust",
+    p.add_argument("--release", choices=("thrust", "start", "never"), default="thrust",
                    help="ardupilot-json: hold the vehicle still at the scenario's start until a "
-                   "thruster first runs (thrust, the default) or not at all (start); the "
-                   "scenario's clock starts then")
+                   "thruster first runs (thrust, the default), not at all (start) or for good "
+                   "(never: a bench test); the scenario's clock starts at the release")
+    p.add_argument("--home-depth", type=nonneg, default=0.0, metavar="M",
+                   help="ardupilot-json: the scenario's z = 0 is this far below the firmware's "
+                   "home, the sea surface (default 0)")
     p.add_argument("--listen", required=True, metavar="URL",
                    help="udp://HOST:PORT or zenoh://HOST:PORT to serve the controller on")
     p.add_argument("--gcs", metavar="udp://HOST:PORT", help="also stream to a ground station")
@@ -82,7 +85,7 @@ def _run_plant(args) -> int:
                       wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
                       impairment=impairment_from(args), signing_key=args.signing_key,
                       insecure=args.insecure, busy_poll_us=args.busy_poll_us,
-                      release=args.release)
+                      release=args.release, home_depth=args.home_depth)
     if args.profile == "ardupilot-json":
         from plant_sim.json_physics import JsonPhysicsService
         return serve("plant", cfg, JsonPhysicsService, args)

@@ -8,12 +8,14 @@ Every process is started here, on 127.0.0.1, in a run directory of its own, and 
 even when one dies:
 
 * the plant, ``auv-hil plant --profile ardupilot-json`` on the firmware's JSON port
-  (9002 + 10 I for instance I), and the firmware, ``--model JSON``, pinned to one CPU together
+  (9002 + 10 I for instance I), with ``--home-depth`` keeping the scenario at least 1 m below
+  the surface (``home_depth``), and the firmware, ``--model JSON``, pinned to one CPU together
   (lockstep hand-overs on one core cost no cross-core wake-up: the README beside the firmware
   measured 5x on two CPUs against 36-40x on one);
 * the firmware with its sea-level home, ``-w``, a defaults file written here (the vehicle's
-  FRAME_CONFIG and the EKF warm-up parameters ``WARMUP``), ``--serial0 udpclient:`` to the relay
-  and its other serial ports off (``none``: no TCP listener on 0.0.0.0);
+  FRAME_CONFIG, the EKF warm-up parameters ``WARMUP`` and the depth sensor's noise
+  ``SENSORS``), ``--serial0 udpclient:`` to the relay and its other serial ports off (``none``:
+  no TCP listener on 0.0.0.0);
 * the relay (a thread here): SITL's ``udpclient`` sends to a UDP address, and the bridge, a
   client, sends to one; the relay joins the two as ``mavlink-router`` does on a BlueROV2's
   companion computer, and records the firmware's link (``--tlog``);
@@ -52,9 +54,13 @@ from auv_hil.offline.closed_loop import AXES, RunLog, metrics
 ENV = "AUV_HIL_ARDUSUB_SITL"
 HOME = "33.810313,-118.393867,0,0"     # sea level: SITL's default home is 584 m up
 WARMUP = {"EK3_YAW_M_NSE": 0.05, "EK3_NOAID_M_NSE": 0.5, "GPS_AUTO_CONFIG": 0}
+# the simulated depth sensor's noise: SITL's default (0.2 m) is an air barometer's; ArduPilot's
+# own Sub SITL defaults (Tools/autotest/default_params/sub.parm) set 0.02 m, nearer a Bar30
+SENSORS = {"SIM_BARO_RND": 0.02}
 JSON_PORT, RCIN_PORT, SERIAL0_TCP = 9002, 5501, 5760   # + 10 x instance
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
+MIN_DEPTH_M = 1.0      # the scenario is kept this far below the surface (the pressure sensor)
 DIVERGED_POS_M = 2.0
 
 
@@ -74,8 +80,9 @@ def check_firmware(path: str) -> Path:
 
 
 def defaults_file(run_dir: Path, frame_config: int, extra: dict | None = None) -> Path:
-    """The firmware's defaults file: the frame, the EKF warm-up parameters, ``extra``."""
-    params = {"FRAME_CONFIG": frame_config, **WARMUP, **(extra or {})}
+    """The firmware's defaults file: the frame, the EKF warm-up parameters, the depth sensor's
+    noise, ``extra``."""
+    params = {"FRAME_CONFIG": frame_config, **WARMUP, **SENSORS, **(extra or {})}
     path = run_dir / "defaults.parm"
     path.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
     return path
@@ -360,6 +367,7 @@ class Session:
                               "PWM cannot be mapped to a wrench")
         self.fw_path = check_firmware(opt.firmware)
         self.physics_cpu, self.bridge_cpu = _cpus()
+        self.home_depth = home_depth(self.sc)
         self.procs: dict[str, subprocess.Popen] = {}
         self.relay: Relay | None = None
         self.tap: JsonTap | None = None
@@ -406,7 +414,8 @@ class Session:
             "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
             f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
             str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
-            "--duration", str(sc.duration_s), "-v"), self.physics_cpu, notify=True)
+            "--duration", str(sc.duration_s), "--home-depth", f"{self.home_depth:g}", "-v"),
+            self.physics_cpu, notify=True)
         self.notify.wait_ready(plant, "plant", 180)
         self.relay = Relay(opt.tlog)
         self.relay.start()
@@ -473,6 +482,14 @@ class Session:
         self.notify.close()
 
 
+def home_depth(sc) -> float:
+    """How far below the surface the scenario's z = 0 goes so that its initial state and every
+    reference are at least MIN_DEPTH_M deep (0 when they are already): near the surface the
+    firmware's pressure sensor reads air (about 12 Pa a metre against 10 kPa in water)."""
+    shallowest = min(float(sc.eta0[2]), float(np.min(sc.ref_etas[:, 2])))
+    return max(0.0, MIN_DEPTH_M - shallowest)
+
+
 def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
                     est_eta: np.ndarray, t_end: float, window: float = FINAL_WINDOW_S) -> dict:
     """Mean |estimate - truth| over the estimates in the last ``window`` s before ``t_end``
@@ -537,7 +554,8 @@ def _report(s: Session, wall: float) -> dict:
     fw_events = [(round(t, 3), e) for t, e in s.relay.events]
     return {"transport": "udp", "clock": "lockstep (firmware frames)",
             "controller": s.opt.controller, "autopilot": "ardusub-sitl",
-            "scenario": sc.name, "vehicle": sc.vehicle, **m, "estimator_error": est,
+            "scenario": sc.name, "vehicle": sc.vehicle, "home_depth_m": s.home_depth,
+            **m, "estimator_error": est,
             "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
             "real_time_factor": ps["real_time_factor"], "wall_s": ps["loop_wall_s"],
             "session_wall_s": wall, "released_at_vehicle_s": ps["released_at_s"],
