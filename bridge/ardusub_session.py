@@ -6,9 +6,9 @@ without), arming is accepted once it has, default streams are 10 Hz or less, and
 is taken only from the GCS named by ``MAV_GCS_SYSID`` (formerly ``SYSID_MYGCS``). So, in order:
 
 1. on the vehicle's first heartbeat: ask for ATTITUDE and LOCAL_POSITION_NED at ``stream_hz``
-   (SET_MESSAGE_INTERVAL, repeated until both are acknowledged) and read ``JS_GAIN_DEFAULT`` and
-   the GCS id (PARAM_REQUEST_READ; a vehicle that does not answer within ``PARAM_WAIT_S`` is taken
-   as it is, with the linear MANUAL_CONTROL scale);
+   and SERVO_OUTPUT_RAW at ``servo_hz`` (SET_MESSAGE_INTERVAL, repeated until acknowledged),
+   and read ``JS_GAIN_DEFAULT`` and the GCS id (PARAM_REQUEST_READ; a vehicle that does not
+   answer within ``PARAM_WAIT_S`` is taken as it is, with the linear MANUAL_CONTROL scale);
 2. wait for a position; then, with ``arm`` on, ask for MANUAL (MAV_CMD_DO_SET_MODE) and arm
    (MAV_CMD_COMPONENT_ARM_DISARM), repeating once a second of vehicle time until the heartbeat
    says armed in MANUAL;
@@ -17,10 +17,18 @@ is taken only from the GCS named by ``MAV_GCS_SYSID`` (formerly ``SYSID_MYGCS``)
 :meth:`waiting_for` says why the bridge is not commanding (no heartbeat, GCS id mismatch, no
 position, parameters pending, wrong mode, not armed), the service logs it. The vehicle's clock
 rate against ours (the SITL speed-up) is estimated from ATTITUDE stamps, for the delay estimate.
+
+The delay itself, from a state's stamp until the wrench computed from it reaches the thrusters,
+is measured on the vehicle's own outputs when the bridge knows which PWM its command gives (the
+thruster scale): SERVO_OUTPUT_RAW streams at ``servo_hz`` and the first report showing a
+command's PWM, less half a report period, ends that command's sample; the estimate is the median
+of the recent samples (``MIN_SAMPLES`` or more). Until then it is ``fw_latency_s`` plus our own
+turnaround at the vehicle's clock rate.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import deque
 
@@ -34,16 +42,27 @@ RETRY_MIN_WALL_S = 0.1      # ... but never more often than this (wall)
 RETRY_MAX_WALL_S = 2.0      # ... and at least this often (wall) whatever the vehicle's clock
 GCS_SYSID_PARAMS = ("MAV_GCS_SYSID", "SYSID_MYGCS")   # ArduSub 4.7 / before
 GAIN_PARAM = "JS_GAIN_DEFAULT"
+GYRO_FILTER_PARAM = "INS_GYRO_FILTER"   # Hz: the low-pass the reported body rates pass
+GYRO_FILTER_WARN_HZ = 60.0
+log = logging.getLogger("auv_hil.bridge")
 STATE_IDS = (d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+MIN_SAMPLES = 10            # delay samples before the measured delay is used
+PENDING_S = 0.5             # vehicle s a command waits for its PWM to show, at most
+PWM_CHANGE_US = 3           # a command is timed only if its PWM differs from the last by this
 
 
 class ArduSubSession:
     """The vehicle's side of the conversation (see the module docstring). ``sysid`` is ours."""
 
     def __init__(self, target: int, sysid: int, arm: bool = True, stream_hz: float = 50.0,
-                 fw_latency_s: float = 0.012) -> None:
+                 fw_latency_s: float = 0.012, servo_hz: float = 200.0) -> None:
         self.target, self.sysid, self.arm = target, sysid, arm
-        self.stream_hz, self.fw_latency_s = stream_hz, fw_latency_s
+        self.stream_hz, self.fw_latency_s, self.servo_hz = stream_hz, fw_latency_s, servo_hz
+        self.intervals = {**dict.fromkeys(STATE_IDS, stream_hz),
+                          d.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: servo_hz}
+        self._pending: deque[tuple[int, tuple[int, ...]]] = deque(maxlen=64)
+        self._last_pwm: tuple[int, ...] | None = None
+        self.delay_samples: deque[float] = deque(maxlen=50)
         self.hb_wall: float | None = None
         self.armed = False
         self.mode: int | None = None
@@ -75,10 +94,17 @@ class ArduSubSession:
                 self.interval_acks += 1
         elif kind == "PARAM_VALUE":
             name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
-            self.params[name.rstrip("\x00")] = float(m.param_value)
+            name = name.rstrip("\x00")
+            self.params[name] = float(m.param_value)
+            if name == GYRO_FILTER_PARAM and m.param_value < GYRO_FILTER_WARN_HZ:
+                log.warning("bridge: ArduSub's %s is %.0f Hz: the body rates it reports lag by "
+                            "that low-pass; a light vehicle's fast axes may limit-cycle (raise "
+                            "it, e.g. to 120 Hz)", GYRO_FILTER_PARAM, m.param_value)
         elif kind == "STATUSTEXT":
             text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
             self.statustext.append(text.rstrip("\x00"))
+        elif kind == "SERVO_OUTPUT_RAW":
+            self._servo(m)
         elif kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
             self.vehicle_s = m.time_boot_ms / 1e3
             if kind == "LOCAL_POSITION_NED":
@@ -87,6 +113,35 @@ class ArduSubSession:
                 if self._clock and self.vehicle_s < self._clock[-1][1]:
                     self._clock.clear()           # the firmware restarted
                 self._clock.append((now, self.vehicle_s))
+
+    def note_command(self, t_state_us: int, pwm) -> None:
+        """A command computed from the state stamped ``t_state_us`` (vehicle time) will put
+        ``pwm`` on the thrusters: time it if that differs from the last one."""
+        pwm = tuple(int(v) for v in pwm)
+        if self._last_pwm is None or max(abs(a - b) for a, b in zip(pwm, self._last_pwm,
+                                                                     strict=True)) >= PWM_CHANGE_US:
+            self._pending.append((t_state_us, pwm))
+        self._last_pwm = pwm
+
+    def _servo(self, m) -> None:
+        out = (m.servo1_raw, m.servo2_raw, m.servo3_raw, m.servo4_raw, m.servo5_raw,
+               m.servo6_raw, m.servo7_raw, m.servo8_raw)
+        t = int(m.time_usec)
+        while self._pending and t - self._pending[0][0] > PENDING_S * 1e6:
+            self._pending.popleft()
+        for i, (ts, pwm) in enumerate(self._pending):
+            n = len(pwm)
+            if ts <= t and all(abs(a - b) <= 1 for a, b in zip(pwm, out[:n], strict=True)):
+                self.delay_samples.append((t - ts) / 1e6 - 0.5 / self.servo_hz)
+                for _ in range(i + 1):
+                    self._pending.popleft()
+                return
+
+    def measured_delay(self) -> float | None:
+        """The median of the recent delay samples (s), or None with too few."""
+        if len(self.delay_samples) < MIN_SAMPLES:
+            return None
+        return float(sorted(self.delay_samples)[len(self.delay_samples) // 2])
 
     # -- state --------------------------------------------------------------------------------
     @property
@@ -146,6 +201,9 @@ class ArduSubSession:
     def delay(self, turnaround_wall: float) -> float | None:
         """Expected vehicle time from a state's stamp until a wrench sent ``turnaround_wall`` s
         of our time after its arrival reaches the thrusters; None until the rate is known."""
+        measured = self.measured_delay()
+        if measured is not None:
+            return measured
         rate = self.vehicle_rate()
         if rate is None:
             return None
@@ -175,12 +233,13 @@ class ArduSubSession:
         if not self.heartbeat_alive():
             return []
         out: list[d.MAVLink_message] = []
-        if self.interval_acks < len(STATE_IDS) and self._due("interval"):
-            out += [self._command(d.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / self.stream_hz)
-                    for mid in STATE_IDS]
+        if self.interval_acks < len(self.intervals) and self._due("interval"):
+            out += [self._command(d.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / hz)
+                    for mid, hz in self.intervals.items()]
         if not self.params_done and self._due("params"):
             out += [d.MAVLink_param_request_read_message(self.target, 1, name.encode(), -1)
-                    for name in (GAIN_PARAM, *GCS_SYSID_PARAMS) if name not in self.params]
+                    for name in (GAIN_PARAM, GYRO_FILTER_PARAM, *GCS_SYSID_PARAMS)
+                    if name not in self.params]
         why = self.waiting_for()
         if self.arm and why is not None and self.position_seen and self.params_done:
             if self.mode != ardusub.ARDUSUB_MODE_MANUAL and self._due("mode"):
@@ -202,7 +261,10 @@ class ArduSubSession:
 
     def counters(self) -> dict:
         return {"vehicle_answered_params": self.firmware, "js_gain": self.js_gain,
+                "gyro_filter_hz": self.params.get(GYRO_FILTER_PARAM),
                 "gcs_sysid": self.gcs_sysid, "arm_requests": self.arm_requests,
                 "mode_requests": self.mode_requests, "interval_acks": self.interval_acks,
                 "vehicle_rate": self.vehicle_rate(),
+                "measured_delay_ms": (None if (md := self.measured_delay()) is None
+                                      else md * 1e3), "delay_samples": len(self.delay_samples),
                 "statustext_tail": list(self.statustext)[-5:]}

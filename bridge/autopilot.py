@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from auv_hil.link import ardusub as ardusub_state
-from auv_hil.link.ardusub_mixer import ThrusterScale
+from auv_hil.link.ardusub_mixer import ThrusterScale, manual_to_pwm
 from auv_hil.link.wire import ardusub
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
@@ -80,7 +80,7 @@ class ArduSubLink:
     name = "ardusub"
     state_ids = (d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                  d.MAVLINK_MSG_ID_COMMAND_ACK, d.MAVLINK_MSG_ID_PARAM_VALUE,
-                 d.MAVLINK_MSG_ID_STATUSTEXT)
+                 d.MAVLINK_MSG_ID_STATUSTEXT, d.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
 
     def __init__(self, target_system: int, manual_max: tuple[float, ...],
                  thrusters: Thrusters | None = None, manual_max_given: bool = False,
@@ -199,7 +199,9 @@ class ArduSubLink:
                            f"MANUAL_CONTROL on {''.join(names)} (max {self.w_max.tolist()})")
         m = ardusub.manual_control(self.target_system, axes)
         if self.scale is not None:
-            return m, self.scale.applied(axes)
+            pwm = manual_to_pwm(self.scale.th, axes, self.scale.gain)
+            self.session.note_command(st.t_usec + (self.t0_us or 0), pwm)
+            return m, self.scale.th.wrench(pwm)
         return m, ardusub.manual_to_wrench(m, self.w_max)
 
     def counters(self) -> dict:

@@ -325,8 +325,8 @@ def test_session_waits_for_the_firmware_in_order():
     feed(d.MAVLink_heartbeat_message(d.MAV_TYPE_SUBMARINE, 3, 81, 19, 4, 3))   # disarmed
     out = s.outgoing()
     kinds = sorted(m.get_type() for m in out)
-    assert kinds == ["COMMAND_LONG"] * 2 + ["PARAM_REQUEST_READ"] * 3
-    assert {m.param1 for m in out if m.get_type() == "COMMAND_LONG"} == {30, 32}
+    assert kinds == ["COMMAND_LONG"] * 3 + ["PARAM_REQUEST_READ"] * 4
+    assert {m.param1 for m in out if m.get_type() == "COMMAND_LONG"} == {30, 32, 36}
     assert "no position" in s.waiting_for()
     feed(d.MAVLink_param_value_message(b"MAV_GCS_SYSID", 200, 2, 1, 0))
     assert "GCS sysid mismatch" in s.waiting_for()

@@ -189,8 +189,24 @@ def _sitl(sub) -> None:
                    "(default: $AUV_HIL_ARDUSUB_SITL; neither: our fake ArduSub profile)")
     p.add_argument("--speedup", type=positive, metavar="N",
                    help="with --ardusub-sitl: the firmware's --speedup (default 5)")
+    p.add_argument("--ardusub-param", action="append", default=[], type=_param_arg,
+                   metavar="NAME=VALUE", help="with --ardusub-sitl: a firmware parameter for its "
+                   "defaults file (repeatable; wins over ours, e.g. INS_GYRO_FILTER=20)")
     add_impairment_args(p)
     p.set_defaults(func=_run_sitl)
+
+
+def _param_arg(text: str) -> tuple[str, float]:
+    import argparse
+    import math
+    name, _, value = text.partition("=")
+    try:
+        v = float(value)
+    except ValueError:
+        v = float("nan")
+    if not name or not name.replace("_", "").isalnum() or not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"--ardusub-param must be NAME=NUMBER, got {text!r}")
+    return name.upper(), v
 
 
 def _run_sitl(args) -> int:
@@ -201,7 +217,8 @@ def _run_sitl(args) -> int:
     if fw:
         res = run_sitl(SitlOptions(autopilot="ardusub", ardusub_sitl=fw, speedup=args.speedup,
                                    controller=args.controller, scenario=args.scenario,
-                                   tlog=args.tlog, plot=args.plot))
+                                   tlog=args.tlog, plot=args.plot,
+                                   ardusub_params=dict(args.ardusub_param)))
         ardusub_sitl.print_table([res])
         if args.json:
             write_json(args.json, res)

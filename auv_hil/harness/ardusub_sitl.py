@@ -13,9 +13,9 @@ even when one dies:
   (lockstep hand-overs on one core cost no cross-core wake-up: the README beside the firmware
   measured 5x on two CPUs against 36-40x on one);
 * the firmware with its sea-level home, ``-w``, a defaults file written here (the vehicle's
-  FRAME_CONFIG, the EKF warm-up parameters ``WARMUP`` and the depth sensor's noise
-  ``SENSORS``), ``--serial0 udpclient:`` to the relay and its other serial ports off (``none``:
-  no TCP listener on 0.0.0.0);
+  FRAME_CONFIG, the EKF warm-up parameters ``WARMUP``, the depth sensor's noise ``SENSORS``,
+  the gyro filter ``CONTROL``, then ``--ardusub-param`` overrides), ``--serial0 udpclient:`` to
+  the relay and its other serial ports off (``none``: no TCP listener on 0.0.0.0);
 * the relay (a thread here): SITL's ``udpclient`` sends to a UDP address, and the bridge, a
   client, sends to one; the relay joins the two as ``mavlink-router`` does on a BlueROV2's
   companion computer, and records the firmware's link (``--tlog``);
@@ -57,6 +57,10 @@ WARMUP = {"EK3_YAW_M_NSE": 0.05, "EK3_NOAID_M_NSE": 0.5, "GPS_AUTO_CONFIG": 0}
 # the simulated depth sensor's noise: SITL's default (0.2 m) is an air barometer's; ArduPilot's
 # own Sub SITL defaults (Tools/autotest/default_params/sub.parm) set 0.02 m, nearer a Bar30
 SENSORS = {"SIM_BARO_RND": 0.02}
+# the body rates ArduSub reports (ATTITUDE) pass its gyro low-pass, 20 Hz by default: its phase
+# lag at a light vehicle's pitch dynamics makes mpc1-robust limit-cycle on the BlueROV2 (60 mrad
+# of pitch; reproduced in-process with two 20 Hz stages, gone at 120 Hz): docs/operations.md
+CONTROL = {"INS_GYRO_FILTER": 120}
 JSON_PORT, RCIN_PORT, SERIAL0_TCP = 9002, 5501, 5760   # + 10 x instance
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
@@ -81,8 +85,8 @@ def check_firmware(path: str) -> Path:
 
 def defaults_file(run_dir: Path, frame_config: int, extra: dict | None = None) -> Path:
     """The firmware's defaults file: the frame, the EKF warm-up parameters, the depth sensor's
-    noise, ``extra``."""
-    params = {"FRAME_CONFIG": frame_config, **WARMUP, **SENSORS, **(extra or {})}
+    noise, the gyro filter, then ``extra`` (which wins)."""
+    params = {"FRAME_CONFIG": frame_config, **WARMUP, **SENSORS, **CONTROL, **(extra or {})}
     path = run_dir / "defaults.parm"
     path.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
     return path
@@ -557,6 +561,8 @@ def _report(s: Session, wall: float) -> dict:
             "scenario": sc.name, "vehicle": sc.vehicle, "home_depth_m": s.home_depth,
             **m, "estimator_error": est,
             "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
+            "firmware_params": {"FRAME_CONFIG": s.veh.thrusters.frame_config, **WARMUP,
+                                **SENSORS, **CONTROL, **s.opt.extra_params},
             "real_time_factor": ps["real_time_factor"], "wall_s": ps["loop_wall_s"],
             "session_wall_s": wall, "released_at_vehicle_s": ps["released_at_s"],
             "state_msgs": bs["states_received"], "cmd_msgs": bs["cmds_sent"],

@@ -36,6 +36,7 @@ class SitlOptions:
     pin: bool = True   # lockstep: both services on one CPU (see lockstep_cpu)
     ardusub_sitl: str | None = None   # ArduSub SITL firmware: fly it (auv_hil.harness.ardusub_sitl)
     speedup: float | None = None      # with ardusub_sitl: the firmware's --speedup
+    ardusub_params: dict = field(default_factory=dict)   # with ardusub_sitl: firmware defaults
 
 
 def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
@@ -102,7 +103,8 @@ def run_sitl(opt: SitlOptions) -> dict:
         from auv_hil.harness import ardusub_sitl as fw
         return fw.run_ardusub_sitl(fw.ArduSubSitlOptions(
             opt.ardusub_sitl, opt.controller, opt.scenario,
-            speedup=opt.speedup or fw.DEFAULT_SPEEDUP, tlog=opt.tlog, plot=opt.plot))
+            speedup=opt.speedup or fw.DEFAULT_SPEEDUP, tlog=opt.tlog, plot=opt.plot,
+            extra_params=dict(opt.ardusub_params)))
     sc = load_scenario(opt.scenario)
     port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)
     url = f"{opt.transport}://127.0.0.1:{port}"
