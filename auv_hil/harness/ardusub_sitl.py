@@ -546,7 +546,9 @@ def _report(s: Session, wall: float) -> dict:
     if int(rec["frames"]) < sc.n_control:
         raise ServiceError(f"ardusub sitl: only {int(rec['frames'])} of {sc.n_control} control "
                            "periods ran")
-    log = RunLog(rec["t"], rec["x"], rec["ref"], rec["tau"], np.zeros(0))
+    x = rec["x"].copy()   # angle errors wrapped to +-pi: whole turns (a bridge killed) are no error
+    x[:, 3:6] = rec["ref"][:, 3:6] + np.angle(np.exp(1j * (x[:, 3:6] - rec["ref"][:, 3:6])))
+    log = RunLog(rec["t"], x, rec["ref"], rec["tau"], np.zeros(0))
     m = metrics(log)
     br = np.load(d_ / f"{bname}.npz")
     t0v = bs.get("t0_vehicle_s") or 0.0
