@@ -231,6 +231,28 @@ class _CommandWatch:
             pass
 
 
+_ARMED_MANUAL = d.MAVLink_heartbeat_message(
+    d.MAV_TYPE_SUBMARINE, d.MAV_AUTOPILOT_ARDUPILOTMEGA,
+    d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | d.MAV_MODE_FLAG_SAFETY_ARMED,
+    ardusub.ARDUSUB_MODE_MANUAL, d.MAV_STATE_ACTIVE, 3)
+
+
+def _ardusub_ready(sock: socket.socket, peer, codec: Codec, watch: _CommandWatch) -> None:
+    """Be an ArduSub armed in MANUAL with a position (heartbeat, valid telemetry at 20 Hz) until
+    the bridge commands: it waits for all that (and for parameters it gets no answer to)."""
+    end = time.monotonic() + 60
+    t_ms = 0
+    while watch.wrenches == 0:
+        if time.monotonic() > end:
+            raise ServiceError("fuzz: the ArduSub bridge never commanded")
+        t_ms += 50
+        sock.sendto(codec.pack(_ARMED_MANUAL), peer)
+        for m in ardusub_state.telemetry(t_ms, np.zeros(6), np.zeros(6)):
+            sock.sendto(codec.pack(m), peer)
+        time.sleep(0.05)
+        watch.drain()
+
+
 def fuzz_bridge(n: int, seed: int, workdir: Path, autopilot: str = "auv-hil") -> dict:
     """Act as the vehicle for a running bridge (lockstep; real time for an ArduSub) and throw n
     state cases at it. Every command it sends must be finite (and, for ArduSub, in range)."""
@@ -254,7 +276,11 @@ def fuzz_bridge(n: int, seed: int, workdir: Path, autopilot: str = "auv-hil") ->
         except TimeoutError:
             raise ServiceError("fuzz: the bridge sent no heartbeat within 60 s") from None
         sock.setblocking(False)
+        if autopilot == "ardusub":
+            _ardusub_ready(sock, peer, codec, watch)
         for i in range(n):
+            if autopilot == "ardusub" and i % 200 == 0:
+                sock.sendto(codec.pack(_ARMED_MANUAL), peer)   # it stays armed in MANUAL
             sock.sendto(mut.case(), peer)
             if i % 20 == 0:   # paced so the bridge's socket buffer never overflows
                 time.sleep(0.002)
