@@ -550,6 +550,9 @@ def _report(s: Session, wall: float) -> dict:
     x[:, 3:6] = rec["ref"][:, 3:6] + np.angle(np.exp(1j * (x[:, 3:6] - rec["ref"][:, 3:6])))
     log = RunLog(rec["t"], x, rec["ref"], rec["tau"], np.zeros(0))
     m = metrics(log)
+    if s.opt.plot:
+        from auv_hil.offline.compare import plot
+        plot({s.opt.controller: log}, f"ArduSub SITL in the loop: {sc.name}", s.opt.plot)
     br = np.load(d_ / f"{bname}.npz")
     t0v = bs.get("t0_vehicle_s") or 0.0
     est = estimator_error(rec["sitl_t"], rec["x"], br["t"] + t0v, br["eta"],
