@@ -560,7 +560,9 @@ def _report(s: Session, wall: float) -> dict:
     err = rec["x"][:, :3] - rec["ref"][:, :3]
     diverged = bool(not np.all(np.isfinite(rec["x"])) or np.abs(err).max() > DIVERGED_POS_M)
     relay = s.relay.counts
-    fw_events = [(round(t, 3), e) for t, e in s.relay.events]
+    arming = [(t, e) for t, e in s.relay.events if e in ("ARMED", "DISARMED")]
+    texts = [(t, e) for t, e in s.relay.events if e not in ("ARMED", "DISARMED")][-30:]
+    fw_events = [(round(t, 3), e) for t, e in sorted(arming + texts)]
     return {"transport": "udp", "clock": "lockstep (firmware frames)",
             "controller": s.opt.controller, "autopilot": "ardusub-sitl",
             "scenario": sc.name, "vehicle": sc.vehicle, "home_depth_m": s.home_depth,
@@ -575,7 +577,7 @@ def _report(s: Session, wall: float) -> dict:
             "latency_ms": {"median": None, "p99": None},
             "manual_control_sysids": {str(k): v for k, v in
                                       relay["manual_control_sysids"].items()},
-            "failsafe": s.failsafe, "firmware_events": fw_events[-30:],
+            "failsafe": s.failsafe, "firmware_events": fw_events,
             "services": {"plant": ps, "bridge": bs, "relay": relay}}
 
 
