@@ -50,6 +50,13 @@ class BridgeConfig:
     ready_file: str | None = None   # written once warmed up and linked (as READY=1)
     gcs: str | None = None      # udp://HOST:PORT of the operator's ground station (bridge.operator)
     operator_envelope: tuple[float, ...] = DEFAULT_ENVELOPE   # |x| |y| |z| (m) |yaw| (rad) at most
+    # ardusub: manual_max_wrench given by the user (else the scale comes from the thrusters and
+    # the vehicle's joystick gain when it reports one); arm in MANUAL once it has a position;
+    # the scenario-frame NED position (m) of the vehicle's EKF origin
+    manual_max_given: bool = False
+    arm: bool = True
+    local_origin: tuple[float, ...] = (0.0, 0.0, 0.0)
+    firmware_delay_ms: float = 12.0   # ardusub firmware: MANUAL_CONTROL -> thrust (vehicle ms)
 
     def validate(self) -> None:
         if self.kernels not in KERNELS:
@@ -68,6 +75,9 @@ class BridgeConfig:
         if len(env) != 4 or not all(v > 0 and v < float("inf") for v in env):
             raise ConfigError(f"operator_envelope must be 4 positive finite numbers (|x| |y| |z| "
                               f"in m, |yaw| in rad), got {env!r}")
+        if len(self.local_origin) != 3:
+            raise ConfigError(f"local_origin needs 3 values [x y z] (m), got "
+                              f"{self.local_origin}")
 
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""

@@ -11,7 +11,8 @@ from auv_hil.link.wire import ardusub
 from auv_hil.service.flags import KERNELS
 
 CLOCKS = ("lockstep", "realtime")
-PROFILES = ("auv-hil", "ardusub")
+PROFILES = ("auv-hil", "ardusub", "ardupilot-json")
+RELEASES = ("thrust", "start", "never")   # ardupilot-json: when the moored vehicle is let go
 # An absurd-wrench guard, not a thruster model: commands beyond it are refused, never applied.
 DEFAULT_MAX_WRENCH = (2000.0, 2000.0, 2000.0, 1000.0, 1000.0, 1000.0)
 
@@ -46,6 +47,10 @@ class PlantConfig:
     busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
     kernels: str = "compiled"   # "numpy": the numpy reference, numba never loaded
     manual_max_wrench: tuple[float, ...] = ardusub.DEFAULT_MANUAL_MAX
+    release: str = "thrust"     # ardupilot-json: "thrust" (first thruster outside its dead
+                                # band), "start" (at once) or "never" (a bench test)
+    home_depth: float = 0.0     # ardupilot-json: depth (m) of the scenario's z = 0 below the
+                                # firmware's home (the sea surface)
 
     def validate(self) -> None:
         if self.kernels not in KERNELS:
@@ -57,6 +62,17 @@ class PlantConfig:
             raise ConfigError(f"profile must be one of {PROFILES}, got {self.profile!r}")
         if self.profile == "ardusub":
             ardusub.require_realtime(self.clock)
+        if self.profile == "ardupilot-json":
+            if self.clock != "lockstep":
+                raise ConfigError("ardupilot-json is lockstep on the firmware's frame counter: "
+                                  "leave clock unset (or lockstep)")
+            if not self.listen.startswith("udp://"):
+                raise ConfigError(f"ardupilot-json listens on udp://HOST:PORT (SITL's JSON "
+                                  f"physics port, 9002 + 10 x instance), got {self.listen}")
+        if not (0.0 <= self.home_depth <= 1000.0):
+            raise ConfigError(f"home_depth must be in [0, 1000] m, got {self.home_depth}")
+        if self.release not in RELEASES:
+            raise ConfigError(f"release must be one of {RELEASES}, got {self.release!r}")
         ardusub.check_scale(self.manual_max_wrench)
         if self.clock not in CLOCKS:
             raise ConfigError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
@@ -81,6 +97,9 @@ class PlantConfig:
         self.validate()
         sc = load_scenario(self.scenario)
         load_vehicle(sc.vehicle)
+        if self.profile == "ardupilot-json":
+            from auv_hil.model.vehicle import require_thrusters
+            require_thrusters(sc.vehicle)
         for url in (self.listen, self.gcs):
             if url:
                 parse_url(url)

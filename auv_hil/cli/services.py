@@ -26,9 +26,20 @@ def _plant(sub) -> None:
     p.add_argument("--scenario", required=True, help="built-in scenario or TOML path")
     p.add_argument("--clock", choices=("lockstep", "realtime"),
                    help="default lockstep (realtime with --profile ardusub)")
-    p.add_argument("--profile", choices=("auv-hil", "ardusub"), default="auv-hil",
+    p.add_argument("--profile", choices=("auv-hil", "ardusub", "ardupilot-json"),
+                   default="auv-hil",
                    help="ardusub: behave like an ArduSub flight controller (ATTITUDE + "
-                   "LOCAL_POSITION_NED out, MANUAL_CONTROL in; real time)")
+                   "LOCAL_POSITION_NED out, MANUAL_CONTROL in; real time). ardupilot-json: be "
+                   "ArduPilot SITL's external physics (--model JSON): servo PWM in, IMU and "
+                   "position out, lockstep on the firmware's frames; --listen its JSON port "
+                   "(udp://127.0.0.1:9002)")
+    p.add_argument("--release", choices=("thrust", "start", "never"), default="thrust",
+                   help="ardupilot-json: hold the vehicle still at the scenario's start until a "
+                   "thruster first runs (thrust, the default), not at all (start) or for good "
+                   "(never: a bench test); the scenario's clock starts at the release")
+    p.add_argument("--home-depth", type=nonneg, default=0.0, metavar="M",
+                   help="ardupilot-json: the scenario's z = 0 is this far below the firmware's "
+                   "home, the sea surface (default 0)")
     p.add_argument("--listen", required=True, metavar="URL",
                    help="udp://HOST:PORT or zenoh://HOST:PORT to serve the controller on")
     p.add_argument("--gcs", metavar="udp://HOST:PORT", help="also stream to a ground station")
@@ -74,7 +85,11 @@ def _run_plant(args) -> int:
                       wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
                       impairment=impairment_from(args), signing_key=args.signing_key,
                       insecure=args.insecure, busy_poll_us=args.busy_poll_us,
-                      kernels=args.kernels)
+                      kernels=args.kernels, release=args.release,
+                      home_depth=args.home_depth)
+    if args.profile == "ardupilot-json":
+        from plant_sim.json_physics import JsonPhysicsService
+        return serve("plant", cfg, JsonPhysicsService, args)
     return serve("plant", cfg, PlantService, args)
 
 
@@ -95,6 +110,15 @@ def _bridge(sub) -> None:
     p.add_argument("--autopilot", choices=("auv-hil", "ardusub"), default="auv-hil",
                    help="ardusub: talk to an ArduSub flight controller as a GCS (sysid 255): "
                    "state from ATTITUDE + LOCAL_POSITION_NED, wrench as MANUAL_CONTROL")
+    p.add_argument("--no-arm", action="store_true",
+                   help="ardusub: do not set MANUAL and arm the vehicle once it has a position "
+                   "(and do not disarm it on exit); wait until someone else does")
+    p.add_argument("--local-origin", type=floats(3, "--local-origin"), default=[0.0] * 3,
+                   metavar="X,Y,Z", help="ardusub: where the vehicle's EKF origin is in the "
+                   "scenario's NED frame (m); added to LOCAL_POSITION_NED (default 0,0,0)")
+    p.add_argument("--firmware-delay-ms", type=nonneg, default=12.0, metavar="MS",
+                   help="ardusub firmware: its delay from MANUAL_CONTROL to the thrusters in "
+                   "vehicle time, for the delay predictor (default 12, measured on SITL)")
     p.add_argument("--qp", choices=("daqp", "osqp"))
     p.add_argument("--target-system", type=int, default=1,
                    help="MAVLink system id of the vehicle to control")
@@ -140,10 +164,12 @@ def _run_bridge(args) -> int:
                        inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
                        signing_key=args.signing_key, insecure=args.insecure,
                        busy_poll_us=args.busy_poll_us, ready_file=args.ready_file,
-                       kernels=args.kernels,
-                       gcs=args.gcs,
+                       kernels=args.kernels, gcs=args.gcs,
                        **({"operator_envelope": tuple(args.operator_envelope)}
-                          if args.operator_envelope else {}))
+                          if args.operator_envelope else {}),
+                       manual_max_given=args.manual_max_wrench is not None,
+                       arm=not args.no_arm, local_origin=tuple(args.local_origin),
+                       firmware_delay_ms=args.firmware_delay_ms)
     return serve("bridge", cfg, BridgeService, args)
 
 
@@ -173,13 +199,46 @@ def _sitl(sub) -> None:
     p.add_argument("--busy-poll-us", type=nonneg, default=0.0, metavar="US",
                    help="both services poll without sleeping for up to US per wait, each on a "
                    "CPU of its own (default 0: sleep)")
+    p.add_argument("--ardusub-sitl", metavar="PATH",
+                   help="with --autopilot ardusub: fly ArduSub's own SITL firmware (built with "
+                   "./waf configure --board sitl && ./waf sub), the plant as its JSON physics "
+                   "(default: $AUV_HIL_ARDUSUB_SITL; neither: our fake ArduSub profile)")
+    p.add_argument("--speedup", type=positive, metavar="N",
+                   help="with --ardusub-sitl: the firmware's --speedup (default 5)")
+    p.add_argument("--ardusub-param", action="append", default=[], type=_param_arg,
+                   metavar="NAME=VALUE", help="with --ardusub-sitl: a firmware parameter for its "
+                   "defaults file (repeatable; wins over ours, e.g. INS_GYRO_FILTER=20)")
     add_impairment_args(p)
     p.set_defaults(func=_run_sitl)
 
 
+def _param_arg(text: str) -> tuple[str, float]:
+    import argparse
+    import math
+    name, _, value = text.partition("=")
+    try:
+        v = float(value)
+    except ValueError:
+        v = float("nan")
+    if not name or not name.replace("_", "").isalnum() or not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"--ardusub-param must be NAME=NUMBER, got {text!r}")
+    return name.upper(), v
+
+
 def _run_sitl(args) -> int:
+    from auv_hil.harness import ardusub_sitl
     from auv_hil.harness.sitl import SitlOptions, print_table, run_sitl
     from auv_hil.service.runtime import write_json
+    fw = ardusub_sitl.firmware_path(args.ardusub_sitl) if args.autopilot == "ardusub" else None
+    if fw:
+        res = run_sitl(SitlOptions(autopilot="ardusub", ardusub_sitl=fw, speedup=args.speedup,
+                                   controller=args.controller, scenario=args.scenario,
+                                   tlog=args.tlog, plot=args.plot,
+                                   ardusub_params=dict(args.ardusub_param)))
+        ardusub_sitl.print_table([res])
+        if args.json:
+            write_json(args.json, res)
+        return 0
     res = run_sitl(SitlOptions(transport=args.transport,
                                clock=clock_for(args, args.autopilot == "ardusub"),
                                autopilot=args.autopilot, pin=not args.no_pin,

@@ -36,6 +36,9 @@ class SitlOptions:
     autopilot: str = "auv-hil"
     pin: bool = True   # lockstep: both services on one CPU (see lockstep_cpu)
     busy_poll_us: float = 0.0  # both services poll without sleeping; each then owns a CPU
+    ardusub_sitl: str | None = None   # ArduSub SITL firmware: fly it (auv_hil.harness.ardusub_sitl)
+    speedup: float | None = None      # with ardusub_sitl: the firmware's --speedup
+    ardusub_params: dict = field(default_factory=dict)   # with ardusub_sitl: firmware defaults
 
 
 def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
@@ -102,7 +105,15 @@ def _supervise(plant: subprocess.Popen, bridge: subprocess.Popen, limit: float) 
 
 
 def run_sitl(opt: SitlOptions) -> dict:
-    """Run one SITL session; returns the report dict (keys: docs/reproduction.md, SITL)."""
+    """Run one SITL session; returns the report dict (keys: docs/reproduction.md, SITL). With
+    ``autopilot = "ardusub"`` and ``ardusub_sitl`` set, ArduSub's own firmware is in the loop
+    (``auv_hil.harness.ardusub_sitl``)."""
+    if opt.autopilot == "ardusub" and opt.ardusub_sitl:
+        from auv_hil.harness import ardusub_sitl as fw
+        return fw.run_ardusub_sitl(fw.ArduSubSitlOptions(
+            opt.ardusub_sitl, opt.controller, opt.scenario,
+            speedup=opt.speedup or fw.DEFAULT_SPEEDUP, tlog=opt.tlog, plot=opt.plot,
+            extra_params=dict(opt.ardusub_params)))
     sc = load_scenario(opt.scenario)
     port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)
     url = f"{opt.transport}://127.0.0.1:{port}"

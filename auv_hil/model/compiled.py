@@ -14,8 +14,9 @@ through the named slices below, and evaluates the model through the same kernels
 * :func:`restoring_quat`: the same g from the rotation R(q) (eq. 4.5), for the plant.
 
 :func:`rk4_quat_steps` integrates [p; q; nu] with a unit quaternion and is defined for every
-attitude; the Euler-angle form (singular at theta = +-pi/2, as the controllers' model is) is kept
-as the numpy reference ``rk4.rk4_step`` only.
+attitude; the Euler-angle form (singular at theta = +-pi/2, as the controllers' model is) is the
+numpy reference ``rk4.rk4_step`` and :func:`euler_deriv`, which the ardupilot-json physics
+integrates.
 
 Frames and units as in ``dynamics``: eta in NED (m, rad); nu, nu_c and tau in body FRD
 (m/s, rad/s; N, N m); body origin at the CB.
@@ -139,7 +140,7 @@ def restoring(p, eta, g):
 
 
 @njit(cache=True)
-def _nu_c(c, t, out):
+def current_velocity(c, t, out):
     """Current velocity nu_c(t) in body FRD (m/s) from ``pack_current``, as ``Current.nu_c``."""
     out[:] = 0.0
     if c[0] == 2.0:
@@ -151,6 +152,44 @@ def _nu_c(c, t, out):
         out[0] = c[5]
         out[1] = c[6]
         out[2] = c[7]
+
+
+@njit(cache=True)
+def euler_deriv(p, x, tau, nuc, dx):
+    """dx = [J(eta) nu; M^-1 (tau - C_RB(nu) nu - (C_A + D)(nu_r) nu_r - g(eta))], nu_r = nu - nu_c
+    (paper eqs. 1-2 on the Euler-angle state, as ``dynamics.state_derivative``); False near the
+    pitch singularity. The ardupilot-json physics (``plant_sim.json_kernel``) integrates it."""
+    eta = x[0:6]
+    nu = x[6:12]
+    Jm = np.empty((6, 6))
+    if not kinematics(p, eta, Jm):
+        return False
+    nur = nu - nuc
+    Crb = np.zeros((6, 6))
+    coriolis_add(p[M_RB].reshape(6, 6), nu, Crb)
+    Cad = np.zeros((6, 6))
+    coriolis_add(p[M_A].reshape(6, 6), nur, Cad)
+    damping_add(p, nur, Cad)
+    g = np.empty(6)
+    restoring(p, eta, g)
+    rhs = np.empty(6)
+    for i in range(6):
+        e = 0.0
+        c = 0.0
+        a = 0.0
+        for j in range(6):
+            e += Jm[i, j] * nu[j]
+            c += Crb[i, j] * nu[j]
+            a += Cad[i, j] * nur[j]
+        dx[i] = e
+        rhs[i] = tau[i] - c - a - g[i]
+    Minv = p[MINV].reshape(6, 6)
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += Minv[i, j] * rhs[j]
+        dx[6 + i] = acc
+    return True
 
 
 @njit(cache=True)
@@ -244,9 +283,9 @@ def rk4_quat_steps(p, c, s, tau, t0, dt, n, out):
     out[:] = s
     for st in range(n):
         t = t0 + st * dt
-        _nu_c(c, t, c0)
-        _nu_c(c, t + 0.5 * dt, ch)
-        _nu_c(c, t + dt, c1)
+        current_velocity(c, t, c0)
+        current_velocity(c, t + 0.5 * dt, ch)
+        current_velocity(c, t + dt, c1)
         _deriv_quat(p, out, tau, c0, k1)
         tmp[:] = out + 0.5 * dt * k1
         _deriv_quat(p, tmp, tau, ch, k2)
