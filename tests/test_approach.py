@@ -238,7 +238,10 @@ def test_a_restarted_bridge_redocks_a_risen_hull_without_overshoot(tmp_path):
         plant.kill()
     s = json.loads(stats.read_text())
     assert s["failsafe_events"] == 1 and s["cmds_rejected_invalid"] == 0
-    back = s["failsafe_periods"][0]["exit_s"]
+    first = s["failsafe_periods"][0]
+    # the plant fails safe one command timeout (0.5 s) after the last command, to a step or two
+    assert first["enter_s"] - first["last_cmd_s"] <= 0.5 + 0.01 + 0.02
+    back = first["exit_s"]
     assert back is not None
     r = np.load(rec)
     t, x = r["t"], r["x"]

@@ -1,5 +1,7 @@
-"""Under a flood: a real-time plant and bridge keep docking while garbage pours into both
-(the full 20 000 datagrams/s run over the whole scenario: ``make bench``)."""
+"""Under a flood: a real-time plant and bridge keep docking while garbage pours into both, with
+signing on (the screen refuses before the signature is checked, so this covers the unsigned
+path's refusals too; the full 20 000 datagrams/s runs over the whole scenario, unsigned and
+signed: ``make bench``)."""
 
 from __future__ import annotations
 
@@ -40,10 +42,6 @@ def _assert_docks_undisturbed(r: dict) -> None:
     # statistics are of accepted ones only
     assert bs["cmds_sent"] - 1 <= ps["cmds_accepted"] <= bs["cmds_sent"]
     assert 0.0 <= ps["rx_latency_ms"]["median"] < 50.0
-
-
-def test_flooded_loop_still_docks(short_scenario):
-    _assert_docks_undisturbed(run_flood(FloodOptions(RATE, scenario=short_scenario)))
 
 
 def test_flooded_signed_loop_still_docks(short_scenario, tmp_path):

@@ -5,9 +5,7 @@ vehicle, the tlog reads back, and malformed frames and bad wrenches are counted,
 from __future__ import annotations
 
 import json
-import signal
 import socket
-import time
 
 import numpy as np
 import pytest
@@ -54,46 +52,6 @@ def test_realtime_impaired_link_still_docks(short_scenario):
     assert r["cmds_lost"] <= b["impair_dropped"]
     assert r["latency_ms"]["median"] >= 40.0  # 2 x 20 ms of injected latency is visible
     assert r["services"]["plant"]["failsafe_events"] == 0
-
-
-@pytest.mark.slow
-def test_killed_bridge_sends_plant_to_failsafe_and_restart_resumes(tmp_path, services):
-    port = free_port()
-    url = f"udp://127.0.0.1:{port}"
-    stats, ready = tmp_path / "plant.json", tmp_path / "plant.ready"
-    # 20 s: 6 s of control, the outage (2 s + a bridge's start-up), then >= 5 s held again
-    plant = services.spawn("plant", "plant", "--scenario", "max-current", "--clock", "realtime",
-                           "--listen", url, "--duration", "20", "--stats-json", str(stats),
-                           "--record", str(tmp_path / "rec.npz"), "--ready-file", str(ready))
-    bridge_args = ("bridge", "--controller", "mpc1-robust", "--connect", url, "--scenario",
-                   "max-current", "--clock", "realtime")
-    b1 = services.spawn("bridge1", *bridge_args)
-    t_start = services.wait_ready_file(ready, plant)      # the clock runs: b1 commands
-    # killed at vehicle time 6 s: the current's heave component w_c = 0.2 sin(3 pi t / 20) + 0.2
-    # pushes the hull down until ~6 s; from then on a zero wrench lets it rise (offline: by
-    # 0.2 m or more in 3 s; killed at 3 s it would not rise at all)
-    services.wait_until(lambda: time.time() - t_start >= 6.0 and b1.counter("cmds sent") >= 30,
-                        "6 s of vehicle time under bridge1")
-    b1.signal(signal.SIGKILL)
-    b1.wait(20)
-    time.sleep(2.0)   # the scenario: no controller for 2 s (4 x the plant's command timeout)
-    b2 = services.spawn("bridge2", *bridge_args)
-    assert plant.wait(90) == 0, plant.describe()
-    b2.stop()
-    s = json.loads(stats.read_text())
-    assert s["failsafe_events"] == 1, s["failsafe_periods"]  # one outage, control resumed
-    first = s["failsafe_periods"][0]
-    assert first["enter_s"] - first["last_cmd_s"] <= 0.5 + 0.01 + 0.02  # timeout + 1 step
-    assert first["exit_s"] is not None  # commands came back
-    assert s["cmds_rejected_invalid"] == 0
-    rec = np.load(tmp_path / "rec.npz")
-    z, t = rec["x"][:, 2], rec["t"]
-    during = (t > first["enter_s"]) & (t < first["exit_s"])
-    after = t > first["exit_s"] + 2.0
-    assert after.sum() >= 30              # >= 3 s under control again to judge by
-    assert z[during].min() < -0.05        # in failsafe the buoyant hull rose
-    # under control again: held near the target depth (left alone it rises past 5 m)
-    assert np.abs(z[after]).max() < 1.5
 
 
 @pytest.mark.slow
