@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from auv_hil.model.compiled import current_velocity, euler_deriv
+from auv_hil.model.compiled import current_velocity, euler_deriv, rotation_zyx
 from auv_hil.model.current import Current
 from auv_hil.model.dynamics import Model, state_derivative
 from auv_hil.model.kinematics import Rzyx
@@ -88,18 +88,8 @@ def frame_step(p, c, lin, x, tau, t, dt, out, sens):
 @njit(cache=True)
 def _sensors(x0, x, dt, sens):
     phi, th, psi = x[3], x[4], x[5]
-    cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
     R = np.empty((3, 3))
-    R[0, 0] = cpsi * cth
-    R[0, 1] = -spsi * cphi + cpsi * sth * sphi
-    R[0, 2] = spsi * sphi + cpsi * cphi * sth
-    R[1, 0] = spsi * cth
-    R[1, 1] = cpsi * cphi + sphi * sth * spsi
-    R[1, 2] = -cpsi * sphi + sth * spsi * cphi
-    R[2, 0] = -sth
-    R[2, 1] = cth * sphi
-    R[2, 2] = cth * cphi
+    rotation_zyx(phi, th, psi, R)
     u, v, w, p, q, r = x[6], x[7], x[8], x[9], x[10], x[11]
     a0 = (x[6] - x0[6]) / dt + q * w - r * v
     a1 = (x[7] - x0[7]) / dt + r * u - p * w

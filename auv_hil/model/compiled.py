@@ -92,26 +92,34 @@ def damping_add(p, v, C):
 
 
 @njit(cache=True)
+def rotation_zyx(phi, th, psi, R):
+    """R = R_zyx(phi, theta, psi), body -> NED (3x3; Fossen 2011, eq. 2.18), as
+    ``kinematics.Rzyx``; R may be a view (the top-left block of J)."""
+    cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    R[0, 0] = cpsi * cth
+    R[0, 1] = -spsi * cphi + cpsi * sth * sphi
+    R[0, 2] = spsi * sphi + cpsi * cphi * sth
+    R[1, 0] = spsi * cth
+    R[1, 1] = cpsi * cphi + sphi * sth * spsi
+    R[1, 2] = -cpsi * sphi + sth * spsi * cphi
+    R[2, 0] = -sth
+    R[2, 1] = cth * sphi
+    R[2, 2] = cth * cphi
+
+
+@njit(cache=True)
 def kinematics(p, eta, Jm):
     """Jm = J(eta) = blkdiag(R_zyx(Theta), T(Theta)) (6x6, NED <- body; Fossen 2011, eqs. 2.18,
     2.29, 2.40), entry for entry as ``kinematics.J``. Returns False, leaving Jm unspecified, when
     |cos theta| < ``p[SIN_MARGIN]`` (T is singular at theta = +-pi/2)."""
     phi, th, psi = eta[3], eta[4], eta[5]
-    cphi, sphi, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
+    cphi, sphi, cth = math.cos(phi), math.sin(phi), math.cos(th)
     if abs(cth) < p[SIN_MARGIN]:
         return False
-    cpsi, spsi = math.cos(psi), math.sin(psi)
     tth = math.tan(th)
     Jm[:, :] = 0.0
-    Jm[0, 0] = cpsi * cth
-    Jm[0, 1] = -spsi * cphi + cpsi * sth * sphi
-    Jm[0, 2] = spsi * sphi + cpsi * cphi * sth
-    Jm[1, 0] = spsi * cth
-    Jm[1, 1] = cpsi * cphi + sphi * sth * spsi
-    Jm[1, 2] = -cpsi * sphi + sth * spsi * cphi
-    Jm[2, 0] = -sth
-    Jm[2, 1] = cth * sphi
-    Jm[2, 2] = cth * cphi
+    rotation_zyx(phi, th, psi, Jm[0:3, 0:3])
     Jm[3, 3] = 1.0
     Jm[3, 4] = sphi * tth
     Jm[3, 5] = cphi * tth
@@ -164,32 +172,40 @@ def euler_deriv(p, x, tau, nuc, dx):
     Jm = np.empty((6, 6))
     if not kinematics(p, eta, Jm):
         return False
-    nur = nu - nuc
+    for i in range(6):
+        e = 0.0
+        for j in range(6):
+            e += Jm[i, j] * nu[j]
+        dx[i] = e
+    g = np.empty(6)
+    restoring(p, eta, g)
+    acceleration(p, tau, nu, nu - nuc, g, dx, 6)
+    return True
+
+
+@njit(cache=True)
+def acceleration(p, tau, nu, nur, g, out, at):
+    """out[at:at + 6] = nu_dot = M^-1 (tau - C_RB(nu) nu - (C_A(nu_r) + D(nu_r)) nu_r - g), paper
+    eq. (2) with nu_r = nu - nu_c and the restoring forces g given (Euler or quaternion form)."""
     Crb = np.zeros((6, 6))
     coriolis_add(p[M_RB].reshape(6, 6), nu, Crb)
     Cad = np.zeros((6, 6))
     coriolis_add(p[M_A].reshape(6, 6), nur, Cad)
     damping_add(p, nur, Cad)
-    g = np.empty(6)
-    restoring(p, eta, g)
     rhs = np.empty(6)
     for i in range(6):
-        e = 0.0
         c = 0.0
         a = 0.0
         for j in range(6):
-            e += Jm[i, j] * nu[j]
             c += Crb[i, j] * nu[j]
             a += Cad[i, j] * nur[j]
-        dx[i] = e
         rhs[i] = tau[i] - c - a - g[i]
     Minv = p[MINV].reshape(6, 6)
     for i in range(6):
         acc = 0.0
         for j in range(6):
             acc += Minv[i, j] * rhs[j]
-        dx[6 + i] = acc
-    return True
+        out[at + i] = acc
 
 
 @njit(cache=True)
@@ -233,12 +249,6 @@ def _deriv_quat(p, s, tau, nuc, ds):
     nu = s[7:13]
     R = np.empty((3, 3))
     _rquat(q, R)
-    nur = nu - nuc
-    Crb = np.zeros((6, 6))
-    coriolis_add(p[M_RB].reshape(6, 6), nu, Crb)
-    Cad = np.zeros((6, 6))
-    coriolis_add(p[M_A].reshape(6, 6), nur, Cad)
-    damping_add(p, nur, Cad)
     g = np.empty(6)
     restoring_quat(p, R, g)
     for i in range(3):
@@ -249,20 +259,7 @@ def _deriv_quat(p, s, tau, nuc, ds):
     ds[4] = 0.5 * (w * om0 - z * om1 + y * om2)
     ds[5] = 0.5 * (z * om0 + w * om1 - x * om2)
     ds[6] = 0.5 * (-y * om0 + x * om1 + w * om2)
-    rhs = np.empty(6)
-    for i in range(6):
-        c = 0.0
-        a = 0.0
-        for j in range(6):
-            c += Crb[i, j] * nu[j]
-            a += Cad[i, j] * nur[j]
-        rhs[i] = tau[i] - c - a - g[i]
-    Minv = p[MINV].reshape(6, 6)
-    for i in range(6):
-        acc = 0.0
-        for j in range(6):
-            acc += Minv[i, j] * rhs[j]
-        ds[7 + i] = acc
+    acceleration(p, tau, nu, nu - nuc, g, ds, 7)
 
 
 @njit(cache=True)
