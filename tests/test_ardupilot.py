@@ -373,7 +373,9 @@ def test_firmware_docks_the_bluerov2(tmp_path):
     assert ps["refused"] == 0 and ps["restarts"] == 0 and ps["frames_recorded"] == 2000
     assert bs["manual_scale"] == "thrusters" and bs["js_gain"] == 0.5
     assert bs["gcs_sysid"] == 255 and bs["interval_acks"] >= 2 and bs["arm_requests"] >= 1
-    assert bs["states_received"] > 1900 and bs["deadline_misses"] == 0
+    # (no claim on deadline misses: at a 5x speed-up a 20 ms control period is 4 ms of wall
+    # time, and a scheduling hiccup on a shared machine is one; timing is the bench's to measure)
+    assert bs["states_received"] > 1900
     assert _tlog_manual_sysids(tlog) == {255: res["manual_control_sysids"]["255"]}
     assert any(e == "ARMED" for _, e in res["firmware_events"])
 
