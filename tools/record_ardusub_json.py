@@ -22,7 +22,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from auv_hil.harness import ardusub_sitl as fw  # noqa: E402
+from auv_hil.harness import ardusub_firmware as fw  # noqa: E402
+from auv_hil.harness.ardusub_relay import JsonTap  # noqa: E402
+from auv_hil.harness.ardusub_sitl import end_process  # noqa: E402
 from auv_hil.harness.procs import free_port, service_cmd, service_env  # noqa: E402
 from auv_hil.link.wire import ardusub  # noqa: E402
 from auv_hil.link.wire import dialect as d  # noqa: E402
@@ -41,7 +43,7 @@ def main(firmware: str, out: str, speedup: float = 2.0) -> None:
         run = Path(tmp)
         inst = fw.free_instance()
         plant_port = free_port()
-        tap = fw.JsonTap(fw.JSON_PORT + 10 * inst, plant_port)
+        tap = JsonTap(fw.JSON_PORT + 10 * inst, plant_port)
         tap.start()
         gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         gcs.bind(("127.0.0.1", 0))
@@ -64,7 +66,7 @@ def main(firmware: str, out: str, speedup: float = 2.0) -> None:
             labels = _fly(gcs, codec, tap)
         finally:
             for p in reversed(procs):
-                fw._end(p)
+                end_process(p)
             tap.close()
     ex = tap.exchanges
     keep = {i: "boot" for i in range(5)}

@@ -226,10 +226,10 @@ def _param_arg(text: str) -> tuple[str, float]:
 
 
 def _run_sitl(args) -> int:
-    from auv_hil.harness import ardusub_sitl
+    from auv_hil.harness import ardusub_firmware, ardusub_sitl
     from auv_hil.harness.sitl import SitlOptions, print_table, run_sitl
     from auv_hil.service.runtime import write_json
-    fw = ardusub_sitl.firmware_path(args.ardusub_sitl) if args.autopilot == "ardusub" else None
+    fw = ardusub_firmware.firmware_path(args.ardusub_sitl) if args.autopilot == "ardusub" else None
     if fw:
         res = run_sitl(SitlOptions(autopilot="ardusub", ardusub_sitl=fw, speedup=args.speedup,
                                    controller=args.controller, scenario=args.scenario,

@@ -45,227 +45,24 @@ from pathlib import Path
 import numpy as np
 
 from auv_hil.errors import ConfigError, ServiceError
+from auv_hil.harness.ardusub_firmware import (
+    HOME,
+    JSON_PORT,
+    check_firmware,
+    defaults_file,
+    firmware_params,
+    free_instance,
+)
+from auv_hil.harness.ardusub_relay import JsonTap, Relay
 from auv_hil.harness.procs import service_cmd, service_env
-from auv_hil.link.wire import dialect as d
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.offline.closed_loop import AXES, RunLog, metrics
 
-ENV = "AUV_HIL_ARDUSUB_SITL"
-HOME = "33.810313,-118.393867,0,0"     # sea level: SITL's default home is 584 m up
-WARMUP = {"EK3_YAW_M_NSE": 0.05, "EK3_NOAID_M_NSE": 0.5, "GPS_AUTO_CONFIG": 0}
-# the simulated depth sensor's noise: SITL's default (0.2 m) is an air barometer's; ArduPilot's
-# own Sub SITL defaults (Tools/autotest/default_params/sub.parm) set 0.02 m, nearer a Bar30
-SENSORS = {"SIM_BARO_RND": 0.02}
-# the body rates ArduSub reports (ATTITUDE) pass its gyro low-pass, 20 Hz by default: its phase
-# lag at a light vehicle's pitch dynamics makes mpc1-robust limit-cycle on the BlueROV2 (60 mrad
-# of pitch; reproduced in-process with two 20 Hz stages, gone at 120 Hz): docs/operations.md
-CONTROL = {"INS_GYRO_FILTER": 120}
-JSON_PORT, RCIN_PORT, SERIAL0_TCP = 9002, 5501, 5760   # + 10 x instance
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
 MIN_DEPTH_M = 1.0      # the scenario is kept this far below the surface (the pressure sensor)
 DIVERGED_POS_M = 2.0
-
-
-def firmware_path(flag: str | None) -> str | None:
-    """The firmware given by ``--ardusub-sitl`` or ``$AUV_HIL_ARDUSUB_SITL`` (None: neither)."""
-    return flag or os.environ.get(ENV) or None
-
-
-def check_firmware(path: str) -> Path:
-    """The firmware's path if it is an executable file, else ConfigError saying how to get one."""
-    p = Path(path).expanduser()
-    if not p.is_file() or not os.access(p, os.X_OK):
-        raise ConfigError(f"ArduSub SITL firmware {path!r}: not an executable file. Build it in "
-                          "ArduPilot with ./waf configure --board sitl && ./waf sub "
-                          "(build/sitl/bin/ardusub)")
-    return p.resolve()
-
-
-def defaults_file(run_dir: Path, frame_config: int, extra: dict | None = None) -> Path:
-    """The firmware's defaults file: the frame, the EKF warm-up parameters, the depth sensor's
-    noise, the gyro filter, then ``extra`` (which wins)."""
-    params = {"FRAME_CONFIG": frame_config, **WARMUP, **SENSORS, **CONTROL, **(extra or {})}
-    path = run_dir / "defaults.parm"
-    path.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
-    return path
-
-
-def _port_free(port: int, kind: int, host: str) -> bool:
-    with socket.socket(socket.AF_INET, kind) as s:
-        try:
-            s.bind((host, port))
-            return True
-        except OSError:
-            return False
-
-
-def free_instance(first: int = 1, last: int = 200) -> int:
-    """An instance number I whose firmware ports (JSON 9002 + 10 I, RC in 5501 + 10 I,
-    SERIAL0 5760 + 10 I) are free now."""
-    for i in range(first, last):
-        if (_port_free(JSON_PORT + 10 * i, socket.SOCK_DGRAM, "127.0.0.1")
-                and _port_free(RCIN_PORT + 10 * i, socket.SOCK_DGRAM, "0.0.0.0")
-                and _port_free(SERIAL0_TCP + 10 * i, socket.SOCK_STREAM, "127.0.0.1")):
-            return i
-    raise ServiceError("ardusub sitl: no free SITL instance (ports 9002/5501/5760 + 10 I)")
-
-
-def split_frames(data: bytes) -> list[bytes]:
-    """The MAVLink 1 or 2 frames of one datagram, by their length fields (what is left over
-    after a frame that does not fit is dropped)."""
-    out, i, n = [], 0, len(data)
-    while i + 3 <= n:
-        if data[i] == 0xFD:
-            end = i + 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-        elif data[i] == 0xFE:
-            end = i + 8 + data[i + 1]
-        else:
-            break
-        if end > n:
-            break
-        out.append(data[i:end])
-        i = end
-    return out
-
-
-def _msgid(frame: bytes) -> int:
-    return frame[7] | frame[8] << 8 | frame[9] << 16 if frame[0] == 0xFD else frame[5]
-
-
-def _sysid(frame: bytes) -> int:
-    return frame[5] if frame[0] == 0xFD else frame[3]
-
-
-class Relay(threading.Thread):
-    """UDP between the firmware (``udpclient`` to ``fw_port``) and the bridge (``--connect`` to
-    ``bridge_port``), both on 127.0.0.1; records a tlog of both directions and watches the
-    vehicle's heartbeat, clock and messages, and who sends MANUAL_CONTROL."""
-
-    WATCH_FW = (d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_STATUSTEXT)
-
-    def __init__(self, tlog: str | None) -> None:
-        super().__init__(daemon=True, name="ardusub-relay")
-        self.fw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.fw.bind(("127.0.0.1", 0))
-        self.br = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.br.bind(("127.0.0.1", 0))
-        for s in (self.fw, self.br):
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        self.fw_port, self.bridge_port = self.fw.getsockname()[1], self.br.getsockname()[1]
-        self.tlog = open(tlog, "wb") if tlog else None
-        self.parser = d.MAVLink(None)
-        self.parser.robust_parsing = True
-        self.stop = threading.Event()
-        self.lock = threading.Lock()
-        self.fw_addr = self.br_addr = None
-        self.counts = {"to_bridge": 0, "to_firmware": 0, "manual_control": 0,
-                       "manual_control_sysids": {}}
-        self.vehicle_s = 0.0
-        self.armed = False
-        self.first_manual_s: float | None = None
-        self.events: list[tuple[float, str]] = []     # (vehicle s, STATUSTEXT or arm change)
-
-    def _watch(self, frame: bytes, from_fw: bool) -> None:
-        mid = _msgid(frame)
-        if from_fw and mid in self.WATCH_FW:
-            for m in self.parser.parse_buffer(frame) or []:
-                kind = m.get_type()
-                if kind == "ATTITUDE":
-                    self.vehicle_s = m.time_boot_ms / 1e3
-                elif kind == "HEARTBEAT" and m.type == d.MAV_TYPE_SUBMARINE:
-                    armed = bool(m.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
-                    if armed != self.armed:
-                        self.events.append((self.vehicle_s, "ARMED" if armed else "DISARMED"))
-                    self.armed = armed
-                elif kind == "STATUSTEXT":
-                    text = m.text if isinstance(m.text, str) else m.text.decode("replace")
-                    self.events.append((self.vehicle_s, text.rstrip("\x00")))
-        elif not from_fw and mid == d.MAVLINK_MSG_ID_MANUAL_CONTROL:
-            sid = _sysid(frame)
-            c = self.counts
-            c["manual_control"] += 1
-            c["manual_control_sysids"][sid] = c["manual_control_sysids"].get(sid, 0) + 1
-            if self.first_manual_s is None:
-                self.first_manual_s = self.vehicle_s
-
-    def run(self) -> None:
-        import select
-        while not self.stop.is_set():
-            ready, _, _ = select.select([self.fw, self.br], [], [], 0.2)
-            for s in ready:
-                try:
-                    data, addr = s.recvfrom(65535)
-                except OSError:
-                    continue
-                from_fw = s is self.fw
-                if from_fw:
-                    self.fw_addr, dest, out = addr, self.br_addr, self.br
-                else:
-                    self.br_addr, dest, out = addr, self.fw_addr, self.fw
-                with self.lock:
-                    stamp = int(time.time() * 1e6).to_bytes(8, "big")
-                    for frame in split_frames(data):
-                        if self.tlog is not None:
-                            self.tlog.write(stamp + frame)
-                        self._watch(frame, from_fw)
-                if dest is not None:
-                    try:
-                        out.sendto(data, dest)
-                        self.counts["to_bridge" if from_fw else "to_firmware"] += 1
-                    except OSError:
-                        pass
-
-    def close(self) -> None:
-        self.stop.set()
-        self.join(timeout=2)
-        self.fw.close()
-        self.br.close()
-        if self.tlog is not None:
-            self.tlog.close()
-
-
-class JsonTap(threading.Thread):
-    """A recorder between the firmware and the plant on the JSON physics link: binds the
-    firmware's JSON port, forwards both ways to the plant at ``plant_port`` and keeps every
-    (firmware frame count, servo packet, reply) for :meth:`write` (for fixtures and diagnosis;
-    it costs the lockstep loop two extra hops per frame)."""
-
-    def __init__(self, port: int, plant_port: int, limit: int = 2_000_000) -> None:
-        super().__init__(daemon=True, name="json-tap")
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.up.bind(("127.0.0.1", 0))
-        self.up.connect(("127.0.0.1", plant_port))
-        self.stop = threading.Event()
-        self.exchanges: list[tuple[bytes, bytes]] = []
-        self.limit = limit
-
-    def run(self) -> None:
-        import select
-        fw, pending = None, None
-        while not self.stop.is_set():
-            ready, _, _ = select.select([self.sock, self.up], [], [], 0.2)
-            for s in ready:
-                try:
-                    data, addr = s.recvfrom(65535)
-                except OSError:
-                    continue
-                if s is self.sock:
-                    fw, pending = addr, data
-                    self.up.send(data)
-                elif fw is not None:
-                    self.sock.sendto(data, fw)
-                    if pending is not None and len(self.exchanges) < self.limit:
-                        self.exchanges.append((pending, data))
-
-    def close(self) -> None:
-        self.stop.set()
-        self.join(timeout=2)
-        self.sock.close()
-        self.up.close()
 
 
 @dataclass
@@ -345,7 +142,7 @@ def _tail(proc: subprocess.Popen, path: Path | None = None) -> str:
     return " | ".join(Path(p).read_text(errors="replace").strip().splitlines()[-6:])
 
 
-def _end(proc: subprocess.Popen | None, grace: float = 5.0) -> None:
+def end_process(proc: subprocess.Popen | None, grace: float = 5.0) -> None:
     """SIGTERM, then SIGKILL after ``grace`` s (a SITL that lost its physics ignores SIGTERM)."""
     if proc is None or proc.poll() is not None:
         return
@@ -476,9 +273,9 @@ class Session:
 
     def close(self) -> None:
         for name in ("bridge2", "bridge"):       # the bridge first: it disarms on exit
-            _end(self.procs.get(name), 20.0)
-        _end(self.procs.get("firmware"), 5.0)
-        _end(self.procs.get("plant"), 5.0)
+            end_process(self.procs.get(name), 20.0)
+        end_process(self.procs.get("firmware"), 5.0)
+        end_process(self.procs.get("plant"), 5.0)
         if self.relay is not None:
             self.relay.close()
         if self.tap is not None:
@@ -568,8 +365,8 @@ def _report(s: Session, wall: float) -> dict:
             "scenario": sc.name, "vehicle": sc.vehicle, "home_depth_m": s.home_depth,
             **m, "estimator_error": est,
             "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
-            "firmware_params": {"FRAME_CONFIG": s.veh.thrusters.frame_config, **WARMUP,
-                                **SENSORS, **CONTROL, **s.opt.extra_params},
+            "firmware_params": firmware_params(s.veh.thrusters.frame_config,
+                                               s.opt.extra_params),
             "real_time_factor": ps["real_time_factor"], "wall_s": ps["loop_wall_s"],
             "session_wall_s": wall, "released_at_vehicle_s": ps["released_at_s"],
             "state_msgs": bs["states_received"], "cmd_msgs": bs["cmds_sent"],

@@ -18,7 +18,7 @@ The curve maps the PWM pulse to thrust: ``o = (pwm - pwm_neutral) / pwm_half_ran
 inside ``|pwm - pwm_neutral| < deadband``, else ``quadratic``: ``T_max o |o|`` (ArduSub's SITL)
 or ``linear``: ``T_max o``; ``o`` is clipped to [-1, 1].
 
-The factor tables are ArduSub's (``../shared/ardusub/README.md`` records them as read from its
+The factor tables are ArduSub's (as read from its
 source): per motor ``(roll, pitch, yaw, throttle, forward, lateral)``.
 """
 

@@ -1,0 +1,75 @@
+"""ArduSub's SITL firmware as this project runs it: where it is, the defaults file our runs give
+it, and a free instance (its ports).
+
+The parameters below are ours, each for a reason measured with the firmware
+(docs/operations.md).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from pathlib import Path
+
+from auv_hil.errors import ConfigError, ServiceError
+
+ENV = "AUV_HIL_ARDUSUB_SITL"
+HOME = "33.810313,-118.393867,0,0"     # sea level: SITL's default home is 584 m up
+WARMUP = {"EK3_YAW_M_NSE": 0.05, "EK3_NOAID_M_NSE": 0.5, "GPS_AUTO_CONFIG": 0}
+# the simulated depth sensor's noise: SITL's default (0.2 m) is an air barometer's; ArduPilot's
+# own Sub SITL defaults (Tools/autotest/default_params/sub.parm) set 0.02 m, nearer a Bar30
+SENSORS = {"SIM_BARO_RND": 0.02}
+# the body rates ArduSub reports (ATTITUDE) pass its gyro low-pass, 20 Hz by default: its phase
+# lag at a light vehicle's pitch dynamics makes mpc1-robust limit-cycle on the BlueROV2 (60 mrad
+# of pitch; reproduced in-process with two 20 Hz stages, gone at 120 Hz): docs/operations.md
+CONTROL = {"INS_GYRO_FILTER": 120}
+JSON_PORT, RCIN_PORT, SERIAL0_TCP = 9002, 5501, 5760   # + 10 x instance
+
+def firmware_path(flag: str | None) -> str | None:
+    """The firmware given by ``--ardusub-sitl`` or ``$AUV_HIL_ARDUSUB_SITL`` (None: neither)."""
+    return flag or os.environ.get(ENV) or None
+
+
+def check_firmware(path: str) -> Path:
+    """The firmware's path if it is an executable file, else ConfigError saying how to get one."""
+    p = Path(path).expanduser()
+    if not p.is_file() or not os.access(p, os.X_OK):
+        raise ConfigError(f"ArduSub SITL firmware {path!r}: not an executable file. Build it in "
+                          "ArduPilot with ./waf configure --board sitl && ./waf sub "
+                          "(build/sitl/bin/ardusub)")
+    return p.resolve()
+
+
+def firmware_params(frame_config: int, extra: dict | None = None) -> dict:
+    """The parameters our runs give the firmware: the frame, the EKF warm-up, the depth sensor's
+    noise, the gyro filter, then ``extra`` (which wins)."""
+    return {"FRAME_CONFIG": frame_config, **WARMUP, **SENSORS, **CONTROL, **(extra or {})}
+
+
+def defaults_file(run_dir: Path, frame_config: int, extra: dict | None = None) -> Path:
+    """The firmware's defaults file: the frame, the EKF warm-up parameters, the depth sensor's
+    noise, the gyro filter, then ``extra`` (which wins)."""
+    params = firmware_params(frame_config, extra)
+    path = run_dir / "defaults.parm"
+    path.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
+    return path
+
+
+def _port_free(port: int, kind: int, host: str) -> bool:
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind((host, port))
+            return True
+        except OSError:
+            return False
+
+
+def free_instance(first: int = 1, last: int = 200) -> int:
+    """An instance number I whose firmware ports (JSON 9002 + 10 I, RC in 5501 + 10 I,
+    SERIAL0 5760 + 10 I) are free now."""
+    for i in range(first, last):
+        if (_port_free(JSON_PORT + 10 * i, socket.SOCK_DGRAM, "127.0.0.1")
+                and _port_free(RCIN_PORT + 10 * i, socket.SOCK_DGRAM, "0.0.0.0")
+                and _port_free(SERIAL0_TCP + 10 * i, socket.SOCK_STREAM, "127.0.0.1")):
+            return i
+    raise ServiceError("ardusub sitl: no free SITL instance (ports 9002/5501/5760 + 10 I)")

@@ -1,0 +1,168 @@
+"""The relay between the ArduSub firmware and the bridge (mavlink-router's job: SITL can only send
+to a UDP address, and the bridge's client side cannot listen), and a tap on the JSON physics link
+(to record an exchange). Both count what passes by MAVLink frame.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+from auv_hil.link.wire import dialect as d
+
+
+def split_frames(data: bytes) -> list[bytes]:
+    """The MAVLink 1 or 2 frames of one datagram, by their length fields (what is left over
+    after a frame that does not fit is dropped)."""
+    out, i, n = [], 0, len(data)
+    while i + 3 <= n:
+        if data[i] == 0xFD:
+            end = i + 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        elif data[i] == 0xFE:
+            end = i + 8 + data[i + 1]
+        else:
+            break
+        if end > n:
+            break
+        out.append(data[i:end])
+        i = end
+    return out
+
+
+def _msgid(frame: bytes) -> int:
+    return frame[7] | frame[8] << 8 | frame[9] << 16 if frame[0] == 0xFD else frame[5]
+
+
+def _sysid(frame: bytes) -> int:
+    return frame[5] if frame[0] == 0xFD else frame[3]
+
+
+class Relay(threading.Thread):
+    """UDP between the firmware (``udpclient`` to ``fw_port``) and the bridge (``--connect`` to
+    ``bridge_port``), both on 127.0.0.1; records a tlog of both directions and watches the
+    vehicle's heartbeat, clock and messages, and who sends MANUAL_CONTROL."""
+
+    WATCH_FW = (d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_STATUSTEXT)
+
+    def __init__(self, tlog: str | None) -> None:
+        super().__init__(daemon=True, name="ardusub-relay")
+        self.fw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.fw.bind(("127.0.0.1", 0))
+        self.br = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.br.bind(("127.0.0.1", 0))
+        for s in (self.fw, self.br):
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.fw_port, self.bridge_port = self.fw.getsockname()[1], self.br.getsockname()[1]
+        self.tlog = open(tlog, "wb") if tlog else None
+        self.parser = d.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.stop = threading.Event()
+        self.lock = threading.Lock()
+        self.fw_addr = self.br_addr = None
+        self.counts = {"to_bridge": 0, "to_firmware": 0, "manual_control": 0,
+                       "manual_control_sysids": {}}
+        self.vehicle_s = 0.0
+        self.armed = False
+        self.first_manual_s: float | None = None
+        self.events: list[tuple[float, str]] = []     # (vehicle s, STATUSTEXT or arm change)
+
+    def _watch(self, frame: bytes, from_fw: bool) -> None:
+        mid = _msgid(frame)
+        if from_fw and mid in self.WATCH_FW:
+            for m in self.parser.parse_buffer(frame) or []:
+                kind = m.get_type()
+                if kind == "ATTITUDE":
+                    self.vehicle_s = m.time_boot_ms / 1e3
+                elif kind == "HEARTBEAT" and m.type == d.MAV_TYPE_SUBMARINE:
+                    armed = bool(m.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
+                    if armed != self.armed:
+                        self.events.append((self.vehicle_s, "ARMED" if armed else "DISARMED"))
+                    self.armed = armed
+                elif kind == "STATUSTEXT":
+                    text = m.text if isinstance(m.text, str) else m.text.decode("replace")
+                    self.events.append((self.vehicle_s, text.rstrip("\x00")))
+        elif not from_fw and mid == d.MAVLINK_MSG_ID_MANUAL_CONTROL:
+            sid = _sysid(frame)
+            c = self.counts
+            c["manual_control"] += 1
+            c["manual_control_sysids"][sid] = c["manual_control_sysids"].get(sid, 0) + 1
+            if self.first_manual_s is None:
+                self.first_manual_s = self.vehicle_s
+
+    def run(self) -> None:
+        import select
+        while not self.stop.is_set():
+            ready, _, _ = select.select([self.fw, self.br], [], [], 0.2)
+            for s in ready:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:
+                    continue
+                from_fw = s is self.fw
+                if from_fw:
+                    self.fw_addr, dest, out = addr, self.br_addr, self.br
+                else:
+                    self.br_addr, dest, out = addr, self.fw_addr, self.fw
+                with self.lock:
+                    stamp = int(time.time() * 1e6).to_bytes(8, "big")
+                    for frame in split_frames(data):
+                        if self.tlog is not None:
+                            self.tlog.write(stamp + frame)
+                        self._watch(frame, from_fw)
+                if dest is not None:
+                    try:
+                        out.sendto(data, dest)
+                        self.counts["to_bridge" if from_fw else "to_firmware"] += 1
+                    except OSError:
+                        pass
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=2)
+        self.fw.close()
+        self.br.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+
+class JsonTap(threading.Thread):
+    """A recorder between the firmware and the plant on the JSON physics link: binds the
+    firmware's JSON port, forwards both ways to the plant at ``plant_port`` and keeps every
+    (firmware frame count, servo packet, reply) for :meth:`write` (for fixtures and diagnosis;
+    it costs the lockstep loop two extra hops per frame)."""
+
+    def __init__(self, port: int, plant_port: int, limit: int = 2_000_000) -> None:
+        super().__init__(daemon=True, name="json-tap")
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.up.bind(("127.0.0.1", 0))
+        self.up.connect(("127.0.0.1", plant_port))
+        self.stop = threading.Event()
+        self.exchanges: list[tuple[bytes, bytes]] = []
+        self.limit = limit
+
+    def run(self) -> None:
+        import select
+        fw, pending = None, None
+        while not self.stop.is_set():
+            ready, _, _ = select.select([self.sock, self.up], [], [], 0.2)
+            for s in ready:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:
+                    continue
+                if s is self.sock:
+                    fw, pending = addr, data
+                    self.up.send(data)
+                elif fw is not None:
+                    self.sock.sendto(data, fw)
+                    if pending is not None and len(self.exchanges) < self.limit:
+                        self.exchanges.append((pending, data))
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=2)
+        self.sock.close()
+        self.up.close()
