@@ -85,6 +85,13 @@ class PlantConfig:
         if self.compute_delay_ms < 0:
             raise ConfigError("compute_delay_ms must be >= 0")
 
+    def run_scenario(self):
+        """The scenario this plant runs: the file's, with ``duration`` (s) in place of its own
+        when one is given."""
+        from auv_hil.model.scenario import load_scenario
+        sc = load_scenario(self.scenario)
+        return sc if self.duration is None else sc.with_(duration_s=float(self.duration))
+
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket: the settings, the
         scenario and its vehicle, the addresses (and their exposure), the signing key, the

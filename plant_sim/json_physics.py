@@ -47,7 +47,6 @@ from auv_hil.link.wire.codec import Codec
 from auv_hil.model.compiled import pack_current, pack_model
 from auv_hil.model.dynamics import Model
 from auv_hil.model.kinematics import Rzyx
-from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import require_thrusters
 from auv_hil.service.runtime import StopFlag, percentiles_ms, write_stats
 from auv_hil.service.sdnotify import Notifier
@@ -66,9 +65,7 @@ class JsonPhysicsService:
                  notifier: Notifier | None = None) -> None:
         cfg.validate()
         self.cfg = cfg
-        self.sc = load_scenario(cfg.scenario)
-        if cfg.duration is not None:
-            self.sc = self.sc.with_(duration_s=float(cfg.duration))
+        self.sc = cfg.run_scenario()
         veh = require_thrusters(self.sc.vehicle)
         self.th = veh.thrusters
         self.model = Model.from_vehicle(veh)

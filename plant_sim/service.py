@@ -34,7 +34,6 @@ import numpy as np
 from auv_hil.errors import NumericalError
 from auv_hil.model.dynamics import Model
 from auv_hil.model.kinematics import Rzyx
-from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.service.runtime import StopFlag, percentiles_ms, write_stats
 from auv_hil.service.sdnotify import Notifier
@@ -66,9 +65,7 @@ class PlantService:
                  notifier: Notifier | None = None) -> None:
         cfg.validate()
         self.cfg = cfg
-        self.sc = load_scenario(cfg.scenario)
-        if cfg.duration is not None:
-            self.sc = self.sc.with_(duration_s=float(cfg.duration))
+        self.sc = cfg.run_scenario()
         self.model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
         compiled = cfg.kernels == "compiled"
         self.plant = Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0,
