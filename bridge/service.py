@@ -9,7 +9,7 @@ control instant k Ts (the newest state it has; a lost sample is replaced by the 
 keeps the vehicle's clock with TIMESYNC (offset from the minimum-RTT exchange) and, with
 ``predict`` on (the default in real time), computes for the state predicted forward by the
 estimated delay -- state age + half the round trip + half a physics step -- under the wrench the
-vehicle is still holding (``bridge.predictor``). A state older than ``state_timeout`` is never
+vehicle is still holding (``auv_hil.sim.predictor``). A state older than ``state_timeout`` is never
 used (nothing is sent; the vehicle's failsafe takes over); a step computed from a state older than
 Ts is counted as stale; a step that overruns Ts, or a control period skipped, is a deadline miss.
 
@@ -39,11 +39,11 @@ from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.service.runtime import StopFlag, write_stats
 from auv_hil.service.sdnotify import Notifier
+from auv_hil.sim.predictor import Predictor
 from bridge.autopilot import ArduSubLink, NativeLink
 from bridge.clock import VehicleClock
 from bridge.config import BridgeConfig
 from bridge.operator import Operator
-from bridge.predictor import Predictor
 
 log = logging.getLogger("auv_hil.bridge")
 # A state beyond these is refused as absurd (m, m/s, rad/s): no AUV gets there.
@@ -80,15 +80,15 @@ class BridgeService:
                      if cfg.autopilot == "ardusub"
                      else NativeLink(cfg.target_system, cfg.target_component))
         self.model = model = Model.from_vehicle(veh)
-        compiled = cfg.kernels == "compiled"
-        self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp, fast=compiled)
+        self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp,
+                                    kernels=cfg.kernels)
         # every kernel compiled (or loaded) before the link comes up and READY=1 is sent
         warm_up(self.ctrl, self.sc.Ts, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
         self._t_now = 0.0   # vehicle time of the state being served (for fault windows)
         if cfg.inject_qp_failure:
             self.ctrl.inject_qp_failure(lambda: any(
                 a <= self._t_now < a + dur for a, dur in cfg.inject_qp_failure))
-        self.predict = Predictor(model, compiled=compiled)
+        self.predict = Predictor(model, kernels=cfg.kernels)
         self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
         screen = FrameScreen((d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_TIMESYNC,
                               *self.link.state_ids), source=cfg.target_system)

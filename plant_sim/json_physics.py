@@ -3,8 +3,9 @@
 ArduSub's SITL (``--model JSON``) sends a servo packet per physics frame and waits for the state
 (``plant_sim.json_protocol``): this loop is lockstep on its frame counter at its frame rate
 (1200 Hz for Sub). Per frame: the thrusters' PWM -> thrust -> tau (``auv_hil.model.thrusters``),
-one RK4 step of the vehicle with its linear damping under the scenario's current, and the reply
-(``plant_sim.json_kernel``). One rule each:
+one step of the project's one RK4 on the unit-quaternion plant (``auv_hil.sim.integrator``: the
+model with its linear damping, under the scenario's current), and the reply with ArduPilot's
+sensors (``plant_sim.json_kernel``). One rule each:
 
 * a packet that is short, has a bad magic, a zero frame rate or a thruster pulse outside the
   curve's range is refused, counted by kind (``refused_by_kind``), logged (rate-limited) and not
@@ -44,14 +45,15 @@ from auv_hil.link.transport.udp import UdpSender
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
 from auv_hil.link.wire.codec import Codec
-from auv_hil.model.compiled import pack_current, pack_model
 from auv_hil.model.dynamics import Model
-from auv_hil.model.kinematics import Rzyx
+from auv_hil.model.kinematics import Rquat
+from auv_hil.model.rk4 import euler_state, quat_state
 from auv_hil.model.vehicle import require_thrusters
 from auv_hil.service.runtime import StopFlag, percentiles_ms, write_stats
 from auv_hil.service.sdnotify import Notifier
+from auv_hil.sim.integrator import QuatRK4
 from plant_sim.config import PlantConfig
-from plant_sim.json_kernel import SENSORS, frame_step, linear_damping, still_sensors
+from plant_sim.json_kernel import SENSORS, sensors, still_sensors
 from plant_sim.json_protocol import BadPacket, ServoPacket, check_pwm, encode_reply, parse_servo
 
 log = logging.getLogger("plant_sim.json")
@@ -69,11 +71,10 @@ class JsonPhysicsService:
         veh = require_thrusters(self.sc.vehicle)
         self.th = veh.thrusters
         self.model = Model.from_vehicle(veh)
-        self._p, self._c = pack_model(self.model), pack_current(self.sc.current)
-        self._lin = linear_damping(veh)
+        self.rk4 = QuatRK4(self.model, self.sc.current, cfg.kernels)
         self._lo = self.th.pwm_neutral - self.th.pwm_half_range
         self._hi = self.th.pwm_neutral + self.th.pwm_half_range
-        self.x0 = np.concatenate((self.sc.eta0, self.sc.nu0))
+        self.s0 = quat_state(np.concatenate((self.sc.eta0, self.sc.nu0)))
         self._home = np.array([0.0, 0.0, cfg.home_depth])   # scenario frame -> firmware's NED
         self.stop = stop if stop is not None else StopFlag()
         self.notify = notifier if notifier is not None else Notifier()
@@ -103,28 +104,32 @@ class JsonPhysicsService:
         self._t_last: float | None = None
         self._gcs_hb = -1e9            # firmware time of the last heartbeat to the GCS
         self._sens = np.empty(SENSORS)
-        self._xn = np.empty(12)
         self._restart()
-        # compile (or load) the kernel before the firmware's clock starts
-        frame_step(self._p, self._c, self._lin, self.x0.copy(), np.zeros(6), 0.0, 1e-3,
-                   self._xn, self._sens)
+        # compile (or load) the kernels before the firmware's clock starts
+        s1, _ = self.rk4.steps(self.s0, np.zeros(6), 0.0, 1e-3, 1)
+        sensors(self.s0, s1, 1e-3, self._sens)
 
     # -- state --------------------------------------------------------------------------------
     def _restart(self) -> None:
         """Back to the scenario's start, moored, waiting for the firmware's first frame."""
-        self.x = self.x0.copy()
+        self.s = self.s0.copy()
         self.last_fc: int | None = None
         self.last_reply: bytes | None = None
         self.moored = True
         self.release_fc: int | None = None
         self.k = 0                       # control instants recorded so far
         self.tau = np.zeros(6)
-        self.sens = still_sensors(self.x)
+        self.sens = still_sensors(self.s)
         self._gcs_next = 0.0
         self.rec_x[:] = np.nan
         self.rec_ref[:] = np.nan
         self.rec_tau[:] = np.nan
         self.rec_sitl_t[:] = np.nan
+
+    @property
+    def x(self) -> np.ndarray:
+        """The true state [eta; nu] (scenario NED m, zyx Euler rad; body FRD m/s, rad/s)."""
+        return euler_state(self.s)
 
     @property
     def done(self) -> bool:
@@ -165,7 +170,7 @@ class JsonPhysicsService:
         self.last_fc = fc
         self.frame_rate = pkt.frame_rate
         self._step(pkt, steps)
-        self.last_reply = encode_reply(fc / pkt.frame_rate, self.sens, self.x[:3] + self._home)
+        self.last_reply = encode_reply(fc / pkt.frame_rate, self.sens, self.s[:3] + self._home)
         return self.last_reply
 
     def _step(self, pkt: ServoPacket, steps: int) -> None:
@@ -185,11 +190,12 @@ class JsonPhysicsService:
         t0 = self.scenario_time(self.last_fc, rate) - steps * dt
         for i in range(steps):
             t = t0 + i * dt
-            if not frame_step(self._p, self._c, self._lin, self.x, self.tau, t, dt, self._xn,
-                              self._sens):
-                raise ServiceError(f"plant: the state became non-finite or hit the pitch "
-                                   f"singularity at scenario t = {t:.3f} s: {self.x!r}")
-            self.x, self._xn = self._xn, self.x
+            s1, done = self.rk4.steps(self.s, self.tau, t, dt, 1)
+            if not done:
+                raise ServiceError(f"plant: the state became non-finite at scenario "
+                                   f"t = {t:.3f} s: {self.x!r}")
+            sensors(self.s, s1, dt, self._sens)
+            self.s = s1
             self.counts["frames"] += 1
         self.sens = self._sens
         t = self.scenario_time(self.last_fc, rate)
@@ -209,7 +215,7 @@ class JsonPhysicsService:
     def _send_truth(self, t_sitl: float) -> None:
         eta, nu = self.x[:6], self.x[6:]
         out = [msg.odometry(round(t_sitl * 1e6), eta, nu, np.zeros(12)),
-               *msg.gcs_messages(round(t_sitl * 1e3), eta, nu, Rzyx(*eta[3:6]))]
+               *msg.gcs_messages(round(t_sitl * 1e3), eta, nu, Rquat(self.s[3:7]))]
         if t_sitl - self._gcs_hb >= 1.0 or t_sitl < self._gcs_hb:
             out.insert(0, msg.heartbeat(d.MAV_TYPE_SUBMARINE))
             self._gcs_hb = t_sitl

@@ -37,11 +37,11 @@ from auv_hil.model.kinematics import Rzyx
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.service.runtime import StopFlag, percentiles_ms, write_stats
 from auv_hil.service.sdnotify import Notifier
+from auv_hil.sim.plant import INS, Plant, hold_and_step
 from plant_sim.config import PlantConfig
 from plant_sim.link import Command, PlantLink
-from plant_sim.plant import INS, Plant, hold_and_step
 
-log = logging.getLogger("plant_sim.plant")
+log = logging.getLogger("auv_hil.sim.plant")
 # Lockstep: refused answers to one frame (non-finite, beyond the limits) after which the plant
 # applies its failsafe wrench for that period and goes on, rather than wait for ever.
 LOCKSTEP_REFUSALS = 3
@@ -67,9 +67,8 @@ class PlantService:
         self.cfg = cfg
         self.sc = cfg.run_scenario()
         self.model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
-        compiled = cfg.kernels == "compiled"
         self.plant = Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0,
-                           compiled=compiled)
+                           kernels=cfg.kernels)
         self.ins = INS(self.sc.ins_sigma, self.sc.seed, self.sc.ins_noise)
         self.link = PlantLink(cfg, self.sc.ins_sigma if self.sc.ins_noise else np.zeros(12))
         self.stop = stop if stop is not None else StopFlag()
@@ -89,7 +88,7 @@ class PlantService:
         self._t_first: float | None = None   # wall time the controller first answered
         self._t_last: float | None = None
         Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0,
-              compiled=compiled).step(
+              kernels=cfg.kernels).step(
             np.zeros(6), 1)  # load the compiled kernel before the clock starts
 
     # -- helpers ------------------------------------------------------------------------------

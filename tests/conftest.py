@@ -45,6 +45,12 @@ def remus() -> Model:
 
 
 @pytest.fixture(scope="session")
+def bluerov() -> Model:
+    """The BlueROV2 Heavy: the vehicle with linear damping and thrusters."""
+    return Model.from_vehicle(load_vehicle("bluerov2-heavy"))
+
+
+@pytest.fixture(scope="session")
 def comparisons():
     """compare() of all three controllers on both built-in scenarios, computed once."""
     from auv_hil.offline.compare import compare

@@ -26,7 +26,7 @@ from auv_hil.model.dynamics import Model
 from auv_hil.model.thrusters import factor_table, factor_wrench, thrusters_from_section
 from auv_hil.model.tomlcheck import Section
 from auv_hil.model.vehicle import load_vehicle
-from plant_sim.json_kernel import GRAVITY, SENSORS, frame_step, linear_damping, reference_step
+from plant_sim.json_kernel import GRAVITY, SENSORS, sensors
 from plant_sim.json_protocol import (
     BadPacket,
     check_pwm,
@@ -280,36 +280,36 @@ def test_malformed_servo_packets_are_refused_counted_and_the_plant_serves_on(tmp
     assert s["resends"] >= 1 and s["restarts"] == 0 and s["frames_recorded"] == 25
 
 
-def test_frame_step_matches_its_numpy_reference():
+def test_json_sensors_of_a_step_of_the_one_rk4():
+    """The ardupilot-json frame is a step of the plant's RK4 (``QuatRK4``) and its sensors: at
+    rest, level and trimmed (thrust up = W - B), the specific force is -g on z whatever the
+    vehicle's own g; the NED velocity is R(q) v; the quaternion is the plant's, w >= 0; and the
+    linear damping slows a surge as (Xu u + Xuu u^2) / (m - Xudot) at first (to the CG's
+    offset, which couples surge with pitch in M)."""
+    from auv_hil.model.kinematics import Rquat, euler2q
+    from auv_hil.sim.integrator import QuatRK4
+
     veh = load_vehicle("bluerov2-heavy")
-    model = Model.from_vehicle(veh)
-    from auv_hil.model.compiled import pack_current, pack_model
-    cur = Current("paper", V_c=0.1, beta_c=0.3, d_c=0.05)
-    p, c, lin = pack_model(model), pack_current(cur), linear_damping(veh)
-    rng = np.random.default_rng(3)
-    out, sens = np.empty(12), np.empty(SENSORS)
-    for _ in range(20):
-        x = np.concatenate((rng.normal(0, 1, 3), rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 6)))
-        tau = rng.normal(0, 20, 6)
-        assert frame_step(p, c, lin, x, tau, 1.7, 1 / 1200, out, sens)
-        xr, sr = reference_step(model, lin, x, tau, cur, 1.7, 1 / 1200)
-        assert np.allclose(out, xr, rtol=0, atol=1e-12)
-        assert np.allclose(sens[:9], sr, rtol=0, atol=1e-8)
-        q = sens[9:13]
-        assert np.linalg.norm(q) == pytest.approx(1.0)
-    # at rest, level, trimmed (thrust up = W - B): the specific force is -g on z whatever the
-    # vehicle's own g; the linear damping slows a surge as (Xu u + Xuu u^2) / (m - Xudot) at
-    # first (to the CG's offset, which couples surge with pitch in M)
-    x = np.zeros(12)
-    x[2] = 1.0
-    frame_step(p, pack_current(Current()), lin, x, np.array([0, 0, veh.B - veh.W, 0, 0, 0.0]),
-               0.0, 1 / 1200, out, sens)
-    assert np.allclose(sens[:6], [0, 0, 0, 0, 0, -GRAVITY], atol=1e-9)
-    x[6] = 0.1
-    frame_step(p, pack_current(Current()), lin, x, np.array([0, 0, veh.B - veh.W, 0, 0, 0.0]),
-               0.0, 1 / 1200, out, sens)
+    rk4 = QuatRK4(Model.from_vehicle(veh), Current())
+    trim = np.array([0, 0, veh.B - veh.W, 0, 0, 0.0])
+    sens = np.empty(SENSORS)
+    s0 = np.concatenate(([0, 0, 1.0], euler2q(0, 0, 0), np.zeros(6)))
+    s1, done = rk4.steps(s0, trim, 0.0, 1 / 1200, 1)
+    sensors(s0, s1, 1 / 1200, sens)
+    assert done == 1 and np.allclose(sens[:6], [0, 0, 0, 0, 0, -GRAVITY], atol=1e-9)
+    s0[7] = 0.1
+    s1, _ = rk4.steps(s0, trim, 0.0, 1 / 1200, 1)
+    sensors(s0, s1, 1 / 1200, sens)
     decel = (-13.7 * 0.1 - 141.0 * 0.01) / (13.5 + 6.36)
     assert sens[3] == pytest.approx(decel, rel=5e-3)
+    # a turned, moving hull: NED velocity R(q) v, the plant's own quaternion (sign w >= 0)
+    q = -euler2q(0.2, -0.3, 2.9)
+    s0 = np.concatenate(([1.0, -2.0, 3.0], q, [0.3, -0.1, 0.05, 0.02, -0.01, 0.03]))
+    s1, _ = rk4.steps(s0, np.array([5.0, -3, 2, 0.1, 0.2, -0.1]), 0.0, 1 / 1200, 1)
+    sensors(s0, s1, 1 / 1200, sens)
+    assert np.allclose(sens[6:9], Rquat(s1[3:7]) @ s1[7:10], atol=1e-12)
+    assert np.allclose(sens[9:13], -s1[3:7], atol=1e-15) and sens[9] > 0
+    assert np.allclose(sens[0:3], s1[10:13], atol=0)
 
 
 # -- the bridge's session with the firmware -----------------------------------------------------

@@ -14,7 +14,7 @@ from auv_hil.controllers.qp import make_qp
 from auv_hil.controllers.tuning import MPC1_PAPER
 from auv_hil.model.scenario import load_scenario
 from auv_hil.offline.closed_loop import run_closed_loop
-from plant_sim.plant import Plant
+from auv_hil.sim.plant import Plant
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -299,8 +299,8 @@ def test_config_error_in_a_step_propagates(naminow, name, monkeypatch):
     assert np.array_equal(ctrl.tau_prev, np.ones(6))
 
 
-@pytest.mark.parametrize("fast", [True, False])
-def test_dare_without_stabilising_solution_is_a_numerical_failure(naminow, monkeypatch, fast):
+@pytest.mark.parametrize("kernels", ["compiled", "numpy"])
+def test_dare_without_stabilising_solution_is_a_numerical_failure(naminow, monkeypatch, kernels):
     """scipy's solve_discrete_are raises LinAlgError when there is no stabilising solution: the
     step holds tau_{k-1} and counts it."""
     from scipy.linalg import solve_discrete_are
@@ -311,7 +311,7 @@ def test_dare_without_stabilising_solution_is_a_numerical_failure(naminow, monke
         return solve_discrete_are(2 * np.eye(2), np.zeros((2, 1)), np.eye(2), np.eye(1))
 
     monkeypatch.setattr(mpc1, "dare", unstabilisable)
-    ctrl = MPC1(naminow, 0.1, fast=fast)
+    ctrl = MPC1(naminow, 0.1, kernels=kernels)
     tau = ctrl.step(0.0, np.zeros(6), np.zeros(6), REF, tau_applied=np.full(6, 2.0))
     assert np.array_equal(tau, np.full(6, 2.0))
     assert ctrl.info.fallback and ctrl.qp_failures == 1
@@ -335,7 +335,7 @@ def test_make_controller_refuses_unknown_names_and_fields(naminow):
         make_controller("mpc1", naminow, 0.1, Qx=1.0)
     with pytest.raises(ConfigError, match="Nu"):
         make_controller("mpc1", naminow, 0.1, N=2, Nu=3)
-    assert not make_controller("mpc2", naminow, 0.1, fast=False).fast
+    assert make_controller("mpc2", naminow, 0.1, kernels="numpy").kernels == "numpy"
     with pytest.raises(ConfigError, match="output_increment"):
         make_controller("mpc1", naminow, 0.1, output_increment="constant")
     with pytest.raises(ConfigError, match="dy_from"):

@@ -25,7 +25,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 TOP = ("auv_hil", "plant_sim", "bridge")
 BASE = frozenset({"auv_hil", "auv_hil.errors"})
-LAYERS = ("auv_hil.model", "auv_hil.controllers", "auv_hil.link", "auv_hil.service",
+LAYERS = ("auv_hil.model", "auv_hil.sim", "auv_hil.controllers", "auv_hil.link", "auv_hil.service",
           "auv_hil.offline", "auv_hil.harness", "auv_hil.cli", "plant_sim", "bridge")
 
 Edge = tuple[str, str, str]   # importer, imported, "path:line"
@@ -178,6 +178,17 @@ def _layer(mod: str) -> str | None:
     return mod   # not in a layer yet: its own node, so a cycle through it is still seen
 
 
+LAUNCHERS = ("auv_hil.cli",)
+"""The only library code that may import the services: the command line, which runs them
+in-process. The harness starts them as processes (``auv-hil plant ...``), which is no import.
+Everything else of ``auv_hil`` is the ground floor the services stand on (the simulator is
+``auv_hil.sim``)."""
+
+
+def _is_launcher(mod: str) -> bool:
+    return any(mod == name or mod.startswith(name + ".") for name in LAUNCHERS)
+
+
 @pytest.fixture(scope="module")
 def graph():
     mods = _modules()
@@ -220,6 +231,35 @@ def test_no_import_cycle_between_packages(graph):
     cycles = _all_cycles(g)
     assert not cycles, "import cycles between packages:\n  " + "\n  ".join(
         _describe(c, g) for c in cycles)
+
+
+def test_the_library_does_not_import_the_services(graph):
+    _mods, edges = graph
+    bad = [f"{a} -> {b} ({w})" for a, b, w in edges
+           if a.split(".")[0] == "auv_hil" and b.split(".")[0] in ("plant_sim", "bridge")
+           and not _is_launcher(a)]
+    assert not bad, ("auv_hil imports a service outside the launchers " f"{LAUNCHERS}:\n  "
+                     + "\n  ".join(bad))
+
+
+def test_the_service_rule_sees_an_arrow(tmp_path, monkeypatch):
+    """The rule above on a made-up tree: the offline loop importing the plant service fails it,
+    the cli importing it does not."""
+    files = {"auv_hil/__init__.py": "", "auv_hil/errors.py": "",
+             "auv_hil/offline/__init__.py": "", "auv_hil/offline/loop.py": "import plant_sim.p\n",
+             "auv_hil/cli/__init__.py": "from plant_sim import p\n",
+             "plant_sim/__init__.py": "", "plant_sim/p.py": "", "bridge/__init__.py": ""}
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    mods = _modules()
+    with pytest.raises(AssertionError, match=r"auv_hil.offline.loop -> plant_sim.p"):
+        test_the_library_does_not_import_the_services((mods, _edges(mods)))
+    files["auv_hil/offline/loop.py"] = ""
+    (tmp_path / "auv_hil/offline/loop.py").write_text("")
+    mods = _modules()
+    test_the_library_does_not_import_the_services((mods, _edges(mods)))
 
 
 # -- the walker itself, on a made-up tree ----------------------------------------------------------

@@ -43,9 +43,23 @@ def test_coriolis_does_no_work(naminow, remus, nu):
 
 @settings(max_examples=200, deadline=None)
 @given(nu=vec6)
-def test_damping_dissipates(naminow, remus, nu):
-    for m in (naminow, remus):
+def test_damping_dissipates(naminow, remus, bluerov, nu):
+    for m in (naminow, remus, bluerov):
         assert nu @ damping(m, nu) @ nu >= -1e-12
+
+
+def test_linear_damping_is_in_the_model(naminow, bluerov):
+    """D(nu) = D_L + D_n(nu) (Fossen 2011, eq. 7.12): at a slow surge u the BlueROV2's surge
+    damping force is -(X_u u + X_uu |u| u), the file's -13.7 kg/s and -141 kg/m; the Naminow-D
+    has no linear term, so at u -> 0 its damping force vanishes quadratically."""
+    u = 1e-3
+    nu = np.array([u, 0, 0, 0, 0, 0.0])
+    veh = bluerov.vehicle
+    Xu, Xuu = veh.linear_damping["Xu"], veh.damping["Xuu"]
+    assert (damping(bluerov, nu) @ nu)[0] == pytest.approx(-(Xu * u + Xuu * abs(u) * u))
+    assert abs((damping(naminow, nu) @ nu)[0]) < 1e-3 * abs(Xuu) * u
+    assert np.array_equal(bluerov.lin, [veh.linear_damping.get(k, 0.0) for k in
+                                        ("Xu", "Yv", "Zw", "Kp", "Mq", "Nr")])
 
 
 def test_roll_damping_uses_p_not_q(naminow):
@@ -100,7 +114,8 @@ def test_packed_layout_covers_the_vector_once(naminow):
     p = mc.pack_model(naminow)
     assert p.shape == (mc.SIZE,) and np.all(np.isfinite(p))
     used = np.zeros(mc.SIZE, int)
-    for f in (mc.MINV, mc.M_RB, mc.M_A, mc.W, mc.B, mc.R_G, mc.R_B, mc.DAMP, mc.SIN_MARGIN):
+    for f in (mc.MINV, mc.M_RB, mc.M_A, mc.W, mc.B, mc.R_G, mc.R_B, mc.DAMP, mc.SIN_MARGIN,
+              mc.LIN):
         used[f] += 1
     assert np.all(used == 1)
     assert np.array_equal(p[mc.M_A].reshape(6, 6), naminow.M_A)
@@ -110,14 +125,15 @@ def test_packed_layout_covers_the_vector_once(naminow):
 
 @settings(max_examples=100, deadline=None)
 @given(nu=vec6, phi=angle, theta=pitch, psi=angle)
-def test_compiled_model_kernels_equal_the_reference(naminow, remus, nu, phi, theta, psi):
+def test_compiled_model_kernels_equal_the_reference(naminow, remus, bluerov, nu, phi, theta,
+                                                     psi):
     """One compiled kernel per model term (used by the plant and the controllers) against the
     numpy reference: C(nu) (eq. 3.46), D(nu), J(eta) (eqs. 2.18, 2.29), g(eta) (eq. 4.6)."""
     from auv_hil.model import compiled as mc
     from auv_hil.model.dynamics import m2c
 
     eta = np.array([1.0, -2.0, 3.0, phi, theta, psi])
-    for m in (naminow, remus):
+    for m in (naminow, remus, bluerov):
         p = mc.pack_model(m)
         C = np.zeros((6, 6))
         mc.coriolis_add(m.M_RB, nu, C)

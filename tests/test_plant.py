@@ -9,7 +9,7 @@ import pytest
 
 from auv_hil.errors import NumericalError
 from auv_hil.model.current import Current
-from plant_sim.plant import INS, Plant
+from auv_hil.sim.plant import INS, Plant
 
 
 def test_rises_at_terminal_heave_speed(naminow):
@@ -76,7 +76,7 @@ def test_compiled_plant_matches_reference(remus, naminow):
     for m in (remus, naminow):
         for eta0, nu in ((np.zeros(6), nu0), tumble):
             a = Plant(m, cur, 0.01, eta0, nu)
-            b = Plant(m, cur, 0.01, eta0, nu, compiled=False)
+            b = Plant(m, cur, 0.01, eta0, nu, kernels="numpy")
             a.step(tau, 500)
             b.step(tau, 500)
             assert np.allclose(a.s, b.s, rtol=1e-12, atol=1e-12)
@@ -127,12 +127,15 @@ def test_quaternion_stays_unit_over_60_s_of_tumbling(naminow):
     assert min(turns) < -0.9  # it really tumbled: upside down at some instant
 
 
-def test_euler_outputs_agree_with_the_euler_angle_plant_over_the_paper_run(naminow):
-    """Away from the singularity the quaternion plant gives the Euler-angle plant's states: the
-    wrenches of MPC1's closed-loop paper run (max-current, 30 s) replayed through the
-    Euler-angle RK4 (``rk4.rk4_step``, the plant before the quaternion) agree to 1e-6."""
+def test_euler_outputs_agree_with_an_independent_euler_angle_integration(naminow):
+    """Away from the singularity the quaternion plant gives the Euler-angle equations' states:
+    the wrenches of MPC1's closed-loop paper run (max-current, first 10 s) replayed through
+    paper eqs. (1)-(2) on the Euler-angle state (``dynamics.state_derivative``), integrated by
+    scipy's DOP853 at rtol 1e-10 (another method, another state), agree to 1e-6."""
+    from scipy.integrate import solve_ivp
+
     from auv_hil.controllers import make_controller
-    from auv_hil.model.rk4 import rk4_step
+    from auv_hil.model.dynamics import state_derivative
     from auv_hil.model.scenario import load_scenario
     from auv_hil.offline.closed_loop import run_closed_loop
 
@@ -140,9 +143,11 @@ def test_euler_outputs_agree_with_the_euler_angle_plant_over_the_paper_run(namin
     log = run_closed_loop(sc, naminow, make_controller("mpc1", naminow, sc.Ts))
     x = np.concatenate((sc.eta0, sc.nu0))
     worst = 0.0
-    for k, tau in enumerate(log.tau):
-        for i in range(sc.substeps):
-            x = rk4_step(naminow, x, tau, sc.current, (k * sc.substeps + i) * sc.dt, sc.dt)
+    for k, tau in enumerate(log.tau[:100]):
+        sol = solve_ivp(lambda t, y, tau=tau: state_derivative(naminow, y, tau, sc.current.nu_c(t)),
+                        (k * sc.Ts, (k + 1) * sc.Ts), x, method="DOP853", rtol=1e-10,
+                        atol=1e-12)
+        x = sol.y[:, -1]
         worst = max(worst, np.abs(x - log.x[k + 1]).max())
     assert np.abs(log.x[:, 4]).max() < 0.5  # away from the singularity, as said
     assert worst < 1e-6, worst

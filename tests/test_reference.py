@@ -1,4 +1,4 @@
-"""fast=False is the numpy reference of every controller; the compiled path (fast=True) gives
+"""kernels="numpy" is the numpy reference of every controller; the compiled path gives
 the same wrench.
 
 Tolerance: |tau_fast - tau_ref| <= 1e-9 * max |tau_ref| over the sequence, i.e. relative to the
@@ -13,15 +13,15 @@ import pytest
 from auv_hil.controllers import make_controller
 from auv_hil.model.scenario import load_scenario
 from auv_hil.offline.closed_loop import run_closed_loop
-from plant_sim.plant import INS, Plant
+from auv_hil.sim.plant import INS, Plant
 
 NAMES = ["mpc1", "mpc1-robust", "mpc2", "mpc3"]
 RTOL = 1e-9
 
 
 def _pair(name, model, Ts):
-    return (make_controller(name, model, Ts, fast=True),
-            make_controller(name, model, Ts, fast=False))
+    return (make_controller(name, model, Ts, kernels="compiled"),
+            make_controller(name, model, Ts, kernels="numpy"))
 
 
 @pytest.fixture
@@ -44,8 +44,8 @@ def no_compiled_model(monkeypatch):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_reference_uses_no_compiled_kernel(naminow, name, no_compiled_model):
-    ref = make_controller(name, naminow, 0.1, fast=False)
-    assert not ref.fast
+    ref = make_controller(name, naminow, 0.1, kernels="numpy")
+    assert ref.kernels == "numpy"
     rng = np.random.default_rng(1)
     for k in range(3):
         tau = ref.step(0.1 * k, rng.normal(0, 0.1, 6), rng.normal(0, 0.05, 6), np.full(6, 0.1))

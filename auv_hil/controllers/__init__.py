@@ -21,11 +21,12 @@ __all__ = ["ApproachController", "Controller", "StepInfo", "MPC1", "MPC2", "MPC3
 
 
 def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
-                    fast: bool = True, **overrides) -> Controller:
+                    kernels: str = "compiled", **overrides) -> Controller:
     """Build a controller from a preset name (``mpc1``, ``mpc1-robust``, ``mpc2``, ``mpc3``) for
     the control period Ts (s), optionally overriding the QP backend and tuning fields
-    (:class:`MPCTuning`). ``fast=False`` gives the numpy reference instead of the compiled
-    path. An unknown name or tuning field raises :class:`ConfigError`."""
+    (:class:`MPCTuning`). ``kernels="numpy"`` gives the numpy reference instead of the
+    compiled path (``auv_hil.model.packing.KERNELS``). An unknown name or tuning field raises
+    :class:`ConfigError`."""
     if name not in PRESETS:
         raise ConfigError(f"unknown controller {name!r}; choose one of {', '.join(PRESETS)}")
     algo, tuning = PRESETS[name]
@@ -37,7 +38,7 @@ def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
             raise ConfigError(f"unknown tuning field(s) {', '.join(sorted(unknown))} for "
                               f"controller {name!r}")
         tuning = tuning.with_(**overrides)
-    ctrl = ALGORITHMS[algo](model, Ts, tuning, fast=fast)
+    ctrl = ALGORITHMS[algo](model, Ts, tuning, kernels=kernels)
     ctrl.name = name
     if tuning.approach is not None:
         ctrl = ApproachController(ctrl, tuning.approach)

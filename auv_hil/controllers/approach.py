@@ -116,7 +116,7 @@ class ApproachController(Controller):
         return self.inner.tau_prev
 
     def __getattr__(self, name: str):
-        # anything else (tuning, fast, profile, ...) is the inner controller's
+        # anything else (tuning, kernels, profile, ...) is the inner controller's
         if name == "inner":
             raise AttributeError(name)
         return getattr(self.inner, name)

@@ -26,6 +26,7 @@ import numpy as np
 
 from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
+from auv_hil.model.packing import check_kernels, pack_model
 
 NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, np.linalg.LinAlgError)
 """What a step treats as a numerical failure (held wrench, counted): ``NumericalError`` (an
@@ -159,18 +160,19 @@ class PredictiveController(Controller):
     """Shared set-up of the three MPCs: weights, horizons, input limits, the QP backend (N pitch
     rows plus the limit rows) and the packed model for the compiled paths.
 
-    ``fast=True`` builds each QP with the compiled kernels (``auv_hil.controllers.compiled``);
-    ``fast=False`` is the numpy reference: only ``auv_hil.model`` (lpv, dynamics, kinematics),
-    the prediction matrices written out as in the paper, and scipy's DARE."""
+    ``kernels="compiled"`` builds each QP with the compiled kernels
+    (``auv_hil.controllers.compiled``); ``kernels="numpy"`` is the numpy reference: only
+    ``auv_hil.model`` (lpv, dynamics, kinematics), the prediction matrices written out as in the
+    paper, and scipy's DARE."""
 
-    def __init__(self, model: Model, Ts: float, tuning, fast: bool = True,
+    def __init__(self, model: Model, Ts: float, tuning, kernels: str = "compiled",
                  input_limits: bool = True) -> None:
         from auv_hil.controllers.condense import InputConstraints
         from auv_hil.controllers.qp import make_qp
         from auv_hil.controllers.tuning import diag6
 
         super().__init__(model, Ts)
-        self.fast = fast
+        self.kernels = check_kernels(kernels)
         self.tuning = t = tuning
         if not (1 <= t.Nu <= t.N):
             raise ConfigError(f"need 1 <= Nu <= N, got N = {t.N}, Nu = {t.Nu}")
@@ -181,9 +183,7 @@ class PredictiveController(Controller):
         self.limits = InputConstraints(t.Nu, lim.tau_max if lim else None,
                                        lim.dtau_max if lim else None)
         self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
-        # the packed model for the compiled kernels; the reference path (fast=False) has none
-        if fast:
-            from auv_hil.model.packing import pack_model
-        self._packed = pack_model(model) if fast else None
+        # the packed model for the compiled kernels; the numpy reference has none
+        self._packed = pack_model(model) if kernels == "compiled" else None
         self._qd = np.ascontiguousarray(np.diag(self.Q))
         self._rd = np.ascontiguousarray(np.diag(self.R))

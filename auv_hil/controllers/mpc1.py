@@ -123,8 +123,8 @@ class MPC1(PredictiveController):
     name = "mpc1"
 
     def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC1_PAPER,
-                 fast: bool = True) -> None:
-        super().__init__(model, Ts, tuning, fast)
+                 kernels: str = "compiled") -> None:
+        super().__init__(model, Ts, tuning, kernels)
         self.profile: dict[str, list[float]] | None = None  # set to collect a time breakdown
         self._B = model.Minv * Ts
         if tuning.output_increment not in ("held", "integrated"):
@@ -237,7 +237,7 @@ class MPC1(PredictiveController):
         return Hq, fq, thr, lo_t, hi_t
 
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
-        build = self.qp_matrices_fast if self.fast else self.qp_matrices
+        build = self.qp_matrices_fast if self.kernels == "compiled" else self.qp_matrices
         Hq, fq, Ac, lo, hi = build(eta, nu, eta_ref)
         z = self._solve(self.qp, Hq, fq, Ac, lo, hi)
         if self.profile is not None:

@@ -86,10 +86,10 @@ class MPC2(PredictiveController):
     name = "mpc2"
 
     def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC2_PAPER,
-                 fast: bool = True) -> None:
+                 kernels: str = "compiled") -> None:
         if tuning.P == "dare":
             raise ConfigError("MPC2 uses a fixed terminal weight P = p I (Table 1: 1e5 I)")
-        super().__init__(model, Ts, tuning, fast)
+        super().__init__(model, Ts, tuning, kernels)
         self.pose_only = tuning.kf_measure == "pose"
         self.PT = float(tuning.P) * np.eye(6)
         self._reset()
@@ -133,7 +133,7 @@ class MPC2(PredictiveController):
         c = F @ self.tau_prev + dn + self.d_u
         lo_u, hi_u = self.limits.bounds(self.tau_prev)
         refs = reference_horizon(eta_ref, tn.N)
-        if self.fast:
+        if self.kernels == "compiled":
             from auv_hil.controllers.compiled import xi_build
             Hq, fq, thr, lo_t, hi_t = xi_build(E, F, xi, c, refs, self._qd, float(tn.P),
                                                self._rd, tn.N, tn.Nu, tn.theta_max)

@@ -47,9 +47,9 @@ class MPC3(PredictiveController):
     name = "mpc3"
 
     def __init__(self, model: Model, Ts: float, tuning: MPCTuning = MPC3_PAPER,
-                 fast: bool = True) -> None:
+                 kernels: str = "compiled") -> None:
         # the decision variable is a velocity move: wrench limits do not apply to it
-        super().__init__(model, Ts, tuning, fast, input_limits=False)
+        super().__init__(model, Ts, tuning, kernels, input_limits=False)
         self._reset()
 
     def _reset(self) -> None:
@@ -66,7 +66,7 @@ class MPC3(PredictiveController):
             Bs = np.vstack((Hk, np.eye(6)))
             Qs = np.zeros((12, 12))
             Qs[:6, :6] = self.Q
-            if self.fast and self._P is not None:
+            if self.kernels == "compiled" and self._P is not None:
                 from auv_hil.controllers.compiled import dare_newton
                 P, ok = dare_newton(As, Bs, Qs, self.R, self._P)
                 if ok:
@@ -80,7 +80,7 @@ class MPC3(PredictiveController):
 
     def _kinematics(self, eta: np.ndarray) -> np.ndarray:
         """H_k = J(eta_k) Ts (eq. 3); the pitch singularity raises ``NumericalError``."""
-        if self.fast:
+        if self.kernels == "compiled":
             from auv_hil.model.compiled import kinematics
             Jm = np.empty((6, 6))
             if kinematics(self._packed, eta, Jm):
@@ -90,7 +90,7 @@ class MPC3(PredictiveController):
     def _force_law(self, eta: np.ndarray, dnu: np.ndarray, nu_cmd: np.ndarray) -> np.ndarray:
         """tau = M dnu / Ts + (C_RB + C_A + D)(nu_cmd) nu_cmd + g(eta) (N, N m)."""
         m = self.model
-        if self.fast:
+        if self.kernels == "compiled":
             from auv_hil.controllers.compiled import cd_matrix
             CD = cd_matrix(self._packed, nu_cmd)
         else:
@@ -101,7 +101,7 @@ class MPC3(PredictiveController):
         tn = self.tuning
         Hk = self._kinematics(eta)
         refs = reference_horizon(eta_ref, tn.N)
-        if self.fast:
+        if self.kernels == "compiled":
             from auv_hil.controllers.compiled import partial_build
             Hq, fq, Ac, lo, hi = partial_build(
                 Hk, eta, self.nu_cmd, refs, self._qd, self.terminal_weight(Hk), self._rd,

@@ -25,7 +25,7 @@ from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.offline.closed_loop import run_closed_loop
-from plant_sim.plant import Plant
+from auv_hil.sim.plant import Plant
 
 
 def _stats(a) -> dict:
@@ -109,7 +109,7 @@ def plant_step(sc, model) -> dict:
         t0 = time.perf_counter()
         p.step(np.array([10.0, 5, 59, 0, 1, 2]), 10)
         times.append((time.perf_counter() - t0) / 10 * 1e6)
-    ref = Plant(model, Current(), sc.dt, sc.eta0, sc.nu0, compiled=False)
+    ref = Plant(model, Current(), sc.dt, sc.eta0, sc.nu0, kernels="numpy")
     t0 = time.perf_counter()
     ref.step(np.zeros(6), 200)
     return {"compiled_us": _stats(times),

@@ -26,8 +26,8 @@ def warm_cache(scenario: str = "max-current") -> dict:
     from auv_hil.model.dynamics import Model
     from auv_hil.model.scenario import load_scenario
     from auv_hil.model.vehicle import load_vehicle
-    from bridge.predictor import Predictor
-    from plant_sim.plant import Plant
+    from auv_hil.sim.plant import Plant
+    from auv_hil.sim.predictor import Predictor
 
     sc = load_scenario(scenario)
     model = Model.from_vehicle(load_vehicle(sc.vehicle))

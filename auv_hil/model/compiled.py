@@ -14,9 +14,9 @@ through the named slices below, and evaluates the model through the same kernels
 * :func:`restoring_quat`: the same g from the rotation R(q) (eq. 4.5), for the plant.
 
 :func:`rk4_quat_steps` integrates [p; q; nu] with a unit quaternion and is defined for every
-attitude; the Euler-angle form (singular at theta = +-pi/2, as the controllers' model is) is the
-numpy reference ``rk4.rk4_step`` and :func:`euler_deriv`, which the ardupilot-json physics
-integrates.
+attitude: it is the one RK4 of the native plant, the ardupilot-json plant and the delay
+predictor (through ``auv_hil.sim.integrator.QuatRK4``). The Euler-angle J(eta), singular at
+theta = +-pi/2, is the controllers' model only.
 
 Frames and units as in ``dynamics``: eta in NED (m, rad); nu, nu_c and tau in body FRD
 (m/s, rad/s; N, N m); body origin at the CB.
@@ -36,6 +36,7 @@ from numba import njit
 from auv_hil.model.packing import (  # noqa: F401  (the layout, read by every kernel)
     DAMP,
     DAMPING_KEYS,
+    LIN,
     M_A,
     M_RB,
     MINV,
@@ -75,10 +76,14 @@ def coriolis_add(M, v, C):
 
 @njit(cache=True)
 def damping_add(p, v, C):
-    """C += D(v), the quadratic damping of ``dynamics.damping``: D(v) v = -[X_uu |u| u, ...]
-    with the cross terms Y_rr, Z_qq, M_ww, N_vv; roll on |p|. Coefficients from ``p[DAMP]``."""
+    """C += D(v) = D_L + D_n(v), the damping of ``dynamics.damping``: D(v) v = -[X_u u +
+    X_uu |u| u, ...], linear terms from ``p[LIN]``, the quadratic ones (with the cross terms
+    Y_rr, Z_qq, M_ww, N_vv; roll on |p|) from ``p[DAMP]``."""
     Xuu, Yvv, Zww, Kpp, Mqq, Nrr, Yrr, Zqq, Mww, Nvv = p[DAMP]
+    lin = p[LIN]
     u, vv, w, pp, q, r = abs(v[0]), abs(v[1]), abs(v[2]), abs(v[3]), abs(v[4]), abs(v[5])
+    for i in range(6):
+        C[i, i] -= lin[i]
     C[0, 0] -= Xuu * u
     C[1, 1] -= Yvv * vv
     C[1, 5] -= Yrr * r
@@ -163,27 +168,6 @@ def current_velocity(c, t, out):
 
 
 @njit(cache=True)
-def euler_deriv(p, x, tau, nuc, dx):
-    """dx = [J(eta) nu; M^-1 (tau - C_RB(nu) nu - (C_A + D)(nu_r) nu_r - g(eta))], nu_r = nu - nu_c
-    (paper eqs. 1-2 on the Euler-angle state, as ``dynamics.state_derivative``); False near the
-    pitch singularity. The ardupilot-json physics (``plant_sim.json_kernel``) integrates it."""
-    eta = x[0:6]
-    nu = x[6:12]
-    Jm = np.empty((6, 6))
-    if not kinematics(p, eta, Jm):
-        return False
-    for i in range(6):
-        e = 0.0
-        for j in range(6):
-            e += Jm[i, j] * nu[j]
-        dx[i] = e
-    g = np.empty(6)
-    restoring(p, eta, g)
-    acceleration(p, tau, nu, nu - nuc, g, dx, 6)
-    return True
-
-
-@njit(cache=True)
 def acceleration(p, tau, nu, nur, g, out, at):
     """out[at:at + 6] = nu_dot = M^-1 (tau - C_RB(nu) nu - (C_A(nu_r) + D(nu_r)) nu_r - g), paper
     eq. (2) with nu_r = nu - nu_c and the restoring forces g given (Euler or quaternion form)."""
@@ -209,7 +193,7 @@ def acceleration(p, tau, nu, nur, g, out, at):
 
 
 @njit(cache=True)
-def _rquat(q, R):
+def rotation_quat(q, R):
     """R = R(q), body -> NED (Fossen 2011, eq. 2.72), as ``kinematics.Rquat``."""
     w, x, y, z = q[0], q[1], q[2], q[3]
     R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
@@ -248,7 +232,7 @@ def _deriv_quat(p, s, tau, nuc, ds):
     q = s[3:7]
     nu = s[7:13]
     R = np.empty((3, 3))
-    _rquat(q, R)
+    rotation_quat(q, R)
     g = np.empty(6)
     restoring_quat(p, R, g)
     for i in range(3):

@@ -5,6 +5,11 @@ vehicle's own velocity as Fossen 2011, sec. 10.3, writes it; only C_A and D see 
 
     M nu_dot + C_RB(nu) nu + C_A(nu_r) nu_r + D(nu_r) nu_r + g(eta) = tau,   nu_r = nu - nu_c
 
+with D(nu_r) = D_L + D_n(nu_r) (Fossen 2011, eq. 7.12 / 6.59): the linear damping
+D_L = -diag(Xu, Yv, Zw, Kp, Mq, Nr) of the vehicle file (zero where it has none, as for the
+Naminow-D) plus the quadratic D_n(nu_r). The plant, the delay predictor and the controllers'
+LPV model all evaluate this one D.
+
 Frames: eta in NED (m, rad), nu, nu_c and tau in body FRD (m/s, rad/s; N, N m). Body origin at the
 CB. The kinematics eta_dot = J(eta) nu use the vehicle's own velocity (paper eq. 1).
 """
@@ -12,12 +17,15 @@ CB. The kinematics eta_dot = J(eta) nu use the vehicle's own velocity (paper eq.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from auv_hil.model.kinematics import DEFAULT_PITCH_MARGIN, J
 from auv_hil.model.vehicle import Vehicle, skew
+
+LINEAR_KEYS = ("Xu", "Yv", "Zw", "Kp", "Mq", "Nr")
+"""Order of the linear damping derivatives in ``Model.lin`` (SNAME names)."""
 
 
 @dataclass(frozen=True)
@@ -35,13 +43,16 @@ class Model:
     r_b: np.ndarray
     dmp: dict[str, float]
     pitch_margin: float = DEFAULT_PITCH_MARGIN
+    lin: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    """Linear damping derivatives [Xu Yv Zw Kp Mq Nr] (kg/s, kg m^2/s; <= 0), LINEAR_KEYS order."""
 
     @classmethod
     def from_vehicle(cls, veh: Vehicle, pitch_margin: float = DEFAULT_PITCH_MARGIN) -> Model:
         M = veh.M
+        lin = np.array([veh.linear_damping.get(k, 0.0) for k in LINEAR_KEYS])
         return cls(veh, M, np.linalg.inv(M), veh.M_RB, veh.M_A, veh.W, veh.B,
                    np.asarray(veh.r_g, float), np.asarray(veh.r_b, float), dict(veh.damping),
-                   pitch_margin)
+                   pitch_margin, lin)
 
 
 def m2c(M: np.ndarray, nu: np.ndarray) -> np.ndarray:
@@ -73,21 +84,27 @@ def coriolis_a(model: Model, nu_r: np.ndarray) -> np.ndarray:
 
 
 def damping(model: Model, nu_r: np.ndarray) -> np.ndarray:
-    """Quadratic hydrodynamic damping D(nu_r), so that D(nu_r) nu_r = -[X_uu |u| u, ...].
+    """Hydrodynamic damping D(nu_r) = D_L + D_n(nu_r), so that
+    D(nu_r) nu_r = -[X_u u + X_uu |u| u, ...] (Fossen 2011, eq. 7.12).
 
-    Diagonal terms X_uu|u|, Y_vv|v|, Z_ww|w|, K_pp|p| (roll damping on |p|), M_qq|q|, N_rr|r|;
+    Linear terms X_u ... N_r on the diagonal (``model.lin``). Quadratic diagonal terms X_uu|u|,
+    Y_vv|v|, Z_ww|w|, K_pp|p| (roll damping on |p|), M_qq|q|, N_rr|r|;
     cross terms Y_rr|r| (sway), Z_qq|q| (heave), M_ww|w| (pitch), N_vv|v| (yaw), as in the
     Uchihori (2021) / Prestero (2001) models. D is positive semi-definite in the energy sense.
     """
     d = model.dmp
     u, v, w, p, q, r = (abs(float(x)) for x in nu_r)
-    D = np.zeros((6, 6))
-    D[0, 0] = d["Xuu"] * u
-    D[1, 1], D[1, 5] = d["Yvv"] * v, d["Yrr"] * r
-    D[2, 2], D[2, 4] = d["Zww"] * w, d["Zqq"] * q
-    D[3, 3] = d["Kpp"] * p
-    D[4, 2], D[4, 4] = d["Mww"] * w, d["Mqq"] * q
-    D[5, 1], D[5, 5] = d["Nvv"] * v, d["Nrr"] * r
+    D = np.diag(model.lin.astype(float))
+    D[0, 0] += d["Xuu"] * u
+    D[1, 1] += d["Yvv"] * v
+    D[1, 5] = d["Yrr"] * r
+    D[2, 2] += d["Zww"] * w
+    D[2, 4] = d["Zqq"] * q
+    D[3, 3] += d["Kpp"] * p
+    D[4, 2] = d["Mww"] * w
+    D[4, 4] += d["Mqq"] * q
+    D[5, 1] = d["Nvv"] * v
+    D[5, 5] += d["Nrr"] * r
     return -D
 
 

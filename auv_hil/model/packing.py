@@ -24,12 +24,24 @@ R_G = slice(110, 113)      # centre of gravity in body FRD (m)
 R_B = slice(113, 116)      # centre of buoyancy in body FRD (m)
 DAMP = slice(116, 126)     # quadratic damping derivatives, in DAMPING_KEYS order
 SIN_MARGIN = 126           # sin(pitch margin): |cos theta| below it is refused
-SIZE = 127
+LIN = slice(127, 133)      # linear damping derivatives Xu Yv Zw Kp Mq Nr (dynamics.LINEAR_KEYS)
+SIZE = 133
 
 DAMPING_KEYS = ("Xuu", "Yvv", "Zww", "Kpp", "Mqq", "Nrr", "Yrr", "Zqq", "Mww", "Nvv")
 """Order of the damping coefficients in ``p[DAMP]`` (SNAME names; N s^2/m^2, N m s^2, ...)."""
 
 _KIND = {"none": 0, "constant": 1, "paper": 2}
+
+KERNELS = ("compiled", "numpy")
+"""The kernel switch, one name everywhere (configs, controllers, plant, predictor):
+"compiled", the numba kernels; "numpy", the readable reference they are tested against."""
+
+
+def check_kernels(kernels: str) -> str:
+    """``kernels`` if it is one of :data:`KERNELS`, else ValueError naming the choices."""
+    if kernels not in KERNELS:
+        raise ValueError(f"kernels must be one of {', '.join(KERNELS)}, got {kernels!r}")
+    return kernels
 
 
 def pack_model(model: Model) -> np.ndarray:
@@ -43,6 +55,7 @@ def pack_model(model: Model) -> np.ndarray:
     p[R_B] = model.r_b
     p[DAMP] = [model.dmp[k] for k in DAMPING_KEYS]
     p[SIN_MARGIN] = math.sin(model.pitch_margin)
+    p[LIN] = model.lin
     return p
 
 

@@ -1,11 +1,9 @@
 """RK4 integration of paper eqs. (1)-(2) with the wrench held constant over the step: the numpy
-references that the compiled kernels (``auv_hil.model.compiled``) are tested against.
+reference that the compiled kernel (``auv_hil.model.compiled.rk4_quat_steps``) is tested
+against; ``auv_hil.sim.integrator.QuatRK4`` runs one or the other.
 
-Two forms of the same equations:
+The plant's form (the paper's Euler-angle state is an output only, :func:`euler_state`):
 
-* :func:`rk4_step`, the paper's Euler-angle state x = [eta; nu] (NED m, rad; body FRD m/s,
-  rad/s). Singular at theta = +-pi/2 (J(eta) raises). The controllers' model and the bridge's
-  delay predictor keep this form.
 * :func:`rk4_step_quat`, the plant's state s = [p; q; nu] (13): NED position (m), the unit
   quaternion q = [eta, eps1, eps2, eps3] body -> NED (Fossen 2011, sec. 2.2.2), body velocity.
   p_dot = R(q) nu_1 (eq. 2.72), q_dot = T(q) nu_2 (eq. 2.78), and the kinetics of eq. 2 with
@@ -22,22 +20,11 @@ from __future__ import annotations
 import numpy as np
 
 from auv_hil.model.current import Current
-from auv_hil.model.dynamics import Model, coriolis_a, coriolis_rb, damping, state_derivative
+from auv_hil.model.dynamics import Model, coriolis_a, coriolis_rb, damping
 from auv_hil.model.kinematics import Rquat, Tquat, euler2q, q2euler
 
 P, Q, NU = slice(0, 3), slice(3, 7), slice(7, 13)
 """The parts of the plant's 13-state s = [p; q; nu]."""
-
-
-def rk4_step(model: Model, x: np.ndarray, tau: np.ndarray, current: Current, t: float,
-             dt: float) -> np.ndarray:
-    """One classical Runge-Kutta step of length dt (s) from time t, tau held constant."""
-    c0, ch, c1 = current.nu_c(t), current.nu_c(t + 0.5 * dt), current.nu_c(t + dt)
-    k1 = state_derivative(model, x, tau, c0)
-    k2 = state_derivative(model, x + 0.5 * dt * k1, tau, ch)
-    k3 = state_derivative(model, x + 0.5 * dt * k2, tau, ch)
-    k4 = state_derivative(model, x + dt * k3, tau, c1)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 def quat_state(x: np.ndarray) -> np.ndarray:

@@ -26,7 +26,7 @@ from auv_hil.link.wire.messages import state_on_wire, wrench_on_wire
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import Scenario
 from auv_hil.offline.metrics import AXES, metrics
-from plant_sim.plant import INS, Plant, hold_and_step
+from auv_hil.sim.plant import INS, Plant, hold_and_step
 
 __all__ = ["AXES", "RunLog", "metrics", "run_closed_loop"]
 

@@ -13,7 +13,7 @@ from auv_hil.model.scenario import Scenario, load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.offline.closed_loop import AXES, RunLog, metrics, run_closed_loop
 from auv_hil.offline.paper import paper_rmse
-from plant_sim.plant import Plant
+from auv_hil.sim.plant import Plant
 
 
 def run_one(sc: Scenario, model: Model, name: str, qp: str | None = None,

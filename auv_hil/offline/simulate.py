@@ -11,7 +11,7 @@ from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
-from plant_sim.plant import Plant
+from auv_hil.sim.plant import Plant
 
 STATE_HEADER = ["t", "x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r"]
 

@@ -1,8 +1,9 @@
 """The simulated vehicle: RK4 integration of eqs. (1)-(2) with a zero-order hold on tau, attitude
 as a unit quaternion, and the INS measurement model (seeded additive Gaussian noise per channel).
 
-The plant integrates s = [p; q; nu] (``auv_hil.model.rk4.rk4_step_quat``): a hull that pitches
-through the vertical or rolls through full turns is simulated like any other motion. Euler
+The plant integrates s = [p; q; nu] with the one RK4 (:class:`~auv_hil.sim.integrator.QuatRK4`):
+a hull that pitches through the vertical or rolls through full turns is simulated like any other
+motion. Euler
 angles are outputs only: ``Plant.x`` is the 12-state [eta; nu] the rest of the code reads (NED
 m, rad; body FRD m/s, rad/s), with phi, psi in (-pi, pi] and theta in [-pi/2, pi/2], as an INS
 reports them. Non-finite states or wrenches raise :class:`~auv_hil.errors.NumericalError` and
@@ -17,29 +18,25 @@ from auv_hil.errors import NumericalError
 from auv_hil.model.current import Current
 from auv_hil.model.dynamics import Model
 from auv_hil.model.kinematics import Rquat
-from auv_hil.model.rk4 import Q, euler_state, quat_state, rk4_step_quat
+from auv_hil.model.rk4 import Q, euler_state, quat_state
+from auv_hil.sim.integrator import QuatRK4
 
 
 class Plant:
     """The vehicle's true state advanced at the physics step ``dt`` (s) under a current, from
     the initial pose eta0 (NED m, zyx Euler rad) and velocity nu0 (body FRD m/s, rad/s).
 
-    ``compiled`` (default) integrates with the numba kernel
-    ``auv_hil.model.compiled.rk4_quat_steps`` (same equations, checked against
-    :func:`rk4_step_quat` in the tests); ``compiled=False`` uses the numpy reference.
+    ``kernels`` picks the compiled kernel (default) or the numpy reference
+    (:class:`~auv_hil.sim.integrator.QuatRK4`).
     """
 
     def __init__(self, model: Model, current: Current, dt: float, eta0: np.ndarray,
-                 nu0: np.ndarray, compiled: bool = True) -> None:
+                 nu0: np.ndarray, kernels: str = "compiled") -> None:
         if not dt > 0:
             raise ValueError(f"physics step must be > 0, got {dt}")
         self.model, self.current, self.dt = model, current, dt
         self._s0 = quat_state(np.concatenate((np.asarray(eta0, float), np.asarray(nu0, float))))
-        self.compiled = compiled
-        if compiled:
-            from auv_hil.model.packing import pack_current, pack_model
-            self._p, self._c = pack_model(model), pack_current(current)
-            self._out = np.empty(13)
+        self.rk4 = QuatRK4(model, current, kernels)
         self.reset()
 
     def reset(self) -> None:
@@ -77,24 +74,13 @@ class Plant:
         tau = np.asarray(tau, float)
         if tau.shape != (6,) or not np.all(np.isfinite(tau)):
             raise NumericalError(f"wrench must be 6 finite numbers, got {tau!r}")
-        if self.compiled:
-            from auv_hil.model.compiled import rk4_quat_steps
-            done = rk4_quat_steps(self._p, self._c, self.s, tau, self.t, self.dt, n, self._out)
-            self._set(self._out.copy())
-            self.steps += done
-            self.t = self.steps * self.dt
-            if done < n:
-                raise NumericalError(f"state became non-finite at t = {self.t:.3f} s "
-                                     f"(last finite state {self.x!r})")
-            return
-        for _ in range(n):
-            s = rk4_step_quat(self.model, self.s, tau, self.current, self.t, self.dt)
-            if not np.all(np.isfinite(s)):
-                raise NumericalError(f"state became non-finite at t = {self.t:.3f} s "
-                                     f"(last finite state {self.x!r})")
-            self._set(s)
-            self.steps += 1
-            self.t = self.steps * self.dt
+        s, done = self.rk4.steps(self.s, tau, self.t, self.dt, n)
+        self._set(s)
+        self.steps += done
+        self.t = self.steps * self.dt
+        if done < n:
+            raise NumericalError(f"state became non-finite at t = {self.t:.3f} s "
+                                 f"(last finite state {self.x!r})")
 
 
 class INS:
