@@ -88,7 +88,7 @@ class BridgeService:
         if cfg.inject_qp_failure:
             self.ctrl.inject_qp_failure(lambda: any(
                 a <= self._t_now < a + dur for a, dur in cfg.inject_qp_failure))
-        self.predict = Predictor(model, kernels=cfg.kernels)
+        self.predict = Predictor(model, kernels=cfg.kernels, surface_z=self.sc.surface_z)
         self.predict(self.sc.eta0, self.sc.nu0, np.zeros(6), 0.01)
         screen = FrameScreen((d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_TIMESYNC,
                               *self.link.state_ids), source=cfg.target_system)

@@ -21,7 +21,9 @@ when the autopilot first drives it after arming; "start": at once; "never": a be
 thrusters run in the air) the vehicle is held still at
 the scenario's initial pose, as on a cradle while the firmware boots and its estimator converges.
 The firmware's NED frame is the scenario's moved down by ``home_depth`` (its home is the sea
-surface, where its pressure sensor reads zero depth).
+surface, where its pressure sensor reads zero depth): the physics' free surface is there, at
+scenario z = -home_depth, and the depth reported is never above it (``surface_s`` counts the
+time the hull broke it).
 The scenario's clock (reference, current, the recorded truth) starts at the release and the run
 ends ``duration`` later: the truth is recorded at every control instant (``--record``), the stats
 written, and the process exits 0. With ``--gcs`` the truth also streams as ODOMETRY (with
@@ -71,7 +73,10 @@ class JsonPhysicsService:
         veh = require_thrusters(self.sc.vehicle)
         self.th = veh.thrusters
         self.model = Model.from_vehicle(veh)
-        self.rk4 = QuatRK4(self.model, self.sc.current, cfg.kernels)
+        # the sea surface is the firmware's home altitude: scenario z = -home_depth
+        self.rk4 = QuatRK4(self.model, self.sc.current, cfg.kernels, -cfg.home_depth)
+        self.broach_z = -cfg.home_depth + 0.5 * self.model.hull_height
+        self.surface_s = 0.0
         self._lo = self.th.pwm_neutral - self.th.pwm_half_range
         self._hi = self.th.pwm_neutral + self.th.pwm_half_range
         self.s0 = quat_state(np.concatenate((self.sc.eta0, self.sc.nu0)))
@@ -125,6 +130,7 @@ class JsonPhysicsService:
         self.rec_ref[:] = np.nan
         self.rec_tau[:] = np.nan
         self.rec_sitl_t[:] = np.nan
+        self.surface_s = 0.0
 
     @property
     def x(self) -> np.ndarray:
@@ -170,7 +176,9 @@ class JsonPhysicsService:
         self.last_fc = fc
         self.frame_rate = pkt.frame_rate
         self._step(pkt, steps)
-        self.last_reply = encode_reply(fc / pkt.frame_rate, self.sens, self.s[:3] + self._home)
+        pos = self.s[:3] + self._home
+        pos[2] = max(pos[2], 0.0)   # the pressure sensor at the surface: 1 atm, never less
+        self.last_reply = encode_reply(fc / pkt.frame_rate, self.sens, pos)
         return self.last_reply
 
     def _step(self, pkt: ServoPacket, steps: int) -> None:
@@ -196,6 +204,8 @@ class JsonPhysicsService:
                                    f"t = {t:.3f} s: {self.x!r}")
             sensors(self.s, s1, dt, self._sens)
             self.s = s1
+            if s1[2] < self.broach_z:
+                self.surface_s += dt
             self.counts["frames"] += 1
         self.sens = self._sens
         t = self.scenario_time(self.last_fc, rate)
@@ -296,5 +306,6 @@ class JsonPhysicsService:
                 "released_at_s": (self.release_fc / rate if self.release_fc is not None
                                   and rate else None),
                 "sim_s": sim, "frames_recorded": max(self.k - 1, 0), "wall_s": self.wall_s,
+                "surface_s": self.surface_s, "broach_z": self.broach_z,
                 "loop_wall_s": loop, "real_time_factor": sim / loop if loop > 0 else None,
                 "frame_us": {k: (None if v is None else v * 1e3) for k, v in fu.items()}}

@@ -67,9 +67,8 @@ class PlantService:
         self.cfg = cfg
         self.sc = cfg.run_scenario()
         self.model = Model.from_vehicle(load_vehicle(self.sc.vehicle))
-        self.plant = Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0,
-                           kernels=cfg.kernels)
-        self.ins = INS(self.sc.ins_sigma, self.sc.seed, self.sc.ins_noise)
+        self.plant = Plant.for_scenario(self.sc, self.model, cfg.kernels)
+        self.ins = INS.for_scenario(self.sc)
         self.link = PlantLink(cfg, self.sc.ins_sigma if self.sc.ins_noise else np.zeros(12))
         self.stop = stop if stop is not None else StopFlag()
         self.notify = notifier if notifier is not None else Notifier()
@@ -87,9 +86,8 @@ class PlantService:
         self.wall_s = 0.0
         self._t_first: float | None = None   # wall time the controller first answered
         self._t_last: float | None = None
-        Plant(self.model, self.sc.current, self.sc.dt, self.sc.eta0, self.sc.nu0,
-              kernels=cfg.kernels).step(
-            np.zeros(6), 1)  # load the compiled kernel before the clock starts
+        # load the compiled kernel before the clock starts
+        Plant.for_scenario(self.sc, self.model, cfg.kernels).step(np.zeros(6), 1)
 
     # -- helpers ------------------------------------------------------------------------------
     def _record(self, k: int) -> None:
@@ -320,5 +318,6 @@ class PlantService:
                     "real_time_factor": sim / loop if loop > 0 else None,
                     "latency_ms": percentiles_ms(self.latencies),
                     "rx_latency_ms": percentiles_ms(self.rx_latencies),
-                    "failsafe_periods": self.failsafe_periods, "plant_failure": self.failure})
+                    "failsafe_periods": self.failsafe_periods, "plant_failure": self.failure,
+                    "surface_s": self.plant.surface_s, "broach_z": self.plant.broach_z})
         return out

@@ -181,6 +181,7 @@ vehicle = "naminow-d"
 duration_s = 18.0
 Ts = 0.1
 physics_rate_hz = 100.0
+origin_depth = 10.0     # m: deep water, as the paper's scenarios
 seed = 5
 
 [[reference]]

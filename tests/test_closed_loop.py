@@ -141,6 +141,7 @@ vehicle = "naminow-d"
 duration_s = 30.0
 Ts = 0.1
 physics_rate_hz = 100.0
+origin_depth = 10.0     # m: deep water, as the paper's scenarios
 seed = 1
 
 [[reference]]

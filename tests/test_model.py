@@ -115,7 +115,7 @@ def test_packed_layout_covers_the_vector_once(naminow):
     assert p.shape == (mc.SIZE,) and np.all(np.isfinite(p))
     used = np.zeros(mc.SIZE, int)
     for f in (mc.MINV, mc.M_RB, mc.M_A, mc.W, mc.B, mc.R_G, mc.R_B, mc.DAMP, mc.SIN_MARGIN,
-              mc.LIN):
+              mc.LIN, mc.HULL_BOX, mc.HULL_H):
         used[f] += 1
     assert np.all(used == 1)
     assert np.array_equal(p[mc.M_A].reshape(6, 6), naminow.M_A)

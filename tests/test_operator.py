@@ -124,6 +124,7 @@ vehicle = "naminow-d"
 duration_s = 14.0
 Ts = 0.1
 physics_rate_hz = 100.0
+origin_depth = 10.0     # m: deep water, as the paper's scenarios
 seed = 3
 
 [[reference]]

@@ -136,7 +136,8 @@ def run_sitl(opt: SitlOptions) -> dict:
         failure = ps.get("plant_failure")
         cut = frames + 1 if failure else len(rec["t"])   # a failed plant: its log ends there
         log = RunLog(rec["t"][:cut], rec["x"][:cut], rec["ref"][:cut], rec["tau"][:cut - 1],
-                     np.zeros(0), failure=failure)
+                     np.zeros(0), failure=failure, broach_z=ps["broach_z"],
+                     surface_s=ps["surface_s"])
     if frames < sc.n_control and not failure:
         raise ServiceError(f"sitl: only {frames} of {sc.n_control} frames ran")
     sent = bs["cmds_sent"] + bs["cmd_resends"]

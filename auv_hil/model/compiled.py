@@ -36,6 +36,8 @@ from numba import njit
 from auv_hil.model.packing import (  # noqa: F401  (the layout, read by every kernel)
     DAMP,
     DAMPING_KEYS,
+    HULL_BOX,
+    HULL_H,
     LIN,
     M_A,
     M_RB,
@@ -44,6 +46,7 @@ from auv_hil.model.packing import (  # noqa: F401  (the layout, read by every ke
     R_G,
     SIN_MARGIN,
     SIZE,
+    SURFACE_Z,
     B,
     W,
     pack_current,
@@ -208,10 +211,11 @@ def rotation_quat(q, R):
 
 
 @njit(cache=True)
-def restoring_quat(p, R, g):
-    """g from the rotation R = R(q) (Fossen 2011, eq. 4.5): k = R^T e_z, g = -[(W - B) k;
-    (W r_g - B r_b) x k], as ``rk4.restoring_quat``."""
-    Wt, Bt = p[W], p[B]
+def restoring_quat(p, R, g, frac):
+    """g from the rotation R = R(q) (Fossen 2011, eq. 4.5) with the buoyancy scaled by the
+    submerged fraction ``frac``: k = R^T e_z, g = -[(W - f B) k; (W r_g - f B r_b) x k], as
+    ``rk4.restoring_quat``."""
+    Wt, Bt = p[W], frac * p[B]
     rg, rb = p[R_G], p[R_B]
     k0, k1, k2 = R[2, 0], R[2, 1], R[2, 2]
     a0 = Wt * rg[0] - Bt * rb[0]
@@ -226,15 +230,31 @@ def restoring_quat(p, R, g):
 
 
 @njit(cache=True)
-def _deriv_quat(p, s, tau, nuc, ds):
-    """ds = [R(q) nu_1; T(q) nu_2; M^-1 (tau - C_RB(nu) nu - (C_A + D)(nu_r) nu_r - g(q))] for
-    s = [p; q; nu] (13), as ``rk4.state_derivative_quat``; defined for every attitude."""
+def submerged_fraction(p, depth):
+    """The part of the hull under water with its CB ``depth`` m below the surface, as
+    ``dynamics.submerged_fraction`` (a level box or horizontal cylinder ``p[HULL_H]`` tall)."""
+    h = p[HULL_H]
+    if depth >= 0.5 * h:
+        return 1.0
+    sub = min(max(depth + 0.5 * h, 0.0), h)
+    if p[HULL_BOX] == 1.0:
+        return sub / h
+    a = 2.0 * math.acos(1.0 - 2.0 * sub / h)
+    return (a - math.sin(a)) / (2.0 * math.pi)
+
+
+@njit(cache=True)
+def _deriv_quat(p, s, tau, nuc, surface_z, ds):
+    """ds = [R(q) nu_1; T(q) nu_2; M^-1 (f tau - C_RB(nu) nu - (C_A + D)(nu_r) nu_r - g(q, f))]
+    for s = [p; q; nu] (13), f the submerged fraction at the CB's depth s[2] - surface_z; as
+    ``rk4.state_derivative_quat``; defined for every attitude."""
     q = s[3:7]
     nu = s[7:13]
+    frac = submerged_fraction(p, s[2] - surface_z)
     R = np.empty((3, 3))
     rotation_quat(q, R)
     g = np.empty(6)
-    restoring_quat(p, R, g)
+    restoring_quat(p, R, g, frac)
     for i in range(3):
         ds[i] = R[i, 0] * nu[0] + R[i, 1] * nu[1] + R[i, 2] * nu[2]
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -243,13 +263,17 @@ def _deriv_quat(p, s, tau, nuc, ds):
     ds[4] = 0.5 * (w * om0 - z * om1 + y * om2)
     ds[5] = 0.5 * (z * om0 + w * om1 - x * om2)
     ds[6] = 0.5 * (-y * om0 + x * om1 + w * om2)
-    acceleration(p, tau, nu, nu - nuc, g, ds, 7)
+    if frac == 1.0:
+        acceleration(p, tau, nu, nu - nuc, g, ds, 7)
+    else:
+        acceleration(p, frac * tau, nu, nu - nuc, g, ds, 7)
 
 
 @njit(cache=True)
 def rk4_quat_steps(p, c, s, tau, t0, dt, n, out):
     """The plant: n RK4 steps of length dt (s) of s = [p; q; nu] from t0 under the held wrench
-    tau into ``out``, q renormalised after each step (``rk4.rk4_step_quat``).
+    tau into ``out``, q renormalised after each step (``rk4.rk4_step_quat``); the water ``c``
+    (``pack_current``) holds the current and the free surface.
 
     Returns the number of steps completed: fewer than n only when a step produced a non-finite
     state (``out`` then holds the last good state). No attitude is singular here."""
@@ -262,18 +286,19 @@ def rk4_quat_steps(p, c, s, tau, t0, dt, n, out):
     ch = np.empty(6)
     c1 = np.empty(6)
     out[:] = s
+    zs = c[SURFACE_Z]
     for st in range(n):
         t = t0 + st * dt
         current_velocity(c, t, c0)
         current_velocity(c, t + 0.5 * dt, ch)
         current_velocity(c, t + dt, c1)
-        _deriv_quat(p, out, tau, c0, k1)
+        _deriv_quat(p, out, tau, c0, zs, k1)
         tmp[:] = out + 0.5 * dt * k1
-        _deriv_quat(p, tmp, tau, ch, k2)
+        _deriv_quat(p, tmp, tau, ch, zs, k2)
         tmp[:] = out + 0.5 * dt * k2
-        _deriv_quat(p, tmp, tau, ch, k3)
+        _deriv_quat(p, tmp, tau, ch, zs, k3)
         tmp[:] = out + dt * k3
-        _deriv_quat(p, tmp, tau, c1, k4)
+        _deriv_quat(p, tmp, tau, c1, zs, k4)
         tmp[:] = out + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         nq = math.sqrt(tmp[3] ** 2 + tmp[4] ** 2 + tmp[5] ** 2 + tmp[6] ** 2)
         for i in range(3, 7):

@@ -45,6 +45,9 @@ class Model:
     pitch_margin: float = DEFAULT_PITCH_MARGIN
     lin: np.ndarray = field(default_factory=lambda: np.zeros(6))
     """Linear damping derivatives [Xu Yv Zw Kp Mq Nr] (kg/s, kg m^2/s; <= 0), LINEAR_KEYS order."""
+    hull_shape: str = "cylinder"
+    hull_height: float = 0.0
+    """The hull's vertical extent for the free surface (``submerged_fraction``; m)."""
 
     @classmethod
     def from_vehicle(cls, veh: Vehicle, pitch_margin: float = DEFAULT_PITCH_MARGIN) -> Model:
@@ -52,7 +55,28 @@ class Model:
         lin = np.array([veh.linear_damping.get(k, 0.0) for k in LINEAR_KEYS])
         return cls(veh, M, np.linalg.inv(M), veh.M_RB, veh.M_A, veh.W, veh.B,
                    np.asarray(veh.r_g, float), np.asarray(veh.r_b, float), dict(veh.damping),
-                   pitch_margin, lin)
+                   pitch_margin, lin, veh.hull_shape, veh.hull_height)
+
+
+def submerged_fraction(model: Model, depth: float) -> float:
+    """The part of the hull under water, in [0, 1], with its CB ``depth`` m below the surface
+    (NED z of the CB minus the surface's; negative above it).
+
+    The free surface, stated simply: the hull is level and its vertical extent is
+    ``model.hull_height`` = h, centred on the CB; the submerged height is
+    s = clip(depth + h/2, 0, h). A box submerges in proportion, s / h; a horizontal cylinder of
+    diameter h by its circular segment, (a - sin a) / (2 pi) with a = 2 acos(1 - 2 s / h).
+    The plant scales the buoyancy and the thrust (thrusters in air push nothing) by it, so a
+    buoyant hull floats with its reserve buoyancy out of the water and no wrench lifts it out.
+    1.0 exactly whenever the hull is fully under water (depth >= h/2)."""
+    h = model.hull_height
+    if depth >= 0.5 * h:
+        return 1.0
+    sub = min(max(depth + 0.5 * h, 0.0), h)
+    if model.hull_shape == "box":
+        return sub / h
+    a = 2.0 * math.acos(1.0 - 2.0 * sub / h)
+    return (a - math.sin(a)) / (2.0 * math.pi)
 
 
 def m2c(M: np.ndarray, nu: np.ndarray) -> np.ndarray:

@@ -25,7 +25,9 @@ R_B = slice(113, 116)      # centre of buoyancy in body FRD (m)
 DAMP = slice(116, 126)     # quadratic damping derivatives, in DAMPING_KEYS order
 SIN_MARGIN = 126           # sin(pitch margin): |cos theta| below it is refused
 LIN = slice(127, 133)      # linear damping derivatives Xu Yv Zw Kp Mq Nr (dynamics.LINEAR_KEYS)
-SIZE = 133
+HULL_BOX = 133             # 1.0: the hull is a box, 0.0: a horizontal cylinder
+HULL_H = 134               # the hull's height (m), for the free surface
+SIZE = 135
 
 DAMPING_KEYS = ("Xuu", "Yvv", "Zww", "Kpp", "Mqq", "Nrr", "Yrr", "Zqq", "Mww", "Nvv")
 """Order of the damping coefficients in ``p[DAMP]`` (SNAME names; N s^2/m^2, N m s^2, ...)."""
@@ -56,10 +58,18 @@ def pack_model(model: Model) -> np.ndarray:
     p[DAMP] = [model.dmp[k] for k in DAMPING_KEYS]
     p[SIN_MARGIN] = math.sin(model.pitch_margin)
     p[LIN] = model.lin
+    p[HULL_BOX] = 1.0 if model.hull_shape == "box" else 0.0
+    p[HULL_H] = model.hull_height
     return p
 
 
-def pack_current(cur: Current) -> np.ndarray:
-    """Flat parameter vector of a current model: kind, V_c, beta_c, d_c, offset flag, nu_c."""
+SURFACE_Z = 8
+"""Index, in ``pack_current``'s vector, of the NED z (m) of the sea surface in the integrator's
+frame (-inf: no surface, the hull is always under water)."""
+
+
+def pack_current(cur: Current, surface_z: float = -math.inf) -> np.ndarray:
+    """Flat parameter vector of the water: the current model (kind, V_c, beta_c, d_c, offset
+    flag, nu_c) and, at ``SURFACE_Z``, where the free surface is (NED z, m)."""
     return np.array([_KIND[cur.kind], cur.V_c, cur.beta_c, cur.d_c,
-                     1.0 if cur.offset_on_heave else 0.0, *cur.velocity])
+                     1.0 if cur.offset_on_heave else 0.0, *cur.velocity, surface_z])

@@ -35,6 +35,14 @@ class Scenario:
     ins_rate_hz: float
     seed: int
     path: str = ""
+    origin_depth: float = 0.0
+    """Depth (m) of the scenario's NED origin below the sea surface: the surface is at
+    z = -origin_depth. 0 (the default): z is the depth."""
+
+    @property
+    def surface_z(self) -> float:
+        """NED z (m) of the sea surface in the scenario's frame."""
+        return -self.origin_depth
 
     @property
     def dt(self) -> float:
@@ -71,6 +79,7 @@ def scenario_from_dict(data: dict, where: str) -> Scenario:
     Ts = top.number("Ts", lo=0.0, lo_open=True)
     rate = top.number("physics_rate_hz", 100.0, lo=0.0, lo_open=True)
     seed = top.integer("seed", 0, lo=0)
+    origin_depth = top.number("origin_depth", 0.0, lo=0.0)
     sub = Ts * rate
     if abs(sub - round(sub)) > 1e-6 or round(sub) < 1:
         raise top.err("Ts", f"must be a whole number of physics steps (Ts * physics_rate_hz = "
@@ -100,7 +109,7 @@ def scenario_from_dict(data: dict, where: str) -> Scenario:
     ins.done()
     top.done()
     return Scenario(name, vehicle, duration, Ts, rate, eta0, nu0, np.array(times),
-                    np.array(etas), current, sigma, noise, ins_rate, seed, where)
+                    np.array(etas), current, sigma, noise, ins_rate, seed, where, origin_depth)
 
 
 def builtin_scenarios() -> list[str]:

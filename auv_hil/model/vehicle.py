@@ -1,8 +1,8 @@
 """Vehicle parameters as data: load, validate and assemble the constant inertia matrices.
 
-A vehicle file is TOML with three tables (``rigid_body``, ``added_mass``, ``damping``) and two
-optional ones (``linear_damping``, ``thrusters``: ``auv_hil.model.thrusters``); every parameter
-is an inline table ``{ value, unit, source }``. The unit is checked against the unit the
+A vehicle file is TOML with three tables (``rigid_body``, ``added_mass``, ``damping``) and three
+optional ones (``linear_damping``, ``hull``, ``thrusters``: ``auv_hil.model.thrusters``); every
+parameter is an inline table ``{ value, unit, source }``. The unit is checked against the unit the
 model expects, so a file written in other units fails loudly instead of silently.
 
 Frames: body-fixed FRD axes with the origin at the centre of buoyancy (CB); ``r_g`` and ``r_b`` are
@@ -31,7 +31,10 @@ _DAMP = {"Xuu": "kg/m", "Yvv": "kg/m", "Zww": "kg/m", "Kpp": "kg*m^2", "Mqq": "k
 # optional: linear damping, D_L = -diag(Xu, Yv, Zw, Kp, Mq, Nr), so D_L nu = -[Xu u, ...]
 _LINEAR = {"Xu": "kg/s", "Yv": "kg/s", "Zw": "kg/s", "Kp": "kg*m^2/s", "Mq": "kg*m^2/s",
            "Nr": "kg*m^2/s"}
-_POSITIVE = {"m", "g", "B", "rho", "length", "diameter", "Ix", "Iy", "Iz"}
+_POSITIVE = {"m", "g", "B", "rho", "length", "diameter", "Ix", "Iy", "Iz", "height"}
+HULL_SHAPES = ("cylinder", "box")
+"""The hull's cross-section for the free surface (``dynamics.submerged_fraction``): a horizontal
+cylinder of diameter ``height`` (a hull of revolution), or a box ``height`` tall (a frame ROV)."""
 
 
 def skew(a: np.ndarray) -> np.ndarray:
@@ -47,8 +50,10 @@ class Vehicle:
     ``I0`` kg m^2 about the body origin), the SNAME added-mass derivatives ``added`` and the
     quadratic damping derivatives ``damping`` (dicts keyed as in the file), and ``sources``.
     ``linear_damping`` (Xu ... Nr, empty when the file has none) and ``thrusters`` (None when
-    the file has none) are optional; the controllers' model does not use them (yet): the
-    ardupilot-json plant does.
+    the file has none) are optional. ``hull_shape`` and ``hull_height`` (m) give the hull's
+    vertical extent for the free surface: from the file's ``[hull]`` table, or, where it has
+    none, a horizontal cylinder of the file's ``diameter`` (the assumption is stated in
+    ``sources["hull"]``).
     """
 
     name: str
@@ -67,6 +72,8 @@ class Vehicle:
     path: str = ""
     linear_damping: dict[str, float] = field(default_factory=dict)
     thrusters: Thrusters | None = None
+    hull_shape: str = "cylinder"
+    hull_height: float = 0.0
 
     @property
     def W(self) -> float:
@@ -110,7 +117,7 @@ class Vehicle:
         damp = {k: v * damping_scale * per.get(k, 1.0) for k, v in self.damping.items()}
         return Vehicle(self.name, self.m, self.g, self.B, self.rho, self.length, self.diameter,
                        self.r_g, self.r_b, self.I0, added, damp, self.sources, self.path,
-                       self.linear_damping, self.thrusters)
+                       self.linear_damping, self.thrusters, self.hull_shape, self.hull_height)
 
 
 def _param(sec: Section, key: str, unit: str, n: int | None = None) -> tuple[object, str]:
@@ -150,6 +157,15 @@ def vehicle_from_dict(data: dict, where: str) -> Vehicle:
                 raise sec.err(key, f"linear damping derivative must be <= 0 (it dissipates "
                               f"energy), got {linear[key]}")
         sec.done()
+    if top.has("hull"):
+        sec = top.section("hull")
+        hull_shape = sec.string("shape", choices=HULL_SHAPES)
+        hull_height, sources["hull"] = _param(sec, "height", "m")
+        sec.done()
+    else:
+        hull_shape, hull_height = "cylinder", vals["diameter"]
+        sources["hull"] = ("assumed: no [hull] table, a horizontal cylinder of the file's "
+                           "diameter")
     thrusters = thrusters_from_section(top.section("thrusters")) if top.has("thrusters") else None
     top.done()
     I0 = np.array([[vals["Ix"], -vals["Ixy"], -vals["Ixz"]],
@@ -159,7 +175,8 @@ def vehicle_from_dict(data: dict, where: str) -> Vehicle:
                   length=vals["length"], diameter=vals["diameter"],
                   r_g=np.array(vals["r_g"]), r_b=np.array(vals["r_b"]), I0=I0,
                   added={k: vals[k] for k in _ADDED}, damping={k: vals[k] for k in _DAMP},
-                  sources=sources, path=where, linear_damping=linear, thrusters=thrusters)
+                  sources=sources, path=where, linear_damping=linear, thrusters=thrusters,
+                  hull_shape=hull_shape, hull_height=float(hull_height))
     check_physical(veh, where)
     return veh
 

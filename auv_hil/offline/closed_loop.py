@@ -15,6 +15,7 @@ simulated to the end like any other run.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -35,7 +36,9 @@ __all__ = ["AXES", "RunLog", "metrics", "run_closed_loop"]
 class RunLog:
     """Time series of one run: control instants t (s), true state x (n+1 x 12), reference,
     applied wrench tau (n x 6), per-step controller wall time (us) and flags; ``failure``
-    says why the run ended early (None: it ran to the end)."""
+    says why the run ended early (None: it ran to the end). ``broach_z``: the NED z (m) of
+    the CB above which the hull breaks the sea surface (-inf: no surface), for the metrics'
+    *broached* rule; ``surface_s`` the time the hull spent there (s)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -48,14 +51,16 @@ class RunLog:
     wall_s: float = 0.0
     extra: dict = field(default_factory=dict)
     failure: str | None = None
+    broach_z: float = -math.inf
+    surface_s: float = 0.0
 
 
 def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
                     seed: int | None = None, delay_steps: int = 0) -> RunLog:
     """Simulate the scenario with ``controller`` in the loop; INS seeded by ``seed`` (default
     the scenario's); ``delay_steps`` physics steps of compute delay per period."""
-    plant = Plant(model, sc.current, sc.dt, sc.eta0, sc.nu0)
-    ins = INS(sc.ins_sigma, sc.seed if seed is None else seed, sc.ins_noise)
+    plant = Plant.for_scenario(sc, model)
+    ins = INS.for_scenario(sc, seed)
     controller.reset()
     n = sc.n_control
     xs = np.empty((n + 1, 12))
@@ -85,4 +90,5 @@ def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
         xs[n], refs[n] = plant.x, sc.eta_ref(n * sc.Ts)
     wall = time.perf_counter() - t0
     return RunLog(np.arange(n + 1) * sc.Ts, xs[:n + 1], refs[:n + 1], taus[:n], step_us[:n],
-                  controller.qp_failures, fallbacks, sat, wall, failure=failure)
+                  controller.qp_failures, fallbacks, sat, wall, failure=failure,
+                  broach_z=plant.broach_z, surface_s=plant.surface_s)

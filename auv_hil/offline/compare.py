@@ -22,7 +22,7 @@ def run_one(sc: Scenario, model: Model, name: str, qp: str | None = None,
     ctrl = make_controller(name, model, sc.Ts, qp=qp)
     # load the compiled kernels first, so wall_s is the run itself (as the services do)
     ctrl.step(0.0, sc.eta0, sc.nu0, sc.eta_ref(0.0))
-    Plant(model, sc.current, sc.dt, sc.eta0, sc.nu0).step(np.zeros(6))
+    Plant.for_scenario(sc, model).step(np.zeros(6))
     log = run_closed_loop(sc, model, ctrl, seed)   # resets the controller
     entry = metrics(log)
     entry["step_us"] = {"median": float(np.median(log.step_us)),

@@ -17,6 +17,10 @@ distance d from the new target. The first instant of
   than it was when that target was set, |p - p_ref| > d + ``RUNAWAY_M``: overshoot and a
   steady offset under current (MPC3) fit inside it, moving away from the target does not;
 
+* **broached**: the hull came up through the sea surface (its CB shallower than ``broach_z``,
+  the CB's depth at which the hull's top reaches the water) while the target was under water
+  (a hull that starts at the surface has not broached by staying there);
+
 names the reason. A step of any size is never a divergence by itself, and a run that settles
 with an offset is not divergent: its final error says so.
 """
@@ -34,7 +38,7 @@ ROLLOVER_TILT_RAD = math.pi / 2
 RUNAWAY_M = 2.0
 SETTLE_POS_M = 0.05
 SETTLE_ATT_RAD = 0.005
-REASONS = ("numerical", "roll-over", "runaway")
+REASONS = ("numerical", "roll-over", "broached", "runaway")
 
 
 def wrap(a: np.ndarray) -> np.ndarray:
@@ -63,12 +67,13 @@ def tilt(x: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(np.cos(x[:, 3]) * np.cos(x[:, 4]), -1.0, 1.0))
 
 
-def divergence(t: np.ndarray, x: np.ndarray, ref: np.ndarray,
-               failed: bool = False) -> tuple[str | None, float | None]:
+def divergence(t: np.ndarray, x: np.ndarray, ref: np.ndarray, failed: bool = False,
+               broach_z: float = -math.inf) -> tuple[str | None, float | None]:
     """(reason, time s) of the first divergence of the run by the rules of this module, or
     (None, None). ``failed``: the run ended early on a numerical failure of the plant (at its
-    last instant). Rows of x that are not finite were not recorded (a plant never records a
-    non-finite state: it raises first) and are left out."""
+    last instant). ``broach_z``: NED z (m) of the CB above which the hull is out of the water
+    (-inf: no surface). Rows of x that are not finite were not recorded (a plant never records
+    a non-finite state: it raises first) and are left out."""
     t, x, ref = np.asarray(t, float), np.asarray(x, float), np.asarray(ref, float)
     ok = np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(ref), axis=1)
     t, x, ref = t[ok], x[ok], ref[ok]
@@ -78,6 +83,10 @@ def divergence(t: np.ndarray, x: np.ndarray, ref: np.ndarray,
     over = tilt(x) > ROLLOVER_TILT_RAD
     if over.any():
         first["roll-over"] = int(np.argmax(over))
+    out = x[:, 2] < broach_z
+    broached = out[1:] & ~out[:-1] & (ref[1:, 2] >= broach_z)   # it came up to a deep target
+    if broached.any():
+        first["broached"] = 1 + int(np.argmax(broached))
     starts = segments(ref)
     for j, k0 in enumerate(starts):
         k1 = starts[j + 1] if j + 1 < len(starts) else len(t)
@@ -120,13 +129,15 @@ def metrics(log, final_window_s: float = 5.0) -> dict:
     * ``peak_error``: max |error| over the run;
     * ``peak_attitude``: max |phi|, max |theta| and max tilt over the run (rad);
     * ``settle_s``: :func:`settle_time`;
-    * ``diverged``, ``divergence_reason``, ``diverged_at_s``: :func:`divergence`.
+    * ``diverged``, ``divergence_reason``, ``diverged_at_s``: :func:`divergence` (with the
+      log's ``broach_z``, if it has one);
+    * ``surface_s``: the time the hull spent breaking the surface (the log's, else 0).
 
     Angle errors wrapped; the six error dicts have the keys ``AXES``."""
     t, x, ref = np.asarray(log.t, float), np.asarray(log.x, float), np.asarray(log.ref, float)
     failed = getattr(log, "failure", None) is not None
     ok = np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(ref), axis=1)
-    reason, at = divergence(t, x, ref, failed)
+    reason, at = divergence(t, x, ref, failed, getattr(log, "broach_z", -math.inf))
     t, x, ref = t[ok], x[ok], ref[ok]
     e = errors(x, ref) * _SCALE
     tail = t >= t[-1] - final_window_s - 1e-9
@@ -138,4 +149,4 @@ def metrics(log, final_window_s: float = 5.0) -> dict:
                               "tilt_rad": float(tilt(x).max())},
             "settle_s": None if failed else settle_time(t, x, ref),
             "diverged": reason is not None, "divergence_reason": reason,
-            "diverged_at_s": at}
+            "diverged_at_s": at, "surface_s": float(getattr(log, "surface_s", 0.0))}

@@ -24,7 +24,7 @@ def simulate_open_loop(scenario: str, wrench: Sequence[float], duration: float |
     T = sc.duration_s if duration is None else float(duration)
     if not T > 0:
         raise ConfigError(f"duration must be > 0 s, got {T}")
-    plant = Plant(model, sc.current, sc.dt, sc.eta0, sc.nu0)
+    plant = Plant.for_scenario(sc, model)
     tau = np.asarray(wrench, float)
     rows = [[0.0, *plant.x]]
     for _ in range(int(round(T / sc.dt))):

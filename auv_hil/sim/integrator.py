@@ -1,6 +1,7 @@
 """The one integrator of the project: classical RK4 of paper eqs. (1)-(2) on the plant state
 s = [p; q; nu] (13: NED position m, unit quaternion body -> NED, body FRD velocity m/s, rad/s),
-the wrench held over the step, q renormalised after each step (``auv_hil.model.rk4``).
+the wrench held over the step, q renormalised after each step (``auv_hil.model.rk4``), with the
+free surface (``auv_hil.model.dynamics.submerged_fraction``) where the scene has one.
 
 The native plant, the ardupilot-json plant and the bridge's delay predictor all step through
 :class:`QuatRK4`; ``kernels`` picks the compiled numba kernel
@@ -9,6 +10,8 @@ The native plant, the ardupilot-json plant and the bridge's delay predictor all 
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -19,14 +22,17 @@ from auv_hil.model.rk4 import rk4_step_quat
 
 
 class QuatRK4:
-    """n RK4 steps of one vehicle (``model``) under one current, on the chosen kernels."""
+    """n RK4 steps of one vehicle (``model``) under one current with the free surface at NED
+    z ``surface_z`` (m; -inf, the default: no surface), on the chosen kernels."""
 
-    def __init__(self, model: Model, current: Current, kernels: str = "compiled") -> None:
+    def __init__(self, model: Model, current: Current, kernels: str = "compiled",
+                 surface_z: float = -math.inf) -> None:
         self.model, self.current, self.kernels = model, current, check_kernels(kernels)
+        self.surface_z = float(surface_z)
         if kernels == "compiled":
             from auv_hil.model.compiled import rk4_quat_steps  # numba: only on this path
             self._kernel = rk4_quat_steps
-            self._p, self._c = pack_model(model), pack_current(current)
+            self._p, self._c = pack_model(model), pack_current(current, self.surface_z)
 
     def steps(self, s: np.ndarray, tau: np.ndarray, t0: float, dt: float,
               n: int) -> tuple[np.ndarray, int]:
@@ -39,7 +45,8 @@ class QuatRK4:
             done = self._kernel(self._p, self._c, s, tau, t0, dt, n, out)
             return out, done
         for i in range(n):
-            nxt = rk4_step_quat(self.model, s, tau, self.current, t0 + i * dt, dt)
+            nxt = rk4_step_quat(self.model, s, tau, self.current, t0 + i * dt, dt,
+                                self.surface_z)
             if not np.all(np.isfinite(nxt)):
                 return s, i
             s = nxt

@@ -12,6 +12,8 @@ are never integrated.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from auv_hil.errors import NumericalError
@@ -27,23 +29,47 @@ class Plant:
     the initial pose eta0 (NED m, zyx Euler rad) and velocity nu0 (body FRD m/s, rad/s).
 
     ``kernels`` picks the compiled kernel (default) or the numpy reference
-    (:class:`~auv_hil.sim.integrator.QuatRK4`).
+    (:class:`~auv_hil.sim.integrator.QuatRK4`). The sea surface is at NED z ``surface_z`` (m;
+    -inf: none): there the hull floats (``auv_hil.model.dynamics.submerged_fraction``), and
+    :attr:`surface_s` counts the time its hull spent breaking the surface.
     """
 
     def __init__(self, model: Model, current: Current, dt: float, eta0: np.ndarray,
-                 nu0: np.ndarray, kernels: str = "compiled") -> None:
+                 nu0: np.ndarray, kernels: str = "compiled",
+                 surface_z: float = -math.inf) -> None:
         if not dt > 0:
             raise ValueError(f"physics step must be > 0, got {dt}")
+        if not (surface_z == -math.inf or math.isfinite(surface_z)):
+            raise ValueError(f"surface_z must be finite or -inf, got {surface_z}")
         self.model, self.current, self.dt = model, current, dt
+        self.surface_z = float(surface_z)
         self._s0 = quat_state(np.concatenate((np.asarray(eta0, float), np.asarray(nu0, float))))
-        self.rk4 = QuatRK4(model, current, kernels)
+        self.rk4 = QuatRK4(model, current, kernels, surface_z)
         self.reset()
+
+    @classmethod
+    def for_scenario(cls, sc, model: Model, kernels: str = "compiled") -> Plant:
+        """The plant of a scenario (``auv_hil.model.scenario.Scenario``): its current, physics
+        step, initial state and sea surface."""
+        return cls(model, sc.current, sc.dt, sc.eta0, sc.nu0, kernels, sc.surface_z)
 
     def reset(self) -> None:
         """Back to the initial state at t = 0."""
         self._set(self._s0.copy())
         self.t = 0.0
         self.steps = 0
+        self.surface_s = 0.0
+
+    @property
+    def broach_z(self) -> float:
+        """NED z (m) of the CB above which the hull's top (h/2 above the CB) is out of the
+        water (-inf without a surface)."""
+        return self.surface_z + 0.5 * self.model.hull_height
+
+    @property
+    def at_surface(self) -> bool:
+        """Whether the hull breaks the surface."""
+        return self.s[2] < self.broach_z
 
     def _set(self, s: np.ndarray) -> None:
         self.s = s
@@ -76,6 +102,8 @@ class Plant:
             raise NumericalError(f"wrench must be 6 finite numbers, got {tau!r}")
         s, done = self.rk4.steps(self.s, tau, self.t, self.dt, n)
         self._set(s)
+        if self.at_surface:
+            self.surface_s += done * self.dt
         self.steps += done
         self.t = self.steps * self.dt
         if done < n:
@@ -84,9 +112,13 @@ class Plant:
 
 
 class INS:
-    """INS measurement: true [eta; nu] plus seeded white Gaussian noise, sigma per channel."""
+    """INS measurement: true [eta; nu] plus seeded white Gaussian noise, sigma per channel. Its
+    depth comes from a pressure sensor: with a surface at NED z ``surface_z`` (m) the measured z
+    is never above it (the sensor reads one atmosphere there, never less)."""
 
-    def __init__(self, sigma: np.ndarray, seed: int, enabled: bool = True) -> None:
+    def __init__(self, sigma: np.ndarray, seed: int, enabled: bool = True,
+                 surface_z: float = -math.inf) -> None:
+        self.surface_z = float(surface_z)
         self.sigma = np.asarray(sigma, float)
         if self.sigma.shape != (12,) or np.any(self.sigma < 0) or not np.all(
                 np.isfinite(self.sigma)):
@@ -95,11 +127,20 @@ class INS:
         self.seed = seed
         self.rng = np.random.default_rng(seed)
 
+    @classmethod
+    def for_scenario(cls, sc, seed: int | None = None) -> INS:
+        """The INS of a scenario: its sigma, noise switch and surface; its seed unless given."""
+        return cls(sc.ins_sigma, sc.seed if seed is None else seed, sc.ins_noise, sc.surface_z)
+
     def measure(self, x: np.ndarray) -> np.ndarray:
         """A noisy copy of the 12-state x."""
-        if not self.enabled:
-            return np.array(x, float)
-        return x + self.sigma * self.rng.standard_normal(12)
+        if self.enabled:
+            y = x + self.sigma * self.rng.standard_normal(12)
+        else:
+            y = np.array(x, float)
+        if y[2] < self.surface_z:
+            y[2] = self.surface_z
+        return y
 
 
 def hold_and_step(plant: Plant, tau_prev: np.ndarray, tau: np.ndarray, substeps: int,

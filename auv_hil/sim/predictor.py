@@ -11,6 +11,8 @@ controller. Without it MPC1 at the paper's tuning loses stability at about one p
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from auv_hil.model.current import Current
@@ -22,11 +24,13 @@ _NO_CURRENT = Current()
 
 
 class Predictor:
-    """Predicts (eta, nu) forward with the nominal model (no current) of one vehicle."""
+    """Predicts (eta, nu) forward with the nominal model (no current) of one vehicle, with the
+    sea surface at NED z ``surface_z`` (m; -inf: none) as the plant has it."""
 
-    def __init__(self, model: Model, max_step: float = 0.01, kernels: str = "compiled") -> None:
+    def __init__(self, model: Model, max_step: float = 0.01, kernels: str = "compiled",
+                 surface_z: float = -math.inf) -> None:
         self.model, self.max_step = model, max_step
-        self.rk4 = QuatRK4(model, _NO_CURRENT, kernels)
+        self.rk4 = QuatRK4(model, _NO_CURRENT, kernels, surface_z)
 
     def __call__(self, eta: np.ndarray, nu: np.ndarray, tau: np.ndarray,
                  delta: float) -> tuple[np.ndarray, np.ndarray]:
