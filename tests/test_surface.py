@@ -28,7 +28,8 @@ def test_submerged_fraction_of_a_box_and_a_cylinder(naminow, bluerov):
     assert submerged_fraction(naminow, 0.0) == pytest.approx(0.5)
     # a quarter of the diameter under water: segment angle 2 acos(1/2) = 2 pi / 3
     a = 2 * math.pi / 3
-    assert submerged_fraction(naminow, -0.25 * d) == pytest.approx((a - math.sin(a)) / (2 * math.pi))
+    quarter = (a - math.sin(a)) / (2 * math.pi)
+    assert submerged_fraction(naminow, -0.25 * d) == pytest.approx(quarter)
     assert submerged_fraction(naminow, 0.5 * d) == 1.0 and submerged_fraction(naminow, -d) == 0.0
 
 
@@ -43,7 +44,7 @@ def test_compiled_submerged_fraction_equals_the_reference(naminow, bluerov, dept
         assert 0.0 <= f <= 1.0
 
 
-def _left_alone(model, depth0: float, seconds: float, tau=np.zeros(6), kernels="compiled"):
+def _left_alone(model, depth0: float, seconds: float, tau=(0.0,) * 6, kernels="compiled"):
     p = Plant(model, Current(), 0.01, np.array([0, 0, depth0, 0, 0, 0.0]), np.zeros(6),
               kernels=kernels, surface_z=0.0)
     zs = []
