@@ -17,6 +17,7 @@ controllers also take a preview (N, 6): the reference at k+1 ... k+N (``referenc
 
 from __future__ import annotations
 
+import math
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -74,6 +75,7 @@ class Controller(ABC):
         self.qp_failures = 0
         self._tau_prev = np.zeros(6)
         self._qp_fault: Callable[[], bool] | None = None
+        self._att: np.ndarray | None = None   # the last continuous attitude (rad)
 
     @property
     def tau_prev(self) -> np.ndarray:
@@ -86,6 +88,7 @@ class Controller(ABC):
         injected QP failure (:meth:`inject_qp_failure`) stays installed."""
         self.info = StepInfo()
         self._tau_prev = np.zeros(6)
+        self._att = None
         self._reset()
 
     def inject_qp_failure(self, active: Callable[[], bool] | None) -> None:
@@ -124,6 +127,7 @@ class Controller(ABC):
             if applied.shape != (6,) or not np.all(np.isfinite(applied)):
                 raise ValueError(f"tau_applied must be 6 finite numbers, got {tau_applied!r}")
             self._tau_prev = applied
+        eta, ref = self._continuous(eta, ref)
         try:
             tau = self._step(float(t), eta, nu, ref)
         except NUMERICAL_ERRORS as exc:
@@ -138,6 +142,26 @@ class Controller(ABC):
         self._tau_prev = tau
         self.info.step_us = (time.perf_counter() - t0) * 1e6
         return tau.copy()
+
+    def _continuous(self, eta: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The whole compass: the measured angles (phi, theta, psi; an INS reports them in
+        (-pi, pi]) moved by whole turns to within pi of the last step's, so the attitude the
+        controller sees is continuous across +-pi and the output increment y_k - y_{k-1} of a
+        hull turning through the seam is its real turn; and each reference row's angles moved by
+        whole turns to within pi of that attitude, so every error in the QP is the short way.
+        Angles that need no turn are passed through untouched (bit for bit)."""
+        two_pi = 2.0 * math.pi
+        if self._att is not None:
+            k = np.round((self._att - eta[3:]) / two_pi)
+            if k.any():
+                eta = eta.copy()
+                eta[3:] += two_pi * k
+        self._att = eta[3:].copy()
+        k = np.round((eta[3:] - ref[..., 3:]) / two_pi)
+        if k.any():
+            ref = ref.copy()
+            ref[..., 3:] += two_pi * k
+        return eta, ref
 
     def _solve(self, qp, H, f, A, lo, hi):
         """Run the QP, time it, record status; returns the solution or None (failure counted)."""
