@@ -80,7 +80,10 @@ class Recorder:
         self.resets += 1
 
 
-def test_replans_from_the_measured_pose_on_a_new_target_and_after_a_reset():
+def test_plans_from_the_measured_pose_at_rest_and_continues_a_moving_plan():
+    """From rest (a fresh controller, a finished plan, a reset) a new target is planned from the
+    measured pose; a target that arrives while the plan moves continues from the planned pose
+    and velocity (no restart from rest, no jump in the reference)."""
     inner = Recorder()
     ctrl = ApproachController(inner, ApproachSettings())
     here, target = np.array([1.0, 2.0, 0.5, 0, 0, 0.3]), np.array([2.0, 2.0, 0.5, 0, 0, 0.3])
@@ -93,15 +96,26 @@ def test_replans_from_the_measured_pose_on_a_new_target_and_after_a_reset():
         ctrl.step(0.1 * k, here, np.zeros(6), target)
     assert ctrl.replans == 1
     assert inner.refs[-1][0, 0] > ref[-1, 0]
-    moved = np.array([1.5, 2.5, 0.5, 0, 0, 0.3])      # a new target: planned from where it is
-    ctrl.step(5.0, moved, np.zeros(6), here)
-    assert ctrl.replans == 2 and np.allclose(inner.refs[-1][0], moved, atol=1e-3)
+    planned = ctrl.plan(5.0)
+    speed = ctrl.plan.velocity(5.0)
+    moved = np.array([1.5, 2.5, 0.5, 0, 0, 0.3])      # measured far from the plan
+    ctrl.step(5.0, moved, np.zeros(6), here)          # a new target while moving (x 0.9 m/s^..)
+    first = inner.refs[-1][0]
+    assert ctrl.replans == 2 and speed[0] > 0.05
+    # from the planned pose, still moving on at (about) the planned speed: no jump back to rest
+    assert abs(first[0] - (planned[0] + speed[0] * 0.1)) < 0.1 * 0.1 * 0.1 + 1e-9
+    assert np.allclose(first[1:], planned[1:], atol=1e-9)
+    for k in range(51, 400):                          # it comes back to `here` and stops there
+        ctrl.step(0.1 * k, here, np.zeros(6), here)
+    assert np.allclose(inner.refs[-1], here, atol=1e-6)
+    ctrl.step(40.0, moved, np.zeros(6), target)       # at rest: planned from the measured pose
+    assert ctrl.replans == 3 and np.allclose(inner.refs[-1][0], moved, atol=1e-3)
     ctrl.reset()                                      # a reset: planned again, from here
-    ctrl.step(6.0, target, np.zeros(6), here)
-    assert inner.resets == 1 and ctrl.replans == 3
+    ctrl.step(41.0, target, np.zeros(6), here)
+    assert inner.resets == 1 and ctrl.replans == 4
     assert np.allclose(inner.refs[-1][0], target, atol=1e-3)
     with pytest.raises(ValueError):
-        ctrl.step(7.0, here, np.zeros(6), np.full(6, np.nan))
+        ctrl.step(42.0, here, np.zeros(6), np.full(6, np.nan))
 
 
 def test_without_preview_the_plan_at_t_is_held():

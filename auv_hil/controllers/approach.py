@@ -9,8 +9,14 @@ the target and gives the inner controller the planned reference instead of the s
 The offline runner, ``compare``, campaigns and the bridge therefore all get the same approach,
 whether the target comes from a scenario's schedule or from an operator.
 
-The plan is a straight line in pose space eta (NED m, rad), s(t) in [0, 1] a trapezoidal profile
-from rest to rest, the slowest axis setting the pace: every axis i keeps
+A target that arrives while the reference is still moving (a streamed or moving target) is
+not planned again from rest: the reference continues from the planned pose and velocity and
+follows it (:class:`~auv_hil.controllers.follow.Follower`), with the target's velocity fed
+forward (given by the operator, or estimated: ``target_motion``). A target that stops arriving
+is held.
+
+The plan from rest is a straight line in pose space eta (NED m, rad), s(t) in [0, 1] a
+trapezoidal profile from rest to rest, the slowest axis setting the pace: every axis i keeps
 |d eta_i / dt| <= speed_i and |d^2 eta_i / dt^2| <= accel_i and all arrive together. Angles
 are planned the short way round (the goal's roll, pitch and yaw are moved by whole turns to
 within pi of the measured attitude).
@@ -24,6 +30,8 @@ import time
 import numpy as np
 
 from auv_hil.controllers.base import Controller
+from auv_hil.controllers.follow import Follower
+from auv_hil.controllers.target_motion import TargetMotion
 from auv_hil.controllers.tuning import ApproachSettings
 
 
@@ -72,6 +80,22 @@ class ApproachPlan:
         fall = 1.0 - 0.5 * a * (T - tau) ** 2
         return np.where(tau < ta, rise, np.where(tau <= T - ta, cruise, fall))
 
+    def sdot(self, t: float) -> float:
+        """ds/dt at time t (1/s)."""
+        tau = min(max(float(t) - self.t0, 0.0), self.duration)
+        if self.duration == 0.0:
+            return 0.0
+        ta, T = self.t_acc, self.duration
+        if tau < ta:
+            return self.a * tau
+        if tau <= T - ta:
+            return self.v
+        return self.a * (T - tau)
+
+    def velocity(self, t: float) -> np.ndarray:
+        """The planned velocity d eta / dt at time t (6,; m/s, rad/s)."""
+        return self.sdot(t) * self.delta
+
     def __call__(self, t: np.ndarray | float) -> np.ndarray:
         """The planned pose at time t (6,), or at each of the times t (n, 6)."""
         s = self.s(t)
@@ -94,8 +118,12 @@ class ApproachController(Controller):
         self.speed = np.broadcast_to(np.asarray(settings.speed, float), (6,)).copy()
         self.accel = np.broadcast_to(np.asarray(settings.accel, float), (6,)).copy()
         self.N = inner.tuning.N if settings.preview else None
-        self.plan: ApproachPlan | None = None
+        self.plan: ApproachPlan | Follower | None = None
         self.target: np.ndarray | None = None
+        self.target_velocity: np.ndarray | None = None
+        """The velocity (6,; m/s, rad/s) the operator gives with the next target, or None:
+        estimated from the stream (``target_motion``). Read when a new target arrives."""
+        self.motion = TargetMotion()
         self.replans = 0
 
     # the inner controller's state, read through
@@ -129,6 +157,7 @@ class ApproachController(Controller):
     def _reset(self) -> None:
         self.plan = None
         self.target = None
+        self.motion.reset()
 
     def inject_qp_failure(self, active) -> None:
         self.inner.inject_qp_failure(active)
@@ -137,18 +166,39 @@ class ApproachController(Controller):
         raise NotImplementedError
 
     def reference(self, t: float, eta_meas: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
-        """The reference handed to the inner controller at time t (re-plans if the target
-        changed or there is no plan): (N, 6) with preview, else (6,)."""
+        """The reference handed to the inner controller at time t: (N, 6) with preview, else
+        (6,). A new target (or none planned yet) is planned from the measured pose when the
+        reference is at rest (:class:`ApproachPlan`), and followed from the planned pose and
+        velocity when it is moving (:class:`~auv_hil.controllers.follow.Follower`)."""
         target = np.asarray(eta_ref, float)
         if target.shape != (6,):
             raise ValueError(f"eta_ref must be a (6,) target, got shape {target.shape}")
         if self.plan is None or not np.array_equal(target, self.target):
-            self.plan = ApproachPlan(t, eta_meas, target, self.speed, self.accel)
-            self.target = target.copy()
-            self.replans += 1
+            self._new_target(t, eta_meas, target)
+        if isinstance(self.plan, Follower):
+            self.plan.set_target(self.motion.t_last, self.target, self.motion.velocity(t))
+            self.plan.advance(t)
+            return self.plan.r.copy() if self.N is None else self.plan.preview(self.N)
         if self.N is None:
             return self.plan(t)
         return self.plan(t + self.Ts * np.arange(1, self.N + 1))
+
+    def _new_target(self, t: float, eta_meas: np.ndarray, target: np.ndarray) -> None:
+        self.motion.arrive(t, target, self.target_velocity)
+        plan = self.plan
+        if isinstance(plan, Follower):
+            plan.advance(t)
+            moving, pose, vel = not plan.at_rest_on_target(), plan.r, plan.rd
+        elif plan is not None:
+            moving, pose, vel = not plan.done(t), plan(t), plan.velocity(t)
+        else:
+            moving = False
+        if moving:
+            self.plan = Follower(t, pose, vel, self.speed, self.accel, self.Ts)
+        else:
+            self.plan = ApproachPlan(t, eta_meas, target, self.speed, self.accel)
+        self.target = target.copy()
+        self.replans += 1
 
     def step(self, t: float, eta_meas: np.ndarray, nu_meas: np.ndarray, eta_ref: np.ndarray,
              tau_applied: np.ndarray | None = None) -> np.ndarray:

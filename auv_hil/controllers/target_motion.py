@@ -1,0 +1,90 @@
+"""How a streamed target moves: its velocity, from the velocity the operator gives or estimated
+from its positions alone.
+
+A target that arrives as a stream (each pose within ``STREAM_GAP_S`` of the last, i.e. at 1 Hz
+or faster) is followed with feed-forward of its velocity (``approach.Follower``). Where the
+stream carries a velocity (SET_POSITION_TARGET_LOCAL_NED with the velocity fields in its
+type_mask), that is used; otherwise a Kalman filter (filterpy) estimates it.
+
+The estimator's assumptions: each of the six axes [x y z phi theta psi] (NED m, rad) moves at a
+nearly constant velocity, driven by white acceleration noise of ``ACCEL_SIGMA`` (m/s^2, rad/s^2)
+(the discrete white-noise model, Bar-Shalom et al. 2001, sec. 6.3.2); a ground station's
+positions are exact to ``POSITION_SIGMA`` (m, rad). It tracks a constant velocity without lag
+(a type-2 loop); on a turning target its velocity lags by about one sample interval of the
+target's acceleration (measured: docs/tracking.md). Angles are unwrapped against the filter's
+own prediction, so a heading streamed through +-pi is a continuous turn.
+
+A stream that stops arriving (nothing for ``HOLD_AFTER`` intervals) gives velocity 0: the last
+target is held. A pose after a longer gap than ``STREAM_GAP_S`` starts a new stream at rest.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+
+STREAM_GAP_S = 1.5      # s: a pose later than this after the last starts a new stream
+HOLD_AFTER = 2.5        # sample intervals without a pose: the stream has stopped
+ACCEL_SIGMA = 0.2       # m/s^2 (rad/s^2): the target's unmodelled acceleration
+POSITION_SIGMA = 1e-3   # m (rad): the target's positions as a ground station sends them
+
+
+class TargetMotion:
+    """The velocity (6,) of a stream of target poses (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """No stream: the next pose starts one, at rest."""
+        self.kf: KalmanFilter | None = None
+        self.t_last: float | None = None
+        self.interval: float | None = None
+        self.given: np.ndarray | None = None
+
+    def arrive(self, t: float, pose: np.ndarray, velocity: np.ndarray | None = None) -> None:
+        """A new target ``pose`` (6,) at time t (s), with the operator's ``velocity`` (6,;
+        m/s, rad/s; None: estimate it from the poses)."""
+        pose = np.asarray(pose, float)
+        gap = None if self.t_last is None else t - self.t_last
+        if gap is None or gap > STREAM_GAP_S or gap <= 0.0:
+            self._start(pose)
+        else:
+            self._update(pose, gap)
+            self.interval = gap if self.interval is None else 0.7 * self.interval + 0.3 * gap
+        self.t_last = float(t)
+        self.given = None if velocity is None else np.asarray(velocity, float).copy()
+
+    def velocity(self, t: float) -> np.ndarray:
+        """The target's velocity at time t (6,): zero without a stream or once it stopped."""
+        if self.t_last is None or (self.interval is None and self.given is None):
+            return np.zeros(6)
+        hold = HOLD_AFTER * (self.interval if self.interval is not None else STREAM_GAP_S)
+        if t - self.t_last > min(hold, STREAM_GAP_S):
+            return np.zeros(6)
+        if self.given is not None:
+            return self.given.copy()
+        return self.kf.x[1::2, 0].copy()
+
+    # -- the filter ----------------------------------------------------------------------------
+    def _start(self, pose: np.ndarray) -> None:
+        kf = KalmanFilter(dim_x=12, dim_z=6)
+        kf.x = np.zeros((12, 1))
+        kf.x[0::2, 0] = pose
+        kf.P = np.kron(np.eye(6), np.diag([POSITION_SIGMA ** 2, 1.0]))
+        kf.H = np.kron(np.eye(6), np.array([[1.0, 0.0]]))
+        kf.R = POSITION_SIGMA ** 2 * np.eye(6)
+        self.kf, self.interval = kf, None
+
+    def _update(self, pose: np.ndarray, dt: float) -> None:
+        kf = self.kf
+        kf.F = np.kron(np.eye(6), np.array([[1.0, dt], [0.0, 1.0]]))
+        kf.Q = np.kron(np.eye(6), Q_discrete_white_noise(2, dt, ACCEL_SIGMA ** 2))
+        kf.predict()
+        z = pose.copy()
+        pred = kf.x[0::2, 0]
+        z[3:] += 2.0 * math.pi * np.round((pred[3:] - z[3:]) / (2.0 * math.pi))
+        kf.update(z.reshape(6, 1))

@@ -1,0 +1,109 @@
+"""Streamed and moving targets: the reference continues from the planned state and follows the
+target with its velocity fed forward (``controllers.follow``, ``controllers.target_motion``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from auv_hil.controllers.follow import Follower
+from auv_hil.controllers.target_motion import TargetMotion
+
+SPEED = np.array([0.4, 0.4, 0.4, 0.2, 0.2, 0.2])
+ACCEL = np.array([0.1, 0.1, 0.1, 0.05, 0.05, 0.05])
+TS = 0.1
+
+
+def _follow(target, n: int, rate_hz: float = 10.0, start=np.zeros(6)):
+    """Stream ``target(t)`` (6,) at ``rate_hz`` into a Follower stepped at TS; the reference's
+    poses and velocities at the control instants."""
+    f = Follower(0.0, start, np.zeros(6), SPEED, ACCEL, TS)
+    tm = TargetMotion()
+    every = int(round(1.0 / (rate_hz * TS)))
+    rs, vs = [], []
+    for k in range(n):
+        t = k * TS
+        f.advance(t)
+        if k % every == 0:
+            tm.arrive(t, target(t))
+            f.set_target(t, target(t), tm.velocity(t))
+        else:
+            f.set_target(tm.t_last, target(tm.t_last), tm.velocity(t))
+        rs.append(f.r.copy())
+        vs.append(f.rd.copy())
+    return np.array(rs), np.array(vs)
+
+
+def test_a_constant_velocity_target_is_followed_with_no_steady_error():
+    v = np.array([0.2, -0.1, 0.02, 0, 0, 0.05])
+    rs, vs = _follow(lambda t: v * t, 300)
+    t = np.arange(300) * TS
+    err = rs - v * t[:, None]
+    assert np.abs(err[150:]).max() < 1e-9                    # after 15 s: on the target
+    assert np.abs(vs[150:] - v).max() < 1e-9
+    # never faster or harder than the approach's limits
+    assert np.all(np.abs(vs) <= SPEED + 1e-12)
+    assert np.all(np.abs(np.diff(vs, axis=0)) <= ACCEL * TS + 1e-12)
+
+
+def test_a_far_still_target_is_approached_at_the_limits_without_overshoot():
+    goal = np.array([8.0, -6.0, 1.5, 0, 0, 1.0])
+    rs, vs = _follow(lambda t: goal, 600, rate_hz=1.0)
+    assert np.abs(rs[-1] - goal).max() < 1e-9 and np.abs(vs[-1]).max() < 1e-12
+    assert np.abs(vs[:, 0]).max() == pytest.approx(SPEED[0])   # it did cruise at the limit
+    # monotone to within one step's braking (a dt^2: the discrete braking law stops within a
+    # fraction of a step, 0.1 mm here on a 1.5 m move), so no overshoot to speak of
+    for i in range(6):
+        d = np.diff(rs[:, i]) * np.sign(goal[i] or 1.0)
+        assert np.all(d >= -ACCEL[i] * TS * TS)
+
+
+def test_angles_go_the_short_way_across_the_seam():
+    goal = np.array([0, 0, 0, 0, 0, -3.0])
+    rs, _ = _follow(lambda t: goal, 200, start=np.array([0, 0, 0, 0, 0, 3.0]))
+    assert rs[:, 5].min() >= 3.0 - 1e-12                      # up through pi, the short way
+    assert np.all(np.diff(rs[:, 5]) >= -ACCEL[5] * TS * TS)
+    assert math.remainder(rs[-1, 5] - goal[5], 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_target_motion_estimates_holds_and_restarts():
+    tm = TargetMotion()
+    v = np.array([0.2, 0.1, 0.02, 0.0, 0.0, 0.3])
+    start = np.array([0, 0, 0, 0, 0, 3.0])
+    for k in range(30):                                       # 10 Hz, through the yaw seam
+        pose = start + v * 0.1 * k
+        pose[5] = math.remainder(pose[5], 2 * math.pi)
+        tm.arrive(0.1 * k, pose)
+    assert np.allclose(tm.velocity(2.9), v, atol=1e-3)
+    assert np.allclose(tm.velocity(2.9 + 0.2), v, atol=1e-3)  # between samples: still moving
+    assert not tm.velocity(2.9 + 0.3).any()                   # 2.5 intervals silent: held
+    tm.arrive(10.0, start)                                    # after a long gap: a new stream
+    assert not tm.velocity(10.0).any()
+    tm.arrive(10.1, start, velocity=np.full(6, 0.05))         # the operator's velocity wins
+    assert np.allclose(tm.velocity(10.1), 0.05)
+
+
+@pytest.mark.slow
+def test_mpc1_robust_follows_a_moving_dock_and_docks_when_it_stops(naminow):
+    """A dock moving 0.2 m/s in x for 30 s, its pose scheduled every 0.5 s (2 Hz), under the
+    paper's maximum current: before, each new target restarted the plan from rest (peak error
+    4.9 m, RMSE 2.3 m). Now, after 15 s of following the RMS error against the dock's motion is
+    below 1 mm, and 10 s after it stops the vehicle is docked within 5 mm."""
+    from auv_hil.controllers import make_controller
+    from auv_hil.model.scenario import load_scenario
+    from auv_hil.offline.closed_loop import run_closed_loop
+
+    base = load_scenario("max-current")
+    times = np.arange(0.0, 30.0 + 1e-9, 0.5)
+    etas = np.zeros((len(times), 6))
+    etas[:, 0] = 0.2 * times
+    sc = base.with_(duration_s=45.0, ref_times=times, ref_etas=etas)
+    log = run_closed_loop(sc, naminow, make_controller("mpc1-robust", naminow, sc.Ts))
+    dock = np.minimum(0.2 * log.t, 6.0)
+    err = np.hypot(log.x[:, 0] - dock, np.hypot(log.x[:, 1], log.x[:, 2]))
+    following = (log.t >= 15.0) & (log.t <= 30.0)
+    assert np.sqrt(np.mean(err[following] ** 2)) < 1e-3
+    assert err[log.t >= 40.0].max() < 5e-3
+    assert np.abs(log.x[:, 3:5]).max() < 0.5
