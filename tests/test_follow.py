@@ -16,7 +16,7 @@ ACCEL = np.array([0.1, 0.1, 0.1, 0.05, 0.05, 0.05])
 TS = 0.1
 
 
-def _follow(target, n: int, rate_hz: float = 10.0, start=np.zeros(6)):
+def _follow(target, n: int, rate_hz: float = 10.0, start=(0.0,) * 6):
     """Stream ``target(t)`` (6,) at ``rate_hz`` into a Follower stepped at TS; the reference's
     poses and velocities at the control instants."""
     f = Follower(0.0, start, np.zeros(6), SPEED, ACCEL, TS)
