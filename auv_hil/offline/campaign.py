@@ -305,6 +305,8 @@ def campaign(scenario: str | list[str], controllers: list[str], seeds: int,
               "controllers": controllers, "seeds": seeds, "duration_s": duration_s,
               "vary": {k: v for k, v in vary},
               "diverged_if": {"roll-over": f"tilt above {mt.ROLLOVER_TILT_RAD:.4f} rad",
+                              "broached": "came up through the sea surface while the target "
+                              "was under water",
                               "runaway": f"farther from the target of its segment than at the "
                               f"step, plus {mt.RUNAWAY_M} m",
                               "numerical": "the plant's state not finite, or the run could not "

@@ -1,7 +1,7 @@
 """Offline comparison of controllers on one scenario (``auv-hil compare``): JSON, table, plot.
 
-A run that diverges (``auv_hil.offline.metrics``: roll-over, runaway, numerical) is reported in
-its entry, never raised: the comparison always finishes."""
+A run that diverges (``auv_hil.offline.metrics``: roll-over, broached, runaway, numerical) is
+reported in its entry, never raised: the comparison always finishes."""
 
 from __future__ import annotations
 

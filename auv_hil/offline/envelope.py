@@ -47,7 +47,7 @@ reference time (7.5 s in the paper's scenarios), which leaves 52.5 s to cover up
 DOCK_POS_MM = 5.0
 DOCK_ATT_MRAD = 5.0
 DOCK_TILT_RAD = 0.5
-OUTCOMES = ("docked", "not docked", "roll-over", "runaway", "numerical")
+OUTCOMES = ("docked", "not docked", "roll-over", "broached", "runaway", "numerical")
 
 
 def sample(n: int, seed: int = 0, sampler: str = "sobol") -> list[dict[str, float]]:
@@ -145,7 +145,8 @@ def _trio(s: dict, fmt: str) -> str:
 
 def table(summary: list[dict]) -> str:
     """The envelope table (markdown): one row per scenario and controller."""
-    lines = ["| scenario | controller | runs | diverged (roll-over / runaway / numerical) | "
+    lines = ["| scenario | controller | runs | diverged (roll-over / broached / runaway / "
+             "numerical) | "
              "docked | final pos. mm | final att. mrad | peak roll rad | peak pitch rad | "
              "to 5 cm & 5 mrad, s (not there) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -153,7 +154,8 @@ def table(summary: list[dict]) -> str:
         o = s["outcomes"]
         lines.append(
             f"| {s['scenario']} | {s['controller']} | {s['n']} | "
-            f"{100 * s['divergence_rate']:.1f} % ({o['roll-over']} / {o['runaway']} / "
+            f"{100 * s['divergence_rate']:.1f} % ({o['roll-over']} / {o['broached']} / "
+            f"{o['runaway']} / "
             f"{o['numerical']}) | {o['docked']} | {_trio(s['final_pos_mm'], '.2f')} | "
             f"{_trio(s['final_att_mrad'], '.2f')} | {_trio(s['peak_roll_rad'], '.3f')} | "
             f"{_trio(s['peak_pitch_rad'], '.3f')} | {_trio(s['settle_s'], '.1f')} "
@@ -166,7 +168,7 @@ def table(summary: list[dict]) -> str:
 
 
 _COLOURS = {"docked": "tab:green", "not docked": "tab:orange", "roll-over": "tab:red",
-            "runaway": "tab:purple", "numerical": "black"}
+            "broached": "tab:cyan", "runaway": "tab:purple", "numerical": "black"}
 
 
 def divergence_map(report: dict, path: str) -> None:
