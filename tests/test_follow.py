@@ -107,3 +107,63 @@ def test_mpc1_robust_follows_a_moving_dock_and_docks_when_it_stops(naminow):
     assert np.sqrt(np.mean(err[following] ** 2)) < 1e-3
     assert err[log.t >= 40.0].max() < 5e-3
     assert np.abs(log.x[:, 3:5]).max() < 0.5
+
+
+_MOVING = """
+name = "moving-dock"
+vehicle = "naminow-d"
+duration_s = 40.0
+Ts = 0.1
+origin_depth = 10.0
+
+[[reference]]
+t = 0.0
+eta = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+[[motion]]
+kind = "circle"
+radius_m = 4.0
+speed_mps = 0.2
+turn = "left"
+heading = "tangent"
+course_rad = 3.0
+start_s = 5.0
+
+[[motion]]
+kind = "heave"
+amplitude_m = 0.3
+frequency_hz = 0.1
+"""
+
+
+def test_scenario_motions_move_the_target_and_give_its_velocity(tmp_path):
+    from auv_hil.errors import ConfigError
+    from auv_hil.model.scenario import load_scenario
+
+    path = tmp_path / "moving.toml"
+    path.write_text(_MOVING)
+    sc = load_scenario(path)
+    # before the circle starts the dock already faces its course (no jump in yaw at the start)
+    assert np.allclose(sc.eta_ref(0.0), [0, 0, 0, 0, 0, 3.0])
+    # the circle: radius 4 m at 0.2 m/s is a turn of 0.05 rad/s, heading on the tangent
+    th = -0.05 * 20.0
+    p = sc.eta_ref(25.0)
+    assert p[5] == pytest.approx(math.remainder(3.0 + th, 2 * math.pi))
+    # the velocity is the analytic one: the finite difference of the pose agrees
+    for t in (7.0, 13.3, 31.0):
+        h = 1e-6
+        fd = (sc.eta_ref(t + h) - sc.eta_ref(t - h)) / (2 * h)
+        fd[5] = math.remainder(fd[5] * 2 * h, 2 * math.pi) / (2 * h)
+        assert np.allclose(fd, sc.ref_velocity(t), atol=1e-6)
+    assert abs(sc.ref_velocity(7.0)[5]) == pytest.approx(0.05)
+    # the distance from the circle's centre stays the radius
+    c = sc.eta_ref(5.0)[:2] + 4.0 * np.array([math.cos(3.0 - math.pi / 2),
+                                              math.sin(3.0 - math.pi / 2)])
+    for t in np.linspace(5, 40, 15):
+        assert np.hypot(*(sc.eta_ref(t)[:2] - c)) == pytest.approx(4.0, abs=1e-9)
+    path.write_text(_MOVING.replace('kind = "heave"', 'kind = "wobble"'))
+    with pytest.raises(ConfigError, match="motion"):
+        load_scenario(path)
+    path.write_text(_MOVING.replace("radius_m = 4.0", "radius_m = -4.0"))
+    with pytest.raises(ConfigError, match="radius_m"):
+        load_scenario(path)

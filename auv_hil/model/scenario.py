@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from auv_hil.model.current import Current, current_from_section
+from auv_hil.model.motion import Motion, motion_from_section, moved, velocity
 from auv_hil.model.tomlcheck import Section, builtin_names, data_file, load_toml
 
 
@@ -38,6 +39,8 @@ class Scenario:
     origin_depth: float = 0.0
     """Depth (m) of the scenario's NED origin below the sea surface: the surface is at
     z = -origin_depth. 0 (the default): z is the depth."""
+    motions: tuple[Motion, ...] = ()
+    """The target's ``[[motion]]`` entries (``auv_hil.model.motion``)."""
 
     @property
     def surface_z(self) -> float:
@@ -60,9 +63,16 @@ class Scenario:
         return int(round(self.duration_s / self.Ts))
 
     def eta_ref(self, t: float) -> np.ndarray:
-        """Piecewise-constant reference at time t (the last entry whose time is <= t)."""
+        """The target at time t: the schedule's (the last entry whose time is <= t), moved by
+        the scenario's motions."""
         i = int(np.searchsorted(self.ref_times, t + 1e-9, side="right")) - 1
-        return self.ref_etas[max(i, 0)]
+        pose = self.ref_etas[max(i, 0)]
+        return moved(pose, self.motions, t) if self.motions else pose
+
+    def ref_velocity(self, t: float) -> np.ndarray:
+        """The target's velocity at time t (6,; m/s, rad/s): its motions' (a schedule's steps
+        have none)."""
+        return velocity(self.motions, t)
 
     def with_(self, **kw) -> Scenario:
         """A modified copy (``dataclasses.replace``)."""
@@ -101,6 +111,11 @@ def scenario_from_dict(data: dict, where: str) -> Scenario:
         sec.done()
     if any(b <= a for a, b in zip(times, times[1:], strict=False)):
         raise top.err("reference", "times must be strictly increasing")
+    raw = top.raw("motion", [])
+    if not isinstance(raw, list):
+        raise top.err("motion", "must be an array of tables [[motion]]")
+    motions = tuple(motion_from_section(Section(m, where, f"motion[{i}]"))
+                    for i, m in enumerate(raw))
     current = current_from_section(top.section("current", {}))
     ins = top.section("ins", {})
     sigma = np.array(ins.vector("sigma", 12, [0.0] * 12, lo=0.0))
@@ -109,7 +124,8 @@ def scenario_from_dict(data: dict, where: str) -> Scenario:
     ins.done()
     top.done()
     return Scenario(name, vehicle, duration, Ts, rate, eta0, nu0, np.array(times),
-                    np.array(etas), current, sigma, noise, ins_rate, seed, where, origin_depth)
+                    np.array(etas), current, sigma, noise, ins_rate, seed, where, origin_depth,
+                    motions)
 
 
 def builtin_scenarios() -> list[str]:

@@ -56,9 +56,13 @@ class RunLog:
 
 
 def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
-                    seed: int | None = None, delay_steps: int = 0) -> RunLog:
+                    seed: int | None = None, delay_steps: int = 0,
+                    give_velocity: bool = False) -> RunLog:
     """Simulate the scenario with ``controller`` in the loop; INS seeded by ``seed`` (default
-    the scenario's); ``delay_steps`` physics steps of compute delay per period."""
+    the scenario's); ``delay_steps`` physics steps of compute delay per period.
+    ``give_velocity``: hand the target's velocity (the scenario's motions) to a controller
+    that follows targets (``target_velocity``), as an operator's velocity fields would; else
+    it estimates it from the target's poses."""
     plant = Plant.for_scenario(sc, model)
     ins = INS.for_scenario(sc, seed)
     controller.reset()
@@ -74,6 +78,8 @@ def run_closed_loop(sc: Scenario, model: Model, controller: Controller,
     for k in range(n):
         tk = k * sc.Ts
         xs[k], refs[k] = plant.x, sc.eta_ref(tk)
+        if give_velocity and hasattr(controller, "target_velocity"):
+            controller.target_velocity = sc.ref_velocity(tk)
         meas = ins.measure(plant.x)
         eta_m, nu_m = state_on_wire(meas[:6], meas[6:])
         tau = wrench_on_wire(controller.step(tk, eta_m, nu_m, refs[k]))
