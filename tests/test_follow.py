@@ -22,7 +22,7 @@ def _follow(target, n: int, rate_hz: float = 10.0, start=(0.0,) * 6):
     f = Follower(0.0, start, np.zeros(6), SPEED, ACCEL, TS)
     tm = TargetMotion()
     every = int(round(1.0 / (rate_hz * TS)))
-    rs, vs = [], []
+    rs, vs, rels = [], [], []
     for k in range(n):
         t = k * TS
         f.advance(t)
@@ -33,6 +33,8 @@ def _follow(target, n: int, rate_hz: float = 10.0, start=(0.0,) * 6):
             f.set_target(tm.t_last, target(tm.t_last), tm.velocity(t))
         rs.append(f.r.copy())
         vs.append(f.rd.copy())
+        rels.append(f.rel.copy())
+    _follow.rel = np.array(rels)      # the catching-up velocity, for the limits
     return np.array(rs), np.array(vs)
 
 
@@ -43,9 +45,10 @@ def test_a_constant_velocity_target_is_followed_with_no_steady_error():
     err = rs - v * t[:, None]
     assert np.abs(err[150:]).max() < 1e-9                    # after 15 s: on the target
     assert np.abs(vs[150:] - v).max() < 1e-9
-    # never faster or harder than the approach's limits
-    assert np.all(np.abs(vs) <= SPEED + 1e-12)
-    assert np.all(np.abs(np.diff(vs, axis=0)) <= ACCEL * TS + 1e-12)
+    # the catching up (the velocity relative to the target's) within the approach's limits
+    rel = _follow.rel
+    assert np.all(np.abs(rel) <= SPEED + 1e-12)
+    assert np.all(np.abs(np.diff(rel, axis=0)) <= ACCEL * TS + 1e-12)
 
 
 def test_a_far_still_target_is_approached_at_the_limits_without_overshoot():

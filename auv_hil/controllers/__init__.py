@@ -10,14 +10,15 @@ from auv_hil.controllers.base import Controller, StepInfo
 from auv_hil.controllers.mpc1 import MPC1
 from auv_hil.controllers.mpc2 import MPC2
 from auv_hil.controllers.mpc3 import MPC3
-from auv_hil.controllers.tuning import PRESETS, MPCTuning
+from auv_hil.controllers.pid import PID
+from auv_hil.controllers.tuning import PRESETS, MPCTuning, PIDTuning
 from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
 
-ALGORITHMS = {"mpc1": MPC1, "mpc2": MPC2, "mpc3": MPC3}
+ALGORITHMS = {"mpc1": MPC1, "mpc2": MPC2, "mpc3": MPC3, "pid": PID}
 
 __all__ = ["ApproachController", "Controller", "StepInfo", "MPC1", "MPC2", "MPC3", "MPCTuning",
-           "PRESETS", "make_controller"]
+           "PID", "PIDTuning", "PRESETS", "make_controller"]
 
 
 def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
@@ -30,10 +31,10 @@ def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
     if name not in PRESETS:
         raise ConfigError(f"unknown controller {name!r}; choose one of {', '.join(PRESETS)}")
     algo, tuning = PRESETS[name]
-    if qp is not None:
+    if qp is not None and isinstance(tuning, MPCTuning):   # the PID solves no QP
         overrides["qp"] = qp
     if overrides:
-        unknown = set(overrides) - {f.name for f in fields(MPCTuning)}
+        unknown = set(overrides) - {f.name for f in fields(tuning)}
         if unknown:
             raise ConfigError(f"unknown tuning field(s) {', '.join(sorted(unknown))} for "
                               f"controller {name!r}")

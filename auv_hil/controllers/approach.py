@@ -176,7 +176,8 @@ class ApproachController(Controller):
         if self.plan is None or not np.array_equal(target, self.target):
             self._new_target(t, eta_meas, target)
         if isinstance(self.plan, Follower):
-            self.plan.set_target(self.motion.t_last, self.target, self.motion.velocity(t))
+            self.plan.set_target(self.motion.t_last, self.target, self.motion.velocity(t),
+                                 self.motion.acceleration(t))
             self.plan.advance(t)
             return self.plan.r.copy() if self.N is None else self.plan.preview(self.N)
         if self.N is None:
@@ -187,14 +188,19 @@ class ApproachController(Controller):
         self.motion.arrive(t, target, self.target_velocity)
         plan = self.plan
         if isinstance(plan, Follower):
-            plan.advance(t)
-            moving, pose, vel = not plan.at_rest_on_target(), plan.r, plan.rd
+            plan.advance(t)                 # on the old target up to now, then the new one
+            if not plan.at_rest_on_target():
+                self.target = target.copy()
+                self.replans += 1
+                return
+            moving = False
         elif plan is not None:
-            moving, pose, vel = not plan.done(t), plan(t), plan.velocity(t)
+            moving = not plan.done(t)
         else:
             moving = False
         if moving:
-            self.plan = Follower(t, pose, vel, self.speed, self.accel, self.Ts)
+            self.plan = Follower(t, plan(t), plan.velocity(t), self.speed, self.accel, self.Ts,
+                                 self.motion.velocity(t))
         else:
             self.plan = ApproachPlan(t, eta_meas, target, self.speed, self.accel)
         self.target = target.copy()

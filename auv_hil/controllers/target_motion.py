@@ -44,6 +44,8 @@ class TargetMotion:
         self.t_last: float | None = None
         self.interval: float | None = None
         self.given: np.ndarray | None = None
+        self._v_prev: np.ndarray | None = None
+        self._accel = np.zeros(6)
 
     def arrive(self, t: float, pose: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """A new target ``pose`` (6,) at time t (s), with the operator's ``velocity`` (6,;
@@ -55,8 +57,19 @@ class TargetMotion:
         else:
             self._update(pose, gap)
             self.interval = gap if self.interval is None else 0.7 * self.interval + 0.3 * gap
-        self.t_last = float(t)
         self.given = None if velocity is None else np.asarray(velocity, float).copy()
+        self.t_last = float(t)
+        v = self.velocity(t) if gap is not None and gap <= STREAM_GAP_S else None
+        if v is not None and self._v_prev is not None and gap > 0:
+            # the target's acceleration: the change of its velocity, smoothed over ~2 samples
+            self._accel = 0.5 * self._accel + 0.5 * (v - self._v_prev) / gap
+        else:
+            self._accel = np.zeros(6)
+        self._v_prev = v
+
+    def acceleration(self, t: float) -> np.ndarray:
+        """The target's acceleration at time t (6,): zero without a stream or once it stopped."""
+        return self._accel.copy() if np.any(self.velocity(t)) else np.zeros(6)
 
     def velocity(self, t: float) -> np.ndarray:
         """The target's velocity at time t (6,): zero without a stream or once it stopped."""

@@ -77,6 +77,25 @@ class MPCTuning:
         return replace(self, **kw)
 
 
+@dataclass(frozen=True)
+class PIDTuning:
+    """The DP PID benchmark (``auv_hil.controllers.pid``): ``bandwidth`` w (rad/s) of every
+    axis, ``zeta`` the damping ratio, ``ki_ratio`` with Ki = ki_ratio w^3; ``limits`` the wrench
+    limits (those of ``mpc1-robust``); ``approach`` the planner and follower in front of it (no
+    preview: a PID has no horizon)."""
+
+    bandwidth: float = 4.0
+    zeta: float = 1.0
+    ki_ratio: float = 0.1
+    limits: Limits = field(default_factory=lambda: Limits(
+        tau_max=(800.0, 800.0, 800.0, 300.0, 300.0, 300.0)))
+    approach: ApproachSettings | None = field(
+        default_factory=lambda: ApproachSettings(preview=False))
+
+    def with_(self, **kw) -> PIDTuning:
+        return replace(self, **kw)
+
+
 # Paper Table 1.
 MPC1_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P="dare")
 MPC3_PAPER = MPCTuning(N=20, Nu=2, Q=1.0, R=20.0, P="dare")
@@ -105,12 +124,13 @@ MPC1_ROBUST = MPC1_PAPER.with_(R=(5e-4, 1e-4, 1e-4, 0.2, 2.5e-4, 2.5e-4),
 MPC2_APPROACH = MPC2_PAPER.with_(approach=ApproachSettings())
 MPC3_APPROACH = MPC3_PAPER.with_(approach=ApproachSettings())
 
-PRESETS: dict[str, tuple[str, MPCTuning]] = {
+PRESETS: dict[str, tuple[str, MPCTuning | PIDTuning]] = {
     "mpc1": ("mpc1", MPC1_PAPER),
     "mpc1-robust": ("mpc1", MPC1_ROBUST),
     "mpc2": ("mpc2", MPC2_PAPER),
     "mpc3": ("mpc3", MPC3_PAPER),
     "mpc2-approach": ("mpc2", MPC2_APPROACH),
     "mpc3-approach": ("mpc3", MPC3_APPROACH),
+    "pid-dp": ("pid", PIDTuning()),
 }
 """Named controller configurations: name -> (algorithm, tuning)."""
