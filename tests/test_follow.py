@@ -170,3 +170,40 @@ def test_scenario_motions_move_the_target_and_give_its_velocity(tmp_path):
     path.write_text(_MOVING.replace("radius_m = 4.0", "radius_m = -4.0"))
     with pytest.raises(ConfigError, match="radius_m"):
         load_scenario(path)
+
+
+def test_the_tracking_sample_covers_its_stated_ranges():
+    from auv_hil.offline import tracking as tr
+
+    motions = tr.sample(60, seed=3)
+    assert [k for k, _ in motions[:3]] == list(tr.KINDS)
+    for kind, p in motions:
+        assert math.hypot(p["current_u"], p["current_v"]) <= 0.5 + 1e-12
+        assert -math.pi <= p["psi"] <= math.pi
+        if kind == "line":
+            assert 0.05 - 1e-12 <= math.sqrt(p["vx"] ** 2 + p["vy"] ** 2 + p["vz"] ** 2) <= 0.3
+        elif kind == "circle":
+            assert 2.0 <= p["radius"] <= 10.0 and 0.1 <= p["speed"] <= 0.3
+            assert p["psi"] == p["course"]                   # the heading on the tangent
+        else:
+            assert p["amplitude"] == 0.3 and 0.05 <= p["frequency"] <= 0.2
+    assert tr.sample(6, seed=3) != tr.sample(6, seed=4)
+
+
+@pytest.mark.slow
+def test_tracking_campaign_runs_and_judges_on_the_true_motion():
+    """Three docks (a line, a circle, a heave) with the velocity given and from the poses:
+    mpc1-robust follows each within the campaign's goals (5 mm / 3 mrad given, 10 mm / 5 mrad
+    from the poses at 10 Hz) and docks when it stops."""
+    from auv_hil.offline import tracking as tr
+
+    runs = tr.execute(tr.build_cases(3, ["mpc1-robust"], scenarios=("max-current",)), 2)
+    assert len(runs) == 6 and {r["kind"] for r in runs} == set(tr.KINDS)
+    for r in runs:
+        assert not r["diverged"] and r["peak_tilt_ok"]
+        limit = (5.0, 3.0) if r["mode"] == "given" else (10.0, 5.0)
+        assert r["rms_pos_mm"] < limit[0] and r["rms_yaw_mrad"] < limit[1], r
+        assert max(r["final_error"][a] for a in ("x_mm", "y_mm", "z_mm")) < 5.0
+    rows = tr.summarise(runs)
+    assert {(s["mode"], s["n"]) for s in rows} == {("given", 3), ("positions", 3)}
+    assert "| max-current | given | mpc1-robust | 3 |" in tr.table(rows)

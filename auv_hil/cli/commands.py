@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from auv_hil.errors import ConfigError
 from auv_hil.service.flags import floats, positive
 
 
@@ -117,8 +118,10 @@ def _campaign(sub) -> None:
         "reason) and summaries: per grid point (median and p95 of RMSE and final error, "
         "divergence rate, and each controller's noise margin when noise is varied) or the "
         "envelope table per scenario and controller. A diverging run is reported, never "
-        "raised.")
-    p.add_argument("--scenario", required=True, type=_scenario_list,
+        "raised. --tracking N instead follows N moving docks (lines, circles with the heading "
+        "on the tangent, heave) at both INS levels, with the dock's velocity given and from "
+        "its poses alone, and prints the tracking table (auv_hil/offline/tracking.py).")
+    p.add_argument("--scenario", type=_scenario_list,
                    help="built-in scenario name or TOML path; several comma-separated (e.g. "
                    "max-current,max-current-realistic-ins for both INS levels)")
     p.add_argument("--controllers", type=_controller_list, default=["mpc1"])
@@ -134,6 +137,10 @@ def _campaign(sub) -> None:
                    "Latin hypercube")
     p.add_argument("--envelope-seed", type=int, default=0, metavar="SEED",
                    help="seed of the envelope sample (default 0)")
+    p.add_argument("--tracking", type=int, metavar="N",
+                   help="the tracking campaign: N moving docks (--scenario not needed)")
+    p.add_argument("--tracking-seed", type=int, default=0, metavar="SEED",
+                   help="seed of the tracking sample (default 0)")
     p.add_argument("--duration", type=positive, metavar="S",
                    help="run length in s (default: the scenario's; with --envelope 60 s, "
                    "time to cover up to 4.4 m after the step)")
@@ -159,6 +166,16 @@ def _run_campaign(args: argparse.Namespace) -> int:
     from auv_hil.offline import envelope as env
     from auv_hil.offline.campaign import campaign, parse_vary, plot
     from auv_hil.service.runtime import write_json
+    if args.tracking is not None:
+        from auv_hil.offline import tracking as tr
+        rep = tr.tracking(args.tracking, args.controllers, args.tracking_seed, args.workers)
+        write_json(args.json, rep)
+        if args.summary_json:
+            write_json(args.summary_json, {k: v for k, v in rep.items() if k != "runs"})
+        print(tr.table(rep["tracking_summary"]))
+        return 0
+    if not args.scenario:
+        raise ConfigError("campaign: give --scenario (or --tracking N)")
     vary = [parse_vary(v) for v in args.vary]
     envelope = None
     if args.envelope is not None:
