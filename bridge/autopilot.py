@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -73,6 +74,18 @@ class NativeLink:
         return None
 
 
+@dataclass(frozen=True, kw_only=True)
+class ArduSubOptions:
+    """How the bridge commands an ArduSub vehicle (``BridgeConfig.ardusub_options``)."""
+
+    target_system: int
+    manual_max: tuple[float, ...]       # N, N m: the linear MANUAL_CONTROL scale, full deflection
+    manual_max_given: bool = False      # the user gave it: never the thrusters' scale instead
+    arm: bool = True                    # set MANUAL and arm once it has a position
+    origin: tuple[float, ...] = (0.0, 0.0, 0.0)   # scenario-frame NED of the EKF origin (m)
+    firmware_delay_s: float = 0.012     # MANUAL_CONTROL -> thrusters, vehicle time
+
+
 class ArduSubLink:
     """An ArduSub vehicle: we are a GCS (sysid 255) sending MANUAL_CONTROL with six axes."""
 
@@ -82,16 +95,13 @@ class ArduSubLink:
                  d.MAVLINK_MSG_ID_COMMAND_ACK, d.MAVLINK_MSG_ID_PARAM_VALUE,
                  d.MAVLINK_MSG_ID_STATUSTEXT, d.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
 
-    def __init__(self, target_system: int, manual_max: tuple[float, ...],
-                 thrusters: Thrusters | None = None, manual_max_given: bool = False,
-                 arm: bool = True, origin: tuple[float, ...] = (0.0, 0.0, 0.0),
-                 firmware_delay_s: float = 0.012) -> None:
-        self.target_system = target_system
-        self.w_max = np.asarray(manual_max, float)
-        self.thrusters, self.manual_max_given = thrusters, manual_max_given
-        self.origin = np.asarray(origin, float)
-        self.session = ArduSubSession(target_system, self.sysid, arm=arm,
-                                      fw_latency_s=firmware_delay_s)
+    def __init__(self, options: ArduSubOptions, thrusters: Thrusters | None = None) -> None:
+        self.target_system = options.target_system
+        self.w_max = np.asarray(options.manual_max, float)
+        self.thrusters, self.manual_max_given = thrusters, options.manual_max_given
+        self.origin = np.asarray(options.origin, float)
+        self.session = ArduSubSession(options.target_system, self.sysid, arm=options.arm,
+                                      fw_latency_s=options.firmware_delay_s)
         self.scale: ThrusterScale | None = None
         self._scale_chosen = False
         self._waiting: str | None = "starting"

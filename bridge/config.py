@@ -1,88 +1,111 @@
-"""Bridge service settings (validated once, at the edge)."""
+"""Bridge service settings (validated once, at the edge); each option of ``auv-hil bridge``
+declared once, as a field of :class:`BridgeConfig` (``auv_hil.service.options``)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+from auv_hil.controllers import PRESETS
 from auv_hil.errors import ConfigError
-from auv_hil.link.endpoint import MAX_BUSY_POLL_US
-from auv_hil.link.transport.base import check_exposure
-from auv_hil.link.transport.impair import Impairment
-from auv_hil.link.wire import ardusub
+from auv_hil.link.transport.base import check_exposure, parse_url
 from auv_hil.link.wire.signing import load_key
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
-from auv_hil.service.flags import KERNELS
-from bridge.autopilot import AUTOPILOTS
-from bridge.operator import DEFAULT_ENVELOPE
+from auv_hil.service.clocks import CLOCKS, clock_for
+from auv_hil.service.flags import ServiceConfig, nonneg
+from auv_hil.service.options import Parsed, Vector, check_options, option
+from auv_hil.service.runtime import check_output_dirs
+from bridge.autopilot import AUTOPILOTS, ArduSubOptions
+from bridge.operator import Envelope
 
 
-@dataclass
-class BridgeConfig:
+def _udp_station(url: str | None) -> None:
+    if url is not None and not url.startswith("udp://"):
+        raise ConfigError(f"gcs {url!r}: the ground-station link is udp://HOST:PORT")
+
+
+@dataclass(kw_only=True)
+class BridgeConfig(ServiceConfig):
     """Everything ``auv-hil bridge`` needs. Times in s unless the name says otherwise; wrenches
-    [X Y Z K M N] in N and N m."""
+    [X Y Z K M N] in N and N m. A field with an ``option`` is a flag, a TOML key and a check."""
 
-    controller: str
-    connect: str
-    scenario: str
-    clock: str = "lockstep"
-    stats_json: str | None = None
-    tlog: str | None = None
-    record: str | None = None
-    qp: str | None = None
-    autopilot: str = "auv-hil"
-    manual_max_wrench: tuple[float, ...] = ardusub.DEFAULT_MANUAL_MAX
-    target_system: int = 1
+    controller: str = option(choices=sorted(PRESETS))
+    connect: str = option(metavar="URL", help="udp://HOST:PORT or zenoh://HOST:PORT of the vehicle")
+    scenario: str = option(help="scenario giving the vehicle model, Ts and the reference schedule")
+    clock: str | None = option(None, choices=CLOCKS,
+                               help="default lockstep (realtime with --autopilot ardusub)")
+    autopilot: str = option(
+        "auv-hil", choices=AUTOPILOTS,
+        help="ardusub: talk to an ArduSub flight controller as a GCS (sysid 255): state from "
+        "ATTITUDE + LOCAL_POSITION_NED, wrench as MANUAL_CONTROL")
+    # ardusub: arm in MANUAL once it has a position; the scenario-frame NED position (m) of
+    # the vehicle's EKF origin; the firmware's MANUAL_CONTROL -> thrust delay (vehicle ms)
+    arm: bool = option(
+        True, flag="--no-arm", switch=True, negate=True,
+        help="ardusub: do not set MANUAL and arm the vehicle once it has a position (and do not "
+        "disarm it on exit); wait until someone else does")
+    local_origin: tuple[float, ...] = option(
+        (0.0, 0.0, 0.0), type=Vector(3), metavar="X,Y,Z", unit="m",
+        help="ardusub: where the vehicle's EKF origin is in the scenario's NED frame (m); added "
+        "to LOCAL_POSITION_NED (default 0,0,0)")
+    firmware_delay_ms: float = option(
+        12.0, type=nonneg, metavar="MS", unit="ms",
+        help="ardusub firmware: its delay from MANUAL_CONTROL to the thrusters in vehicle time, "
+        "for the delay predictor (default 12, measured on SITL)")
+    qp: str | None = option(None, choices=("daqp", "osqp"))
+    target_system: int = option(1, type=int, help="MAVLink system id of the vehicle to control")
+    zenoh_connect: str | None = option(None, metavar="tcp/HOST:PORT")
+    record: str | None = option(
+        None, metavar="NPZ",
+        help="write per step t, eta, nu (as received), tau (controller) and applied (as the "
+        "vehicle decodes it) on exit")
+    gcs: str | None = option(
+        None, metavar="udp://HOST:PORT", rule=_udp_station,
+        help="operator's ground station: send it HEARTBEAT and POSITION_TARGET_LOCAL_NED, take "
+        "SET_POSITION_TARGET_LOCAL_NED from it (default: the schedule)")
+    operator_envelope: Envelope = option(
+        Envelope(), type=Parsed(Vector((1, 2, 4)), Envelope.from_values, Envelope),
+        metavar="XY[,ZMAX]",
+        help="refuse operator targets outside the site: |x|, |y| <= XY m, 0 <= z <= ZMAX m "
+        "(default 50,50: 100 m square, 50 m deep below the scenario's z = 0, |yaw| <= pi/2); "
+        "or |x| <= X, |y| <= Y, |z| <= Z (m), |yaw| <= YAW (rad)")
+    # fault injection, windows of vehicle time (s): (start, duration) and (start, duration, ms)
+    inject_qp_failure: tuple[tuple[float, float], ...] = option(
+        (), type=Vector(2), repeat=True, metavar="START,DURATION", unit="s",
+        help="fault injection: every QP fails in this window of vehicle time (s)")
+    inject_slow_step: tuple[tuple[float, float, float], ...] = option(
+        (), type=Vector(3), repeat=True, metavar="START,DURATION,MS",
+        help="fault injection: each step takes MS longer in this window (s)")
+    ready_file: str | None = option(
+        None, metavar="FILE",
+        help="write this file once warmed up with the link open (when READY=1 is sent)")
     target_component: int = 1
     state_timeout: float = 0.5
     restart_jump: float = 1.0
     predict: str = "auto"
     max_predict: float = 0.25
-    zenoh_connect: str | None = None
-    impairment: Impairment = field(default_factory=Impairment)
-    # fault injection, windows of vehicle time (s): (start, duration) and (start, duration, ms)
-    inject_qp_failure: tuple[tuple[float, float], ...] = ()
-    inject_slow_step: tuple[tuple[float, float, float], ...] = ()
-    signing_key: str | None = None
-    insecure: bool = False
-    busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
-    kernels: str = "compiled"   # "numpy": the numpy reference, numba never loaded
-    ready_file: str | None = None   # written once warmed up and linked (as READY=1)
-    gcs: str | None = None      # udp://HOST:PORT of the operator's ground station (bridge.operator)
-    operator_envelope: tuple[float, ...] = DEFAULT_ENVELOPE   # |x| |y| |z| (m) |yaw| (rad) at most
-    # ardusub: manual_max_wrench given by the user (else the scale comes from the thrusters and
-    # the vehicle's joystick gain when it reports one); arm in MANUAL once it has a position;
-    # the scenario-frame NED position (m) of the vehicle's EKF origin
-    manual_max_given: bool = False
-    arm: bool = True
-    local_origin: tuple[float, ...] = (0.0, 0.0, 0.0)
-    firmware_delay_ms: float = 12.0   # ardusub firmware: MANUAL_CONTROL -> thrust (vehicle ms)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.clock is None:
+            self.clock = clock_for(None, self.autopilot == "ardusub")
+
+    def ardusub_options(self) -> ArduSubOptions:
+        """What the ArduSub link takes from these settings."""
+        return ArduSubOptions(target_system=self.target_system,
+                              manual_max=self.manual_max_wrench,
+                              manual_max_given=self.manual_max_given, arm=self.arm,
+                              origin=self.local_origin,
+                              firmware_delay_s=self.firmware_delay_ms / 1e3)
 
     def validate(self) -> None:
-        if self.kernels not in KERNELS:
-            raise ConfigError(f"kernels must be one of {KERNELS}, got {self.kernels!r}")
-        if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
-            raise ConfigError(f"busy_poll_us must be in [0, {MAX_BUSY_POLL_US}] us, got "
-                              f"{self.busy_poll_us}")
-        if self.autopilot not in AUTOPILOTS:
-            raise ConfigError(f"autopilot must be one of {AUTOPILOTS}, got {self.autopilot!r}")
+        """ConfigError unless every option holds what it takes and the options agree."""
+        check_options(self)
         if self.autopilot == "ardusub":
-            ardusub.require_realtime(self.clock)
-        ardusub.check_scale(self.manual_max_wrench)
-        if self.gcs is not None and not self.gcs.startswith("udp://"):
-            raise ConfigError(f"gcs {self.gcs!r}: the ground-station link is udp://HOST:PORT")
-        env = self.operator_envelope
-        if len(env) != 4 or not all(v > 0 and v < float("inf") for v in env):
-            raise ConfigError(f"operator_envelope must be 4 positive finite numbers (|x| |y| |z| "
-                              f"in m, |yaw| in rad), got {env!r}")
-        if len(self.local_origin) != 3:
-            raise ConfigError(f"local_origin needs 3 values [x y z] (m), got "
-                              f"{self.local_origin}")
+            clock_for(self.clock, realtime_only=True)
 
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""
-        from auv_hil.link.transport.base import parse_url
-        from auv_hil.service.runtime import check_output_dirs
         self.validate()
         sc = load_scenario(self.scenario)
         load_vehicle(sc.vehicle)
@@ -97,4 +120,5 @@ class BridgeConfig:
         return (f"controller {self.controller}, scenario {sc.name} (vehicle {sc.vehicle}), "
                 f"{self.clock}, autopilot {self.autopilot}, connect {self.connect}, "
                 f"{'signed' if self.signing_key else 'unsigned'}"
-                + (f", operator targets from {self.gcs}" if self.gcs else ""))
+                + (f", operator targets from {self.gcs} within {self.operator_envelope}"
+                   if self.gcs else ""))

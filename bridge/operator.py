@@ -11,9 +11,9 @@ SET_POSITION_TARGET_LOCAL_NED:
   value of the target in force; velocity, acceleration and yaw-rate fields are not used (this is
   a position controller); roll and pitch keep the target in force.
 
-A target whose used fields are not finite, or that lies outside ``envelope`` (|x|, |y|, |z|, |yaw|
-at most these, m and rad: the envelope the controller was validated over), is refused and counted
-by reason, and the target in force is kept. Until an operator's target is accepted, the scenario's
+A target whose used fields are not finite, or that lies outside the :class:`Envelope` (the
+site's: ``--operator-envelope``), is refused and counted by reason, and the target in force is
+kept. Until an operator's target is accepted, the scenario's
 schedule is the reference (repeatable runs); after it, the operator's. The controller plans the
 approach to a new target from the pose it measures at that moment (``auv_hil.controllers
 .approach``). The link is an :class:`~auv_hil.link.endpoint.Endpoint` with its own
@@ -25,16 +25,17 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from auv_hil.errors import ConfigError
 from auv_hil.link.endpoint import Endpoint, EndpointSpec
 from auv_hil.link.screen import FrameScreen, field_offset
 from auv_hil.link.wire import dialect as d
 
 TARGET_PERIOD_S = 1.0
-DEFAULT_ENVELOPE = (3.0, 3.0, 1.0, math.pi / 2)   # |x|, |y|, |z| (m), |yaw| (rad)
 # the fields we read, with the type_mask bit that says "ignore it" and the index in eta
 _FIELDS = (("x", d.POSITION_TARGET_TYPEMASK_X_IGNORE, 0),
            ("y", d.POSITION_TARGET_TYPEMASK_Y_IGNORE, 1),
@@ -47,6 +48,59 @@ _REPORT_MASK = (d.POSITION_TARGET_TYPEMASK_VX_IGNORE | d.POSITION_TARGET_TYPEMAS
                 | d.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 
 
+@dataclass(frozen=True)
+class Envelope:
+    """Where an operator's target may lie, in the scenario's NED frame (m, rad):
+    ``|x| <= x``, ``|y| <= y``, ``z_min <= z <= z_max`` and ``|yaw| <= yaw``.
+
+    The default is a site, not a test: 100 m by 100 m around the scenario's origin, from its
+    z = 0 (for ArduSub the EKF origin, the surface) down to 50 m -- half the BlueROV2's rated
+    100 m --, and headings within +-pi/2 of north: a target across +-pi is refused, because the
+    controllers' reference is not unwrapped across that seam (issue #20). A site sets its own
+    with ``--operator-envelope`` (:meth:`from_values`).
+    """
+
+    x: float = 50.0
+    y: float = 50.0
+    z_min: float = 0.0
+    z_max: float = 50.0
+    yaw: float = math.pi / 2
+
+    def __post_init__(self) -> None:
+        finite = all(math.isfinite(v) for v in (self.x, self.y, self.z_min, self.z_max, self.yaw))
+        if not (finite and self.x > 0 and self.y > 0 and self.yaw > 0
+                and self.z_min < self.z_max):
+            raise ConfigError(f"operator envelope must have |x|, |y| and |yaw| bounds > 0 and "
+                              f"z_min < z_max, all finite, got {self}")
+
+    @classmethod
+    def from_values(cls, v: Sequence[float]) -> Envelope:
+        """The envelope ``--operator-envelope`` writes as 1, 2 or 4 numbers:
+
+        * ``XY``: |x|, |y| <= XY m; depth and heading as the default's;
+        * ``XY,ZMAX``: also 0 <= z <= ZMAX m (the depth below the scenario's z = 0);
+        * ``X,Y,Z,YAW``: |x| <= X, |y| <= Y, |z| <= Z (m), |yaw| <= YAW (rad): a box around
+          the scenario's origin (the form before the default was a site's).
+        """
+        v = [float(x) for x in v]
+        if len(v) == 1:
+            return cls(x=v[0], y=v[0])
+        if len(v) == 2:
+            return cls(x=v[0], y=v[0], z_max=v[1])
+        if len(v) == 4:
+            return cls(x=v[0], y=v[1], z_min=-v[2], z_max=v[2], yaw=v[3])
+        raise ConfigError(f"operator envelope is 1, 2 or 4 numbers (XY, XY,ZMAX or X,Y,Z,YAW), "
+                          f"got {v}")
+
+    def contains(self, x: float, y: float, z: float, yaw: float) -> bool:
+        return (abs(x) <= self.x and abs(y) <= self.y and self.z_min <= z <= self.z_max
+                and abs(yaw) <= self.yaw)
+
+    def __str__(self) -> str:
+        return (f"|x| <= {self.x:g}, |y| <= {self.y:g}, {self.z_min:g} <= z <= {self.z_max:g} m, "
+                f"|yaw| <= {self.yaw:.4g} rad")
+
+
 class TargetRefused(ValueError):
     """A SET_POSITION_TARGET_LOCAL_NED the bridge does not take; ``reason`` is its counter."""
 
@@ -56,7 +110,7 @@ class TargetRefused(ValueError):
 
 
 def target_from(m, current: np.ndarray, vehicle: int, component: int,
-                envelope: tuple[float, ...] = DEFAULT_ENVELOPE) -> np.ndarray:
+                envelope: Envelope) -> np.ndarray:
     """The new eta target (6,) a SET_POSITION_TARGET_LOCAL_NED sets over ``current`` (the target
     in force), or :class:`TargetRefused` with the reason."""
     if m.target_system != vehicle:
@@ -78,10 +132,9 @@ def target_from(m, current: np.ndarray, vehicle: int, component: int,
         if not math.isfinite(v):
             raise TargetRefused("non_finite", f"{name} = {v}")
         out[i] = v
-    box = np.asarray(envelope, float)
-    if np.any(np.abs(out[[0, 1, 2, 5]]) > box):
+    if not envelope.contains(*out[[0, 1, 2, 5]]):
         raise TargetRefused("out_of_envelope", f"x y z yaw = {np.round(out[[0, 1, 2, 5]], 3)} "
-                            f"outside +-{box.tolist()}")
+                            f"outside the envelope {envelope}")
     return out
 
 
@@ -95,21 +148,22 @@ class OperatorStats:
 
 
 class Operator:
-    """The ground-station link of the bridge and the operator's target (see the module)."""
+    """The ground-station link of the bridge and the operator's target (see the module).
 
-    def __init__(self, url: str, vehicle: int, sysid: int, compid: int,
-                 signing_key: str | None = None, insecure: bool = False,
-                 envelope: tuple[float, ...] = DEFAULT_ENVELOPE) -> None:
+    ``spec`` is the link's: the station's URL, the bridge's identity (``sysid``, ``compid``),
+    the vehicle's system id (``topic_sysid``, the ``target_system`` a target must name) and the
+    signing; its ``name`` is "operator" in the log lines."""
+
+    def __init__(self, spec: EndpointSpec, envelope: Envelope | None = None) -> None:
         cls = d.MAVLink_set_position_target_local_ned_message
         screen = FrameScreen((d.MAVLINK_MSG_ID_HEARTBEAT,
                               d.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED),
                              targets={d.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
                                       field_offset(cls, "target_system")},
-                             our_ids=(vehicle,))
-        self.ep = Endpoint(EndpointSpec("operator", url, "controller", sysid, compid, vehicle,
-                                        signing_key=signing_key, insecure=insecure), screen)
-        self.vehicle, self.compid = vehicle, compid
-        self.envelope = tuple(envelope)
+                             our_ids=(spec.topic_sysid,))
+        self.endpoint = Endpoint(spec, screen)
+        self.vehicle, self.compid = spec.topic_sysid, spec.compid
+        self.envelope = envelope if envelope is not None else Envelope()
         self.target: np.ndarray | None = None      # None: the scenario's schedule
         self.stats = OperatorStats()
         self._reported: np.ndarray | None = None
@@ -122,7 +176,7 @@ class Operator:
     def poll(self, scheduled: np.ndarray) -> None:
         """Take what the ground station sent (never waits); ``scheduled`` is the schedule's
         reference now, over which a first operator's target is laid."""
-        for m in self.ep.receive(0.0):
+        for m in self.endpoint.receive(0.0):
             if m.get_type() == "HEARTBEAT":
                 self.stats.gcs_heartbeats += 1
             elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
@@ -134,10 +188,10 @@ class Operator:
             self.target = target_from(m, self.reference(scheduled), self.vehicle, self.compid,
                                       self.envelope)
         except TargetRefused as exc:
-            st = self.stats
-            st.targets_refused += 1
-            st.refused_by_reason[exc.reason] = st.refused_by_reason.get(exc.reason, 0) + 1
-            self.ep.warn.warn(f"target-{exc.reason}", f"bridge: operator target refused "
+            stats = self.stats
+            stats.targets_refused += 1
+            stats.refused_by_reason[exc.reason] = stats.refused_by_reason.get(exc.reason, 0) + 1
+            self.endpoint.warn.warn(f"target-{exc.reason}", f"bridge: operator target refused "
                               f"({exc.reason}): {exc}; the target in force is kept")
             return False
         self.stats.targets_accepted += 1
@@ -145,11 +199,11 @@ class Operator:
 
     def publish(self, heartbeat, t_boot_ms: int, target: np.ndarray) -> None:
         """Our HEARTBEAT (1 Hz) and the target in force (1 Hz and on change) to the station."""
-        self.ep.heartbeat(heartbeat)
+        self.endpoint.heartbeat(heartbeat)
         now = time.monotonic()
         changed = self._reported is None or not np.array_equal(target, self._reported)
         if changed or now - self._last_report >= TARGET_PERIOD_S:
-            self.ep.send(d.MAVLink_position_target_local_ned_message(
+            self.endpoint.send(d.MAVLink_position_target_local_ned_message(
                 int(t_boot_ms) & 0xFFFFFFFF, d.MAV_FRAME_LOCAL_NED, _REPORT_MASK,
                 float(target[0]), float(target[1]), float(target[2]), 0.0, 0.0, 0.0,
                 0.0, 0.0, 0.0, float(target[5]), 0.0))
@@ -165,9 +219,9 @@ class Operator:
                 "operator_target": None if self.target is None else self.target.tolist(),
                 "operator_heartbeats": s.gcs_heartbeats,
                 "operator_targets_reported": s.targets_reported,
-                "operator_frames_malformed": self.ep.malformed,
-                "operator_frames_wrong_target": self.ep.wrong_target,
-                "operator_refused_signature": self.ep.bad_signature}
+                "operator_frames_malformed": self.endpoint.malformed,
+                "operator_frames_wrong_target": self.endpoint.wrong_target,
+                "operator_refused_signature": self.endpoint.bad_signature}
 
     def close(self) -> None:
-        self.ep.close()
+        self.endpoint.close()

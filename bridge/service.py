@@ -74,16 +74,14 @@ class BridgeService:
         self.cfg = cfg
         self.sc = load_scenario(cfg.scenario)
         veh = load_vehicle(self.sc.vehicle)
-        self.link = (ArduSubLink(cfg.target_system, cfg.manual_max_wrench, veh.thrusters,
-                                 cfg.manual_max_given, cfg.arm, cfg.local_origin,
-                                 cfg.firmware_delay_ms / 1e3)
+        self.link = (ArduSubLink(cfg.ardusub_options(), veh.thrusters)
                      if cfg.autopilot == "ardusub"
                      else NativeLink(cfg.target_system, cfg.target_component))
         self.model = model = Model.from_vehicle(veh)
         compiled = cfg.kernels == "compiled"
         self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp, fast=compiled)
         # every kernel compiled (or loaded) before the link comes up and READY=1 is sent
-        warm_up(self.ctrl, self.sc.Ts, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
+        warm_up(self.ctrl, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
         self._t_now = 0.0   # vehicle time of the state being served (for fault windows)
         if cfg.inject_qp_failure:
             self.ctrl.inject_qp_failure(lambda: any(
@@ -93,12 +91,15 @@ class BridgeService:
         screen = FrameScreen((d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_TIMESYNC,
                               *self.link.state_ids), source=cfg.target_system)
         self.ep = Endpoint(EndpointSpec(
-            "bridge", cfg.connect, "controller", self.link.sysid, self.link.compid,
-            cfg.target_system, cfg.zenoh_connect, cfg.signing_key, cfg.insecure, cfg.impairment,
-            cfg.tlog, busy_poll_us=cfg.busy_poll_us), screen)
+            name="bridge", url=cfg.connect, side="controller", sysid=self.link.sysid,
+            compid=self.link.compid, topic_sysid=cfg.target_system,
+            zenoh_connect=cfg.zenoh_connect, signing_key=cfg.signing_key, insecure=cfg.insecure,
+            impairment=cfg.impairment, tlog=cfg.tlog, busy_poll_us=cfg.busy_poll_us), screen)
         # the operator's ground station (--gcs): its targets replace the schedule's
-        self.operator = (Operator(cfg.gcs, cfg.target_system, self.link.sysid, self.link.compid,
-                                  cfg.signing_key, cfg.insecure, cfg.operator_envelope)
+        self.operator = (Operator(EndpointSpec(
+            name="operator", url=cfg.gcs, side="controller", sysid=self.link.sysid,
+            compid=self.link.compid, topic_sysid=cfg.target_system,
+            signing_key=cfg.signing_key, insecure=cfg.insecure), cfg.operator_envelope)
                          if cfg.gcs else None)
         self.clock = VehicleClock()
         self.stats = BridgeStats()

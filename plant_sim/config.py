@@ -1,67 +1,97 @@
-"""Plant service settings (validated once, at the edge)."""
+"""Plant service settings (validated once, at the edge); each option of ``auv-hil plant``
+declared once, as a field of :class:`PlantConfig` (``auv_hil.service.options``)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from auv_hil.errors import ConfigError
-from auv_hil.link.endpoint import MAX_BUSY_POLL_US
-from auv_hil.link.transport.impair import Impairment
-from auv_hil.link.wire import ardusub
-from auv_hil.service.flags import KERNELS
+from auv_hil.link.transport.base import check_exposure, parse_url
+from auv_hil.link.wire.signing import load_key
+from auv_hil.model.scenario import load_scenario
+from auv_hil.model.vehicle import load_vehicle, require_thrusters
+from auv_hil.service.clocks import CLOCKS, clock_for
+from auv_hil.service.flags import ServiceConfig, nonneg, number, positive
+from auv_hil.service.options import Vector, check_options, option
+from auv_hil.service.runtime import check_output_dirs
 
-CLOCKS = ("lockstep", "realtime")
 PROFILES = ("auv-hil", "ardusub", "ardupilot-json")
 RELEASES = ("thrust", "start", "never")   # ardupilot-json: when the moored vehicle is let go
 # An absurd-wrench guard, not a thruster model: commands beyond it are refused, never applied.
 DEFAULT_MAX_WRENCH = (2000.0, 2000.0, 2000.0, 1000.0, 1000.0, 1000.0)
+MAX_HOME_DEPTH = 1000.0   # m: deeper than any site this plant stands for
 
 
-@dataclass
-class PlantConfig:
-    """Everything ``auv-hil plant`` needs. Times in s unless the name says otherwise."""
+def _positive_entries(w: tuple[float, ...]) -> None:
+    if any(v <= 0 for v in w):
+        raise ConfigError("max_wrench entries must be > 0")
 
-    scenario: str
-    listen: str
-    clock: str = "lockstep"
-    gcs: str | None = None
-    tlog: str | None = None
-    stats_json: str | None = None
-    record: str | None = None
-    sysid: int = 1
+
+@dataclass(kw_only=True)
+class PlantConfig(ServiceConfig):
+    """Everything ``auv-hil plant`` needs. Times in s unless the name says otherwise; wrenches
+    [X Y Z K M N] in N and N m. A field with an ``option`` is a flag, a TOML key and a check."""
+
+    scenario: str = option(help="built-in scenario or TOML path")
+    clock: str | None = option(None, choices=CLOCKS,
+                               help="default lockstep (realtime with --profile ardusub)")
+    profile: str = option(
+        "auv-hil", choices=PROFILES,
+        help="ardusub: behave like an ArduSub flight controller (ATTITUDE + LOCAL_POSITION_NED "
+        "out, MANUAL_CONTROL in; real time). ardupilot-json: be ArduPilot SITL's external "
+        "physics (--model JSON): servo PWM in, IMU and position out, lockstep on the "
+        "firmware's frames; --listen its JSON port (udp://127.0.0.1:9002)")
+    release: str = option(
+        "thrust", choices=RELEASES,
+        help="ardupilot-json: hold the vehicle still at the scenario's start until a thruster "
+        "first runs (thrust, the default), not at all (start) or for good (never: a bench "
+        "test); the scenario's clock starts at the release")
+    home_depth: float = option(
+        0.0, type=number(0.0, MAX_HOME_DEPTH), metavar="M", unit="m",
+        help="ardupilot-json: the scenario's z = 0 is this far below the firmware's home, the "
+        "sea surface (default 0)")
+    listen: str = option(metavar="URL",
+                         help="udp://HOST:PORT or zenoh://HOST:PORT to serve the controller on")
+    gcs: str | None = option(None, metavar="udp://HOST:PORT",
+                             help="also stream to a ground station")
+    zenoh_connect: str | None = option(None, metavar="tcp/HOST:PORT",
+                                       help="join an existing Zenoh router instead of listening")
+    record: str | None = option(None, metavar="NPZ", help="write the true trajectory on exit")
+    command_timeout: float = option(
+        0.5, type=positive, metavar="S", unit="s",
+        help="failsafe after this long without a valid command (default 0.5 s)")
+    failsafe_wrench: tuple[float, ...] = option(
+        (0.0,) * 6, type=Vector(6), metavar="X,Y,Z,K,M,N", unit="N, N m",
+        help="wrench applied in failsafe (default zero: the buoyant hull rises)")
+    max_wrench: tuple[float, ...] = option(
+        DEFAULT_MAX_WRENCH, type=Vector(6), metavar="X,Y,Z,K,M,N", unit="N, N m",
+        rule=_positive_entries,
+        help="refuse commands beyond these magnitudes (default 2000 N, 1000 N m)")
+    compute_delay_ms: float = option(
+        0.0, type=nonneg, unit="ms",
+        help="lockstep: controller compute delay modelled in simulated time")
+    wait_for_controller: bool = option(
+        True, flag="--no-wait", switch=True, negate=True,
+        help="realtime: start the clock at once instead of at the first command")
+    sysid: int = option(1, type=int, help="MAVLink system id of the vehicle")
+    duration: float | None = option(None, type=positive, metavar="S", unit="s",
+                                    help="run this long instead of the scenario's duration")
+    ready_file: str | None = option(None, metavar="FILE",
+                                    help="realtime: write this file when the clock starts")
     compid: int = 1
-    command_timeout: float = 0.5
-    failsafe_wrench: tuple[float, ...] = (0.0,) * 6
-    max_wrench: tuple[float, ...] = DEFAULT_MAX_WRENCH
     gcs_rate_hz: float = 10.0
     resend_timeout: float = 0.5
-    compute_delay_ms: float = 0.0
-    wait_for_controller: bool = True
-    zenoh_connect: str | None = None
-    impairment: Impairment = field(default_factory=Impairment)
-    signing_key: str | None = None
-    insecure: bool = False
-    duration: float | None = None
-    ready_file: str | None = None
-    profile: str = "auv-hil"
-    busy_poll_us: float = 0.0   # poll the link without sleeping this long per wait (0: off)
-    kernels: str = "compiled"   # "numpy": the numpy reference, numba never loaded
-    manual_max_wrench: tuple[float, ...] = ardusub.DEFAULT_MANUAL_MAX
-    release: str = "thrust"     # ardupilot-json: "thrust" (first thruster outside its dead
-                                # band), "start" (at once) or "never" (a bench test)
-    home_depth: float = 0.0     # ardupilot-json: depth (m) of the scenario's z = 0 below the
-                                # firmware's home (the sea surface)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.clock is None:
+            self.clock = clock_for(None, self.profile == "ardusub")
 
     def validate(self) -> None:
-        if self.kernels not in KERNELS:
-            raise ConfigError(f"kernels must be one of {KERNELS}, got {self.kernels!r}")
-        if not 0 <= self.busy_poll_us <= MAX_BUSY_POLL_US:
-            raise ConfigError(f"busy_poll_us must be in [0, {MAX_BUSY_POLL_US}] us, got "
-                              f"{self.busy_poll_us}")
-        if self.profile not in PROFILES:
-            raise ConfigError(f"profile must be one of {PROFILES}, got {self.profile!r}")
+        """ConfigError unless every option holds what it takes and the options agree."""
+        check_options(self)
         if self.profile == "ardusub":
-            ardusub.require_realtime(self.clock)
+            clock_for(self.clock, realtime_only=True)
         if self.profile == "ardupilot-json":
             if self.clock != "lockstep":
                 raise ConfigError("ardupilot-json is lockstep on the firmware's frame counter: "
@@ -69,26 +99,10 @@ class PlantConfig:
             if not self.listen.startswith("udp://"):
                 raise ConfigError(f"ardupilot-json listens on udp://HOST:PORT (SITL's JSON "
                                   f"physics port, 9002 + 10 x instance), got {self.listen}")
-        if not (0.0 <= self.home_depth <= 1000.0):
-            raise ConfigError(f"home_depth must be in [0, 1000] m, got {self.home_depth}")
-        if self.release not in RELEASES:
-            raise ConfigError(f"release must be one of {RELEASES}, got {self.release!r}")
-        ardusub.check_scale(self.manual_max_wrench)
-        if self.clock not in CLOCKS:
-            raise ConfigError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
-        if not self.command_timeout > 0:
-            raise ConfigError(f"command_timeout must be > 0 s, got {self.command_timeout}")
-        if len(self.failsafe_wrench) != 6 or len(self.max_wrench) != 6:
-            raise ConfigError("failsafe_wrench and max_wrench need 6 values [X Y Z K M N]")
-        if any(v <= 0 for v in self.max_wrench):
-            raise ConfigError("max_wrench entries must be > 0")
-        if self.compute_delay_ms < 0:
-            raise ConfigError("compute_delay_ms must be >= 0")
 
     def run_scenario(self):
         """The scenario this plant runs: the file's, with ``duration`` (s) in place of its own
         when one is given."""
-        from auv_hil.model.scenario import load_scenario
         sc = load_scenario(self.scenario)
         return sc if self.duration is None else sc.with_(duration_s=float(self.duration))
 
@@ -96,16 +110,10 @@ class PlantConfig:
         """Everything start-up would refuse, without opening a socket: the settings, the
         scenario and its vehicle, the addresses (and their exposure), the signing key, the
         output paths' directories. Returns a one-line summary; raises ConfigError."""
-        from auv_hil.link.transport.base import check_exposure, parse_url
-        from auv_hil.link.wire.signing import load_key
-        from auv_hil.model.scenario import load_scenario
-        from auv_hil.model.vehicle import load_vehicle
-        from auv_hil.service.runtime import check_output_dirs
         self.validate()
         sc = load_scenario(self.scenario)
         load_vehicle(sc.vehicle)
         if self.profile == "ardupilot-json":
-            from auv_hil.model.vehicle import require_thrusters
             require_thrusters(sc.vehicle)
         for url in (self.listen, self.gcs):
             if url:

@@ -146,9 +146,10 @@ class PlantLink:
             (d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_TIMESYNC, cmd.id),
             {cmd.id: field_offset(cmd, self.profile.target_field)}, (cfg.sysid,))
         self.ep = Endpoint(EndpointSpec(
-            "plant", cfg.listen, "vehicle", cfg.sysid, cfg.compid, cfg.sysid, cfg.zenoh_connect,
-            cfg.signing_key, cfg.insecure, cfg.impairment, cfg.tlog, cfg.gcs,
-            cfg.busy_poll_us), screen)
+            name="plant", url=cfg.listen, side="vehicle", sysid=cfg.sysid, compid=cfg.compid,
+            topic_sysid=cfg.sysid, zenoh_connect=cfg.zenoh_connect, signing_key=cfg.signing_key,
+            insecure=cfg.insecure, impairment=cfg.impairment, tlog=cfg.tlog, gcs=cfg.gcs,
+            busy_poll_us=cfg.busy_poll_us), screen)
         self.warn = self.ep.warn
 
     @property

@@ -17,12 +17,14 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from auv_hil.errors import ConfigError
 from auv_hil.harness.procs import free_port, service_cmd, service_env
+from auv_hil.link.endpoint import EndpointSpec
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as M
 from auv_hil.link.wire.codec import Codec
 from auv_hil.link.wire.signing import load_key
-from bridge.operator import Operator, TargetRefused, target_from
+from bridge.operator import Envelope, Operator, TargetRefused, target_from
 
 POS_YAW = (d.POSITION_TARGET_TYPEMASK_VX_IGNORE | d.POSITION_TARGET_TYPEMASK_VY_IGNORE
            | d.POSITION_TARGET_TYPEMASK_VZ_IGNORE | d.POSITION_TARGET_TYPEMASK_AX_IGNORE
@@ -37,17 +39,19 @@ def _set(x, y, z, yaw, mask=POS_YAW, system=1, component=0, frame=d.MAV_FRAME_LO
 
 
 CURRENT = np.array([0.1, 0.2, 0.3, 0.01, 0.02, 0.4])
+# the box these cases are written against, given explicitly (the default is a site's, 50 m)
+BOX = Envelope.from_values([3.0, 3.0, 1.0, math.pi / 2])
 
 
 def test_position_and_yaw_are_taken_per_type_mask():
-    assert np.allclose(target_from(_set(1.0, -1.0, 0.5, 0.3), CURRENT, 1, 191),
+    assert np.allclose(target_from(_set(1.0, -1.0, 0.5, 0.3), CURRENT, 1, 191, BOX),
                        [1.0, -1.0, 0.5, 0.01, 0.02, 0.3])      # roll, pitch kept
     only_z = POS_YAW | d.POSITION_TARGET_TYPEMASK_X_IGNORE | d.POSITION_TARGET_TYPEMASK_Y_IGNORE \
         | d.POSITION_TARGET_TYPEMASK_YAW_IGNORE
     # the ignored fields may hold anything, NaN included (QGC and ArduPilot send NaN there)
-    assert np.allclose(target_from(_set(NAN, 9e9, -0.8, NAN, only_z), CURRENT, 1, 191),
+    assert np.allclose(target_from(_set(NAN, 9e9, -0.8, NAN, only_z), CURRENT, 1, 191, BOX),
                        [0.1, 0.2, -0.8, 0.01, 0.02, 0.4])
-    assert np.allclose(target_from(_set(1.0, 1.0, 1.0, 1.0, component=191), CURRENT, 1, 191)
+    assert np.allclose(target_from(_set(1.0, 1.0, 1.0, 1.0, component=191), CURRENT, 1, 191, BOX)
                        [[0, 5]], [1.0, 1.0])
 
 
@@ -65,8 +69,36 @@ def test_position_and_yaw_are_taken_per_type_mask():
 ])
 def test_bad_targets_are_refused_with_their_reason(m, reason):
     with pytest.raises(TargetRefused) as exc:
-        target_from(m, CURRENT, 1, 191)
+        target_from(m, CURRENT, 1, 191, BOX)
     assert exc.value.reason == reason
+
+
+def test_the_default_envelope_is_a_site_from_the_surface_down():
+    site = Envelope()
+    at = CURRENT.copy()
+    for x, y, z in ((40.0, -45.0, 30.0), (-50.0, 50.0, 0.0), (0.0, 0.0, 50.0)):
+        assert np.allclose(target_from(_set(x, y, z, 1.0), at, 1, 191, site)[:3], [x, y, z])
+    for x, y, z, yaw in ((50.5, 0.0, 1.0, 0.0), (0.0, -51.0, 1.0, 0.0), (0.0, 0.0, -0.1, 0.0),
+                         (0.0, 0.0, 50.5, 0.0), (0.0, 0.0, 1.0, 2.0)):
+        with pytest.raises(TargetRefused, match="outside the envelope") as exc:
+            target_from(_set(x, y, z, yaw), at, 1, 191, site)
+        assert exc.value.reason == "out_of_envelope"
+
+
+@pytest.mark.parametrize("values, want", [
+    ([20.0], Envelope(x=20.0, y=20.0)),
+    ([100.0, 30.0], Envelope(x=100.0, y=100.0, z_max=30.0)),
+    ([3.0, 2.0, 1.0, 1.5], Envelope(x=3.0, y=2.0, z_min=-1.0, z_max=1.0, yaw=1.5)),
+])
+def test_envelope_forms(values, want):
+    assert Envelope.from_values(values) == want
+
+
+@pytest.mark.parametrize("values", [[0.0], [-5.0], [10.0, 0.0], [10.0, -1.0], [1, 2, 3],
+                                    [3.0, 3.0, 1.0, 0.0], [math.inf]])
+def test_bad_envelopes_are_refused(values):
+    with pytest.raises(ConfigError, match="operator envelope"):
+        Envelope.from_values(values)
 
 
 def _gcs_socket():
@@ -89,7 +121,9 @@ def test_signed_operator_link_refuses_unsigned_targets(tmp_path):
     key.write_text(os.urandom(32).hex() + "\n")
     key.chmod(0o600)
     gcs = _gcs_socket()
-    op = Operator(f"udp://127.0.0.1:{gcs.getsockname()[1]}", 1, 254, 191, str(key))
+    op = Operator(EndpointSpec(name="operator", url=f"udp://127.0.0.1:{gcs.getsockname()[1]}",
+                               side="controller", sysid=254, compid=191, topic_sysid=1,
+                               signing_key=str(key)))
     try:
         scheduled = np.zeros(6)
         op.publish(lambda: M.heartbeat(d.MAV_TYPE_ONBOARD_CONTROLLER), 1500, scheduled)
@@ -102,8 +136,8 @@ def test_signed_operator_link_refuses_unsigned_targets(tmp_path):
             got += [m.get_type() for m in signed.parse(data)]
         assert sorted(got) == ["HEARTBEAT", "POSITION_TARGET_LOCAL_NED"]
         gcs.sendto(Codec(255, 190).pack(_set(1.0, 0.5, 0.2, 0.1)), bridge_addr)   # unsigned
-        _poll_until(op, scheduled, 1, lambda o: o.ep.bad_signature)
-        assert op.ep.bad_signature == 1 and op.target is None
+        _poll_until(op, scheduled, 1, lambda o: o.endpoint.bad_signature)
+        assert op.endpoint.bad_signature == 1 and op.target is None
         gcs.sendto(signed.pack(_set(1.0, 0.5, 0.2, 0.1)), bridge_addr)
         _poll_until(op, scheduled, 1, lambda o: o.stats.targets_accepted)
         assert np.allclose(op.reference(scheduled), [1.0, 0.5, 0.2, 0.0, 0.0, 0.1])

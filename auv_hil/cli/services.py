@@ -2,18 +2,25 @@
 
 from __future__ import annotations
 
+import argparse
+import math
+
+from auv_hil.controllers import PRESETS
+from auv_hil.link.transport.base import check_exposure
+from auv_hil.service.clocks import clock_for
 from auv_hil.service.flags import (
     add_impairment_args,
     add_service_args,
-    clock_for,
-    floats,
     impairment_from,
-    manual_max_from,
     nonneg,
     positive,
     serve,
     start_service,
 )
+from auv_hil.service.options import from_args
+from auv_hil.service.runtime import StopFlag, write_json
+from bridge.config import BridgeConfig
+from plant_sim.config import PlantConfig
 
 
 def _plant(sub) -> None:
@@ -23,158 +30,39 @@ def _plant(sub) -> None:
         "HEARTBEAT (SUBMARINE) and ODOMETRY (LOCAL_NED / BODY_FRD) to its peer, applies the "
         "newest valid AUV_WRENCH with a zero-order hold, and falls back to the failsafe wrench "
         "when commands stop. Stats are written on exit (SIGINT/SIGTERM or end of scenario).")
-    p.add_argument("--scenario", required=True, help="built-in scenario or TOML path")
-    p.add_argument("--clock", choices=("lockstep", "realtime"),
-                   help="default lockstep (realtime with --profile ardusub)")
-    p.add_argument("--profile", choices=("auv-hil", "ardusub", "ardupilot-json"),
-                   default="auv-hil",
-                   help="ardusub: behave like an ArduSub flight controller (ATTITUDE + "
-                   "LOCAL_POSITION_NED out, MANUAL_CONTROL in; real time). ardupilot-json: be "
-                   "ArduPilot SITL's external physics (--model JSON): servo PWM in, IMU and "
-                   "position out, lockstep on the firmware's frames; --listen its JSON port "
-                   "(udp://127.0.0.1:9002)")
-    p.add_argument("--release", choices=("thrust", "start", "never"), default="thrust",
-                   help="ardupilot-json: hold the vehicle still at the scenario's start until a "
-                   "thruster first runs (thrust, the default), not at all (start) or for good "
-                   "(never: a bench test); the scenario's clock starts at the release")
-    p.add_argument("--home-depth", type=nonneg, default=0.0, metavar="M",
-                   help="ardupilot-json: the scenario's z = 0 is this far below the firmware's "
-                   "home, the sea surface (default 0)")
-    p.add_argument("--listen", required=True, metavar="URL",
-                   help="udp://HOST:PORT or zenoh://HOST:PORT to serve the controller on")
-    p.add_argument("--gcs", metavar="udp://HOST:PORT", help="also stream to a ground station")
-    p.add_argument("--zenoh-connect", metavar="tcp/HOST:PORT",
-                   help="join an existing Zenoh router instead of listening")
-    p.add_argument("--tlog", metavar="FILE", help="record every frame both ways (tlog)")
-    p.add_argument("--stats-json", metavar="FILE", help="write counters on exit")
-    p.add_argument("--record", metavar="NPZ", help="write the true trajectory on exit")
-    p.add_argument("--command-timeout", type=positive, default=0.5, metavar="S",
-                   help="failsafe after this long without a valid command (default 0.5 s)")
-    p.add_argument("--failsafe-wrench", type=floats(6, "--failsafe-wrench"),
-                   default=[0.0] * 6, metavar="X,Y,Z,K,M,N",
-                   help="wrench applied in failsafe (default zero: the buoyant hull rises)")
-    p.add_argument("--max-wrench", type=floats(6, "--max-wrench"), metavar="X,Y,Z,K,M,N",
-                   help="refuse commands beyond these magnitudes (default 2000 N, 1000 N m)")
-    p.add_argument("--compute-delay-ms", type=nonneg, default=0.0,
-                   help="lockstep: controller compute delay modelled in simulated time")
-    p.add_argument("--no-wait", action="store_true",
-                   help="realtime: start the clock at once instead of at the first command")
-    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id of the vehicle")
-    p.add_argument("--duration", type=positive, metavar="S",
-                   help="run this long instead of the scenario's duration")
-    p.add_argument("--ready-file", metavar="FILE",
-                   help="realtime: write this file when the clock starts")
-    add_service_args(p)
+    add_service_args(p, PlantConfig)   # every option: a field of PlantConfig
     p.set_defaults(func=_run_plant)
 
 
 def _run_plant(args) -> int:
-    from plant_sim.config import DEFAULT_MAX_WRENCH, PlantConfig
+    from plant_sim.json_physics import JsonPhysicsService
     from plant_sim.service import PlantService
 
     start_service(args)
-    cfg = PlantConfig(scenario=args.scenario, listen=args.listen,
-                      clock=clock_for(args, args.profile == "ardusub"), profile=args.profile,
-                      manual_max_wrench=manual_max_from(args),
-                      sysid=args.sysid, duration=args.duration, ready_file=args.ready_file,
-                      gcs=args.gcs, tlog=args.tlog, stats_json=args.stats_json,
-                      record=args.record, command_timeout=args.command_timeout,
-                      failsafe_wrench=tuple(args.failsafe_wrench),
-                      max_wrench=tuple(args.max_wrench or DEFAULT_MAX_WRENCH),
-                      compute_delay_ms=args.compute_delay_ms,
-                      wait_for_controller=not args.no_wait, zenoh_connect=args.zenoh_connect,
-                      impairment=impairment_from(args), signing_key=args.signing_key,
-                      insecure=args.insecure, busy_poll_us=args.busy_poll_us,
-                      kernels=args.kernels, release=args.release,
-                      home_depth=args.home_depth)
-    if args.profile == "ardupilot-json":
-        from plant_sim.json_physics import JsonPhysicsService
+    cfg = from_args(PlantConfig, args)
+    if cfg.profile == "ardupilot-json":
         return serve("plant", cfg, JsonPhysicsService, args)
     return serve("plant", cfg, PlantService, args)
 
 
 def _bridge(sub) -> None:
-    from auv_hil.controllers import PRESETS
     p = sub.add_parser(
         "bridge", help="run a controller as a MAVLink service",
         description="Receive the vehicle's ODOMETRY, run the controller (at each new state in "
         "lockstep, every Ts in real time on the newest state) and send AUV_WRENCH back. "
         "Stats are written on exit (SIGINT/SIGTERM).")
-    p.add_argument("--controller", choices=sorted(PRESETS), required=True)
-    p.add_argument("--connect", required=True, metavar="URL",
-                   help="udp://HOST:PORT or zenoh://HOST:PORT of the vehicle")
-    p.add_argument("--scenario", required=True,
-                   help="scenario giving the vehicle model, Ts and the reference schedule")
-    p.add_argument("--clock", choices=("lockstep", "realtime"),
-                   help="default lockstep (realtime with --autopilot ardusub)")
-    p.add_argument("--autopilot", choices=("auv-hil", "ardusub"), default="auv-hil",
-                   help="ardusub: talk to an ArduSub flight controller as a GCS (sysid 255): "
-                   "state from ATTITUDE + LOCAL_POSITION_NED, wrench as MANUAL_CONTROL")
-    p.add_argument("--no-arm", action="store_true",
-                   help="ardusub: do not set MANUAL and arm the vehicle once it has a position "
-                   "(and do not disarm it on exit); wait until someone else does")
-    p.add_argument("--local-origin", type=floats(3, "--local-origin"), default=[0.0] * 3,
-                   metavar="X,Y,Z", help="ardusub: where the vehicle's EKF origin is in the "
-                   "scenario's NED frame (m); added to LOCAL_POSITION_NED (default 0,0,0)")
-    p.add_argument("--firmware-delay-ms", type=nonneg, default=12.0, metavar="MS",
-                   help="ardusub firmware: its delay from MANUAL_CONTROL to the thrusters in "
-                   "vehicle time, for the delay predictor (default 12, measured on SITL)")
-    p.add_argument("--qp", choices=("daqp", "osqp"))
-    p.add_argument("--target-system", type=int, default=1,
-                   help="MAVLink system id of the vehicle to control")
-    p.add_argument("--zenoh-connect", metavar="tcp/HOST:PORT")
-    p.add_argument("--tlog", metavar="FILE")
-    p.add_argument("--stats-json", metavar="FILE")
-    p.add_argument("--record", metavar="NPZ",
-                   help="write per step t, eta, nu (as received), tau (controller) and applied "
-                   "(as the vehicle decodes it) on exit")
-    p.add_argument("--gcs", metavar="udp://HOST:PORT",
-                   help="operator's ground station: send it HEARTBEAT and POSITION_TARGET_LOCAL_"
-                   "NED, take SET_POSITION_TARGET_LOCAL_NED from it (default: the schedule)")
-    p.add_argument("--operator-envelope", type=floats(4, "--operator-envelope"),
-                   metavar="X,Y,Z,YAW", help="refuse operator targets beyond |x|, |y|, |z| (m) "
-                   "and |yaw| (rad); default 3,3,1,1.5708")
-    p.add_argument("--inject-qp-failure", action="append", default=[],
-                   type=floats(2, "--inject-qp-failure"), metavar="START,DURATION",
-                   help="fault injection: every QP fails in this window of vehicle time (s)")
-    p.add_argument("--inject-slow-step", action="append", default=[],
-                   type=floats(3, "--inject-slow-step"), metavar="START,DURATION,MS",
-                   help="fault injection: each step takes MS longer in this window (s)")
-    p.add_argument("--ready-file", metavar="FILE",
-                   help="write this file once warmed up with the link open (when READY=1 is "
-                   "sent)")
-    add_service_args(p)
+    add_service_args(p, BridgeConfig)   # every option: a field of BridgeConfig
     p.set_defaults(func=_run_bridge)
 
 
 def _run_bridge(args) -> int:
-    from bridge.service import BridgeConfig, BridgeService
+    from bridge.service import BridgeService
 
     start_service(args)
-    cfg = BridgeConfig(controller=args.controller, connect=args.connect,
-                       target_system=args.target_system,
-                       scenario=args.scenario, clock=clock_for(args, args.autopilot == "ardusub"),
-                       autopilot=args.autopilot,
-                       manual_max_wrench=manual_max_from(args),
-                       stats_json=args.stats_json,
-                       tlog=args.tlog, record=args.record, qp=args.qp,
-                       zenoh_connect=args.zenoh_connect,
-                       impairment=impairment_from(args),
-                       inject_qp_failure=tuple(tuple(w) for w in args.inject_qp_failure),
-                       inject_slow_step=tuple(tuple(w) for w in args.inject_slow_step),
-                       signing_key=args.signing_key, insecure=args.insecure,
-                       busy_poll_us=args.busy_poll_us, ready_file=args.ready_file,
-                       kernels=args.kernels, gcs=args.gcs,
-                       **({"operator_envelope": tuple(args.operator_envelope)}
-                          if args.operator_envelope else {}),
-                       manual_max_given=args.manual_max_wrench is not None,
-                       arm=not args.no_arm, local_origin=tuple(args.local_origin),
-                       firmware_delay_ms=args.firmware_delay_ms)
-    return serve("bridge", cfg, BridgeService, args)
+    return serve("bridge", from_args(BridgeConfig, args), BridgeService, args)
 
 
 def _sitl(sub) -> None:
-    from auv_hil.controllers import PRESETS
     p = sub.add_parser(
         "sitl", help="start plant and bridge on loopback and run a scenario end to end",
         description="Start 'auv-hil plant' and 'auv-hil bridge' as two processes on 127.0.0.1, "
@@ -213,8 +101,6 @@ def _sitl(sub) -> None:
 
 
 def _param_arg(text: str) -> tuple[str, float]:
-    import argparse
-    import math
     name, _, value = text.partition("=")
     try:
         v = float(value)
@@ -228,7 +114,6 @@ def _param_arg(text: str) -> tuple[str, float]:
 def _run_sitl(args) -> int:
     from auv_hil.harness import ardusub_firmware, ardusub_sitl
     from auv_hil.harness.sitl import SitlOptions, print_table, run_sitl
-    from auv_hil.service.runtime import write_json
     fw = ardusub_firmware.firmware_path(args.ardusub_sitl) if args.autopilot == "ardusub" else None
     if fw:
         res = run_sitl(SitlOptions(autopilot="ardusub", ardusub_sitl=fw, speedup=args.speedup,
@@ -240,7 +125,7 @@ def _run_sitl(args) -> int:
             write_json(args.json, res)
         return 0
     res = run_sitl(SitlOptions(transport=args.transport,
-                               clock=clock_for(args, args.autopilot == "ardusub"),
+                               clock=clock_for(args.clock, args.autopilot == "ardusub"),
                                autopilot=args.autopilot, pin=not args.no_pin,
                                controller=args.controller, scenario=args.scenario,
                                compute_delay_ms=args.compute_delay_ms, tlog=args.tlog,
@@ -268,7 +153,6 @@ def _bench(sub) -> None:
 
 def _run_bench(args) -> int:
     from auv_hil.harness.bench import print_report, run_bench
-    from auv_hil.service.runtime import write_json
     res = run_bench(with_sitl=not args.no_sitl, with_flood=not args.no_flood)
     if args.json:   # first: a report that fails to print loses no measurement
         write_json(args.json, res)
@@ -294,7 +178,6 @@ def _fuzz(sub) -> None:
 
 def _run_fuzz(args) -> int:
     from auv_hil.harness.fuzz import run_fuzz
-    from auv_hil.service.runtime import write_json
     r = run_fuzz(args.cases, args.seed, args.profile)
     p, b = r["plant"], r["bridge"]
     ps, bs = p["stats"], b["stats"]
@@ -331,9 +214,7 @@ def _router(sub) -> None:
 
 
 def _run_router(args) -> int:
-    from auv_hil.link.transport.base import check_exposure
     from auv_hil.link.transport.zenoh_link import run_router
-    from auv_hil.service.runtime import StopFlag
     check_exposure([args.listen], False, args.insecure, "zenoh-router")
     run_router(args.listen, StopFlag().install())
     return 0
@@ -358,7 +239,6 @@ def _soak(sub) -> None:
 
 def _run_soak(args) -> int:
     from auv_hil.harness.soak import find_max_pairs, memory_growth, run_soak
-    from auv_hil.service.runtime import write_json
     if args.find_max:
         m = find_max_pairs(args.duration)
         print("| pairs | healthy | deadline misses | lost | failsafes | services CPU | "
@@ -395,7 +275,6 @@ def _run_soak(args) -> int:
 
 
 def _flood(sub) -> None:
-    from auv_hil.controllers import PRESETS
     p = sub.add_parser(
         "flood", help="a real-time docking run with both services flooded by garbage",
         description="Run a real-time plant and bridge on loopback through a relay that adds, "
@@ -413,7 +292,6 @@ def _flood(sub) -> None:
 
 def _run_flood(args) -> int:
     from auv_hil.harness.flood import FloodOptions, run_flood
-    from auv_hil.service.runtime import write_json
     r = run_flood(FloodOptions(args.rate, args.controller, args.scenario, args.seed,
                                args.signing_key))
     print(flood_line(r))

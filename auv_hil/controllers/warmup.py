@@ -15,9 +15,9 @@ from auv_hil.controllers.base import Controller
 _OFFSET = np.array([0.1, -0.1, 0.05, 0.01, -0.01, 0.05])   # m, m, m, rad, rad, rad
 
 
-def warm_up(ctrl: Controller, Ts: float, eta0: np.ndarray, nu0: np.ndarray,
-            eta_ref: np.ndarray) -> None:
-    """Three throw-away steps of period Ts (s) around (eta0, nu0) towards eta_ref, then reset."""
+def warm_up(ctrl: Controller, eta0: np.ndarray, nu0: np.ndarray, eta_ref: np.ndarray) -> None:
+    """Three throw-away steps of the controller's own period ``ctrl.Ts`` (s) around
+    (eta0, nu0) towards eta_ref, then reset."""
     for k in range(3):
-        ctrl.step(k * Ts, np.asarray(eta0, float) + _OFFSET * k, nu0, eta_ref)
+        ctrl.step(k * ctrl.Ts, np.asarray(eta0, float) + _OFFSET * k, nu0, eta_ref)
     ctrl.reset()

@@ -38,7 +38,7 @@ def controllers(sc, model) -> dict:
     Plant(model, sc.current, sc.dt, sc.eta0, sc.nu0).step(np.zeros(6))   # the plant kernel
     for name in ("mpc1", "mpc1-robust", "mpc2", "mpc3"):
         ctrl = make_controller(name, model, sc.Ts)
-        warm_up(ctrl, sc.Ts, sc.eta0, sc.nu0, sc.eta_ref(sc.duration_s))
+        warm_up(ctrl, sc.eta0, sc.nu0, sc.eta_ref(sc.duration_s))
         mpc = getattr(ctrl, "inner", ctrl)   # behind an approach planner, the MPC itself
         if isinstance(mpc, MPC1):
             mpc.profile = {k: [] for k in ("model_us", "terminal_us", "prediction_us",

@@ -38,7 +38,7 @@ def warm_cache(scenario: str = "max-current") -> dict:
     took["plant_and_predictor"] = time.perf_counter() - t0
     for name in sorted(PRESETS):
         t0 = time.perf_counter()
-        warm_up(make_controller(name, model, sc.Ts), sc.Ts, sc.eta0, sc.nu0,
+        warm_up(make_controller(name, model, sc.Ts), sc.eta0, sc.nu0,
                 sc.eta_ref(sc.duration_s))
         took[name] = time.perf_counter() - t0
     return {"cache_dir": os.environ.get("NUMBA_CACHE_DIR", "(next to the sources)"),

@@ -82,7 +82,7 @@ class _Budgets:
         return True
 
 
-@dataclass
+@dataclass(kw_only=True)
 class EndpointSpec:
     """Where and as whom an endpoint talks: ``side`` is "vehicle" (listens) or "controller"."""
 

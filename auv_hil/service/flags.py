@@ -1,46 +1,35 @@
-"""What the service subcommands share: flag groups (impairment, security, ArduSub scaling, CPU
-pinning, the configuration file), the clock default, start-up and ``--check-config``."""
+"""What the service subcommands share: the options both services declare (logging aside:
+kernels, busy-poll, the ArduSub scale, the link impairment, signing, tlog and counters), the
+process flags (``-v``, ``--cpu``, the configuration file), start-up and ``--check-config``.
+
+A service's options are the fields of its config dataclass (``plant_sim.config.PlantConfig``,
+``bridge.config.BridgeConfig``), each declared once with :func:`auv_hil.service.options.option`;
+the fields both have are :class:`ServiceConfig`'s, here.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+from dataclasses import dataclass, field
 
+from auv_hil.errors import ConfigError
+from auv_hil.link.endpoint import MAX_BUSY_POLL_US
+from auv_hil.link.transport.impair import Impairment
+from auv_hil.link.wire import ardusub
+from auv_hil.service.options import Nested, Number, Option, Vector, add_options, nested, option
+from auv_hil.service.runtime import StopFlag, setup_logging
 from auv_hil.service.svcconfig import add_config_args
 
 
-def floats(n: int, what: str):
+def floats(n: int, what: str) -> Vector:
     """argparse type: a comma-separated list of n finite numbers."""
-    def parse(text: str) -> list[float]:
-        import math
-        try:
-            vals = [float(x) for x in text.split(",")]
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{what} must be {n} comma-separated numbers, "
-                                             f"got {text!r}") from None
-        if len(vals) != n or not all(math.isfinite(v) for v in vals):
-            raise argparse.ArgumentTypeError(f"{what} must be {n} finite comma-separated numbers, "
-                                             f"got {text!r}")
-        return vals
-    parse.vector_len = n  # type: ignore[attr-defined]  # read by svcconfig
-    return parse
+    return Vector(n, what)
 
 
-def number(lo: float, hi: float = float("inf"), lo_open: bool = False):
+def number(lo: float, hi: float = float("inf"), lo_open: bool = False) -> Number:
     """argparse type: a finite number in [lo, hi] ((lo, hi] with ``lo_open``)."""
-    import math
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
-            rng = f"{'>' if lo_open else '>='} {lo:g}" + ("" if hi == float("inf")
-                                                            else f" and <= {hi:g}")
-            raise argparse.ArgumentTypeError(f"expected a finite number {rng}, got {text!r}")
-        return v
-    parse.numeric = True  # type: ignore[attr-defined]  # read by svcconfig
-    return parse
+    return Number(lo, hi, lo_open)
 
 
 positive = number(0.0, lo_open=True)
@@ -48,35 +37,66 @@ nonneg = number(0.0)
 KERNELS = ("compiled", "numpy")
 fraction = number(0.0, 1.0)
 
+IMPAIRMENT = Nested(Impairment, "link impairment (seeded; applied to what this side sends)", {
+    "latency_ms": Option(type=nonneg, unit="ms", help="one-way delay (ms)"),
+    "jitter_ms": Option(type=nonneg, unit="ms", help="delay std. deviation (ms)"),
+    "loss": Option(type=fraction, help="drop probability, 0..1"),
+    "reorder": Option(type=fraction,
+                      help="probability a datagram is held back so later ones overtake it"),
+    "seed": Option(flag="--impair-seed", type=int, help="impairment RNG seed"),
+    "outages": Option(flag="--outage", type=Vector(2), repeat=True, metavar="START,DURATION",
+                      unit="s", help="link loss: drop everything this side sends for DURATION "
+                      "s, START s after its first datagram (repeatable)"),
+})
+SECURITY = "security (MAVLink 2 signing)"
+
+
+@dataclass(kw_only=True)
+class ServiceConfig:
+    """The options of both services (see the module); a service's config adds its own."""
+
+    tlog: str | None = option(None, metavar="FILE", help="record every frame both ways (tlog)")
+    stats_json: str | None = option(None, metavar="FILE", help="write counters on exit")
+    kernels: str = option(
+        "compiled", choices=KERNELS,
+        help="compiled (default): numba kernels, loaded from the cache; numpy: the numpy "
+        "reference, same results to 1e-9, slower steps, no numba and no kernel cache (a "
+        "service of about 100 MB less memory, for small computers)")
+    busy_poll_us: float = option(
+        0.0, type=number(0.0, MAX_BUSY_POLL_US), metavar="US", unit="us",
+        help="before each blocking wait on the link, poll it without sleeping for up to US "
+        "microseconds (default 0: never spin). For a service that owns a core (--cpu): it "
+        "trades that core for a shorter wake-up")
+    # None: not given (the bridge then scales by the vehicle's thrusters when it can); after
+    # __post_init__ always the scale, and manual_max_given says whether it was given
+    manual_max_wrench: tuple[float, ...] | None = option(
+        None, type=Vector(6), metavar="X,Y,Z,K,M,N", unit="N, N m", rule=ardusub.check_scale,
+        help="ardusub: the wrench (N, N m) of a full MANUAL_CONTROL deflection per axis "
+        "(default 800 N, 300 N m)")
+    impairment: Impairment = nested(IMPAIRMENT)
+    signing_key: str | None = option(
+        None, metavar="FILE", group=SECURITY,
+        help="32-byte key (raw or hex), mode 600: sign what we send, accept only correctly "
+        "signed frames, refuse replays")
+    insecure: bool = option(False, switch=True, group=SECURITY,
+                            help="allow a non-loopback address without a signing key")
+    manual_max_given: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        self.manual_max_given = self.manual_max_wrench is not None
+        if self.manual_max_wrench is None:
+            self.manual_max_wrench = ardusub.DEFAULT_MANUAL_MAX
+
 
 def add_impairment_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("link impairment (seeded; applied to what this side sends)")
-    g.add_argument("--latency-ms", type=nonneg, default=0.0, help="one-way delay (ms)")
-    g.add_argument("--jitter-ms", type=nonneg, default=0.0, help="delay std. deviation (ms)")
-    g.add_argument("--loss", type=fraction, default=0.0, help="drop probability, 0..1")
-    g.add_argument("--reorder", type=fraction, default=0.0,
-                   help="probability a datagram is held back so later ones overtake it")
-    g.add_argument("--impair-seed", type=int, default=0, help="impairment RNG seed")
-    g.add_argument("--outage", action="append", default=[], type=floats(2, "--outage"),
-                   metavar="START,DURATION",
-                   help="link loss: drop everything this side sends for DURATION s, START s "
-                   "after its first datagram (repeatable)")
+    """The link impairment's flags (as the services declare them)."""
+    IMPAIRMENT.add_to(p)
 
 
-def add_security_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("security (MAVLink 2 signing)")
-    g.add_argument("--signing-key", metavar="FILE",
-                   help="32-byte key (raw or hex), mode 600: sign what we send, accept only "
-                   "correctly signed frames, refuse replays")
-    g.add_argument("--insecure", action="store_true",
-                   help="allow a non-loopback address without a signing key")
-
-
-def add_manual_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--manual-max-wrench", type=floats(6, "--manual-max-wrench"),
-                   metavar="X,Y,Z,K,M,N",
-                   help="ardusub: the wrench (N, N m) of a full MANUAL_CONTROL deflection per "
-                   "axis (default 800 N, 300 N m)")
+def impairment_from(args: argparse.Namespace) -> Impairment:
+    """The seeded :class:`~auv_hil.link.transport.impair.Impairment` the impairment flags
+    describe."""
+    return IMPAIRMENT.from_args(args)
 
 
 def cpu_list(text: str) -> list[int]:
@@ -97,9 +117,6 @@ def add_cpu_arg(p: argparse.ArgumentParser) -> None:
 
 def pin_cpus(cpus: list[int] | None) -> None:
     """Pin this process to ``cpus`` before any thread (Zenoh's) is started."""
-    import os
-
-    from auv_hil.errors import ConfigError
     if not cpus:
         return
     allowed = os.sched_getaffinity(0)
@@ -109,54 +126,17 @@ def pin_cpus(cpus: list[int] | None) -> None:
     os.sched_setaffinity(0, set(cpus))
 
 
-def clock_for(args: argparse.Namespace, realtime_only: bool) -> str:
-    """The clock a service runs: ``--clock`` if given, else lockstep (real time for ArduSub,
-    which cannot step on our frames); ConfigError for lockstep with ArduSub."""
-    if args.clock is None:
-        return "realtime" if realtime_only else "lockstep"
-    if realtime_only:
-        from auv_hil.link.wire.ardusub import require_realtime
-        require_realtime(args.clock)
-    return args.clock
-
-
-def manual_max_from(args: argparse.Namespace) -> tuple[float, ...]:
-    """The MANUAL_CONTROL scale: ``--manual-max-wrench``, else the ArduSub link's default."""
-    from auv_hil.link.wire.ardusub import DEFAULT_MANUAL_MAX
-    return tuple(args.manual_max_wrench or DEFAULT_MANUAL_MAX)
-
-
-def impairment_from(args: argparse.Namespace):
-    """The seeded :class:`~auv_hil.link.transport.impair.Impairment` the impairment flags
-    describe."""
-    from auv_hil.link.transport.impair import Impairment
-    return Impairment(args.latency_ms, args.jitter_ms, args.loss, args.reorder, args.impair_seed,
-                      tuple(tuple(o) for o in args.outage))
-
-
-def add_service_args(p: argparse.ArgumentParser) -> None:
-    """The flags ``plant`` and ``bridge`` share: logging, CPUs, busy-poll, the ArduSub scale,
-    impairment, signing, and the configuration file."""
-    from auv_hil.link.endpoint import MAX_BUSY_POLL_US
+def add_service_args(p: argparse.ArgumentParser, config: type) -> None:
+    """A service's flags: one per option of its ``config`` class, then the process flags
+    (logging, CPUs) and the configuration file."""
+    add_options(p, config)
     p.add_argument("-v", "--verbose", action="store_true")
     add_cpu_arg(p)
-    p.add_argument("--kernels", choices=KERNELS, default="compiled",
-                   help="compiled (default): numba kernels, loaded from the cache; numpy: the "
-                   "numpy reference, same results to 1e-9, slower steps, no numba and no "
-                   "kernel cache (a service of about 100 MB less memory, for small computers)")
-    p.add_argument("--busy-poll-us", type=number(0.0, MAX_BUSY_POLL_US), default=0.0,
-                   metavar="US", help="before each blocking wait on the link, poll it without "
-                   "sleeping for up to US microseconds (default 0: never spin). For a service "
-                   "that owns a core (--cpu): it trades that core for a shorter wake-up")
-    add_manual_args(p)
-    add_impairment_args(p)
-    add_security_args(p)
     add_config_args(p)
 
 
 def start_service(args: argparse.Namespace) -> None:
     """Logging and CPU pinning, before the service opens its link (and Zenoh its threads)."""
-    from auv_hil.service.runtime import setup_logging
     setup_logging(args.verbose)
     pin_cpus(args.cpu)
 
@@ -164,7 +144,6 @@ def start_service(args: argparse.Namespace) -> None:
 def serve(name: str, cfg, service_cls, args: argparse.Namespace) -> int:
     """``--check-config``: validate ``cfg`` and say so; otherwise run the service until it ends
     or SIGINT/SIGTERM."""
-    from auv_hil.service.runtime import StopFlag
     if args.check_config:
         print(f"auv-hil {name}: configuration OK: {cfg.check()}")
         return 0

@@ -37,13 +37,6 @@ ARDUSUB_MODE_MANUAL = 19       # ArduSub custom_mode of MANUAL (pilot input to t
 DEFAULT_MANUAL_MAX = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
 
 
-def require_realtime(clock: str) -> None:
-    """ConfigError unless ``clock`` is realtime: MANUAL_CONTROL has no frame stamp to step on."""
-    if clock != "realtime":
-        raise ConfigError("ardusub runs in real time only: MANUAL_CONTROL carries no frame "
-                          "stamp to step on (use clock realtime, or leave it unset)")
-
-
 def check_scale(w_max) -> None:
     """ConfigError unless the MANUAL_CONTROL scale is 6 values > 0."""
     if len(w_max) != 6 or any(not v > 0 for v in w_max):
