@@ -126,7 +126,7 @@ class Parsed:
 
     def check(self, name: str, value: Any, unit: str = "") -> None:
         if not isinstance(value, self.cls):
-            raise ConfigError(f"{name} must be a {self.cls.__name__}, got {value!r}")
+            raise ConfigError(f"{name} must be of type {self.cls.__name__}, got {value!r}")
 
 
 def _check_int(name: str, value: Any, unit: str = "") -> None:
