@@ -24,8 +24,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from auv_hil.controllers.condense import InputConstraints
+from auv_hil.controllers.qp import QPResult, make_qp
+from auv_hil.controllers.tuning import diag6
 from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
+from auv_hil.model.packing import pack_model
 
 NUMERICAL_ERRORS: tuple[type[BaseException], ...] = (ArithmeticError, np.linalg.LinAlgError)
 """What a step treats as a numerical failure (held wrench, counted): ``NumericalError`` (an
@@ -140,8 +144,6 @@ class Controller(ABC):
 
     def _solve(self, qp, H, f, A, lo, hi):
         """Run the QP, time it, record status; returns the solution or None (failure counted)."""
-        from auv_hil.controllers.qp import QPResult
-
         t0 = time.perf_counter()
         if self._qp_fault is not None and self._qp_fault():
             res = QPResult(None, "injected failure", 0, False)
@@ -165,10 +167,6 @@ class PredictiveController(Controller):
 
     def __init__(self, model: Model, Ts: float, tuning, fast: bool = True,
                  input_limits: bool = True) -> None:
-        from auv_hil.controllers.condense import InputConstraints
-        from auv_hil.controllers.qp import make_qp
-        from auv_hil.controllers.tuning import diag6
-
         super().__init__(model, Ts)
         self.fast = fast
         self.tuning = t = tuning
@@ -182,8 +180,6 @@ class PredictiveController(Controller):
                                        lim.dtau_max if lim else None)
         self.qp = make_qp(t.qp, self.nz, t.N + self.limits.rows)
         # the packed model for the compiled kernels; the reference path (fast=False) has none
-        if fast:
-            from auv_hil.model.packing import pack_model
         self._packed = pack_model(model) if fast else None
         self._qd = np.ascontiguousarray(np.diag(self.Q))
         self._rd = np.ascontiguousarray(np.diag(self.R))

@@ -19,6 +19,7 @@ import contextlib
 import io
 import math
 import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,7 +144,6 @@ def _quiet():
         return
     try:
         with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(io.StringIO()):
-            import sys
             sys.stdout.flush()
             os.dup2(devnull.fileno(), 1)
             try:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import secrets
+import subprocess
 import sys
 from pathlib import Path
 
@@ -84,7 +85,6 @@ def warm_unit_caches(prefix: str, unit_dir: str, cache_root: str = "/var/cache")
     """Fill each installed unit's compiled-kernel cache with the installed interpreter
     (``auv-hil warm-cache`` with ``NUMBA_CACHE_DIR`` set as the unit sets it), so that the
     first start of a fresh install loads kernels instead of compiling them."""
-    import subprocess
     done = []
     for name in UNITS:
         cache = unit_cache_dir((Path(unit_dir) / name).read_text(), cache_root)

@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import signal
 import threading
 from pathlib import Path
+
+import numpy as np
 
 from auv_hil.errors import ConfigError
 
@@ -51,7 +54,6 @@ def percentiles_ms(values_s: list[float]) -> dict[str, float | None]:
     """median and p99 in ms of a list of seconds (None when empty)."""
     if not values_s:
         return {"median": None, "p99": None}
-    import numpy as np
     a = np.asarray(values_s) * 1e3
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
 
@@ -64,7 +66,6 @@ def setup_logging(verbose: bool = False) -> None:
 def check_output_dirs(*paths: str | None) -> None:
     """ConfigError if an output file's directory does not exist or this process cannot write
     there (under the systemd units only the StateDirectory is writable)."""
-    import os
     for p in paths:
         if not p:
             continue

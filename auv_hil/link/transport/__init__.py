@@ -5,6 +5,8 @@ event-driven: ``recv(timeout)`` blocks on the socket or the subscriber queue, ne
 """
 
 from auv_hil.link.transport.base import SIDES, Transport, parse_url
+from auv_hil.link.transport.udp import UdpTransport
+from auv_hil.link.transport.zenoh_link import ZenohTransport
 
 
 def open_transport(url: str, side: str, sysid: int = 1,
@@ -14,9 +16,7 @@ def open_transport(url: str, side: str, sysid: int = 1,
         raise ValueError(f"side must be one of {SIDES}")
     scheme, host, port = parse_url(url)
     if scheme == "udp":
-        from auv_hil.link.transport.udp import UdpTransport
         return UdpTransport(host, port, listen=(side == "vehicle"))
-    from auv_hil.link.transport.zenoh_link import ZenohTransport
     return ZenohTransport(host, port, side, sysid, zenoh_connect, polled)
 
 __all__ = ["Transport", "open_transport", "parse_url"]

@@ -10,7 +10,7 @@ import socket
 import time
 
 from auv_hil.errors import ConfigError, ServiceError
-from auv_hil.link.transport.base import Transport
+from auv_hil.link.transport.base import Transport, parse_url
 
 MAX_DATAGRAM = 65535
 RCVBUF_BYTES = 4 << 20   # bursts: ~30 000 small frames, over a second of a 20 000/s flood
@@ -140,7 +140,6 @@ class UdpSender(Transport):
     """Send-only UDP to a fixed address (ground-station stream); receives what it answers."""
 
     def __init__(self, url: str) -> None:
-        from auv_hil.link.transport.base import parse_url
         scheme, host, port = parse_url(url)
         if scheme != "udp":
             raise ConfigError(f"{url}: the ground-station link is udp://HOST:PORT")

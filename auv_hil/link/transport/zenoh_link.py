@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import queue
+import threading
 import time
 
 from auv_hil.errors import ConfigError, ServiceError
@@ -125,8 +126,6 @@ class ZenohTransport(Transport):
     def close(self, timeout: float = 2.0) -> None:
         """Close the session, waiting at most ``timeout`` s: a session whose router just went
         away can block in close, and a service must still exit promptly on SIGTERM."""
-        import threading
-
         self._closed = True
 
         def _close() -> None:

@@ -8,6 +8,7 @@ read the project's messages; nothing here knows about sockets.
 from __future__ import annotations
 
 from auv_hil.link.wire import dialect
+from auv_hil.link.wire.signing import now_timestamp
 
 
 class _Sink:
@@ -37,7 +38,6 @@ class Codec:
     def setup_signing(self, key: bytes, link_id: int = 0) -> None:
         """Sign everything we send with ``key`` and accept only correctly signed frames with a
         timestamp newer than the last one of their stream (replays are refused)."""
-        from auv_hil.link.wire.signing import now_timestamp
         sg = self.mav.signing
         sg.secret_key = key
         sg.link_id = link_id
@@ -52,7 +52,6 @@ class Codec:
     def pack(self, msg: dialect.MAVLink_message) -> bytes:
         """Frame one message (MAVLink 2; signed if signing is set up)."""
         if self.signing:  # timestamps follow the clock and never repeat
-            from auv_hil.link.wire.signing import now_timestamp
             sg = self.mav.signing
             sg.timestamp = max(sg.timestamp + 1, now_timestamp())
         self.mav.send(msg)
@@ -77,7 +76,6 @@ class Codec:
         out = []
         self._reset_parser()
         if self.signing:  # a new stream may be at most a minute behind our clock
-            from auv_hil.link.wire.signing import now_timestamp
             self.mav.signing.timestamp = max(self.mav.signing.timestamp, now_timestamp())
         try:
             msgs = self.mav.parse_buffer(data) or []
