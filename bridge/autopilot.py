@@ -126,15 +126,15 @@ class ArduSubLink:
         if m.get_type() == "HEARTBEAT":
             self._vehicle_heartbeat(m)
             return None
-        st = self.assembler.add(m)
-        if st is None or not self.ready():
+        state = self.assembler.add(m)
+        if state is None or not self.ready():
             return None
-        if self.t0_us is None or st.t_usec < self.t0_us:
-            self.t0_us = st.t_usec
+        if self.t0_us is None or state.t_usec < self.t0_us:
+            self.t0_us = state.t_usec
         self._arrival = time.monotonic()
-        eta = st.eta.copy()
+        eta = state.eta.copy()
         eta[:3] += self.origin
-        return State(st.t_usec - self.t0_us, eta, st.nu, st.reset_counter)
+        return State(state.t_usec - self.t0_us, eta, state.nu, state.reset_counter)
 
     def ready(self) -> bool:
         """Whether to command now; says why not when that changes (and every few seconds)."""
@@ -209,9 +209,9 @@ class ArduSubLink:
                            f"MANUAL_CONTROL on {''.join(names)} (max {self.w_max.tolist()})")
         m = ardusub.manual_control(self.target_system, axes)
         if self.scale is not None:
-            pwm = manual_to_pwm(self.scale.th, axes, self.scale.gain)
+            pwm = manual_to_pwm(self.scale.thrusters, axes, self.scale.gain)
             self.session.note_command(st.t_usec + (self.t0_us or 0), pwm)
-            return m, self.scale.th.wrench(pwm)
+            return m, self.scale.thrusters.wrench(pwm)
         return m, ardusub.manual_to_wrench(m, self.w_max)
 
     def counters(self) -> dict:

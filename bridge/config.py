@@ -107,8 +107,8 @@ class BridgeConfig(ServiceConfig):
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""
         self.validate()
-        sc = load_scenario(self.scenario)
-        load_vehicle(sc.vehicle)
+        scenario = load_scenario(self.scenario)
+        load_vehicle(scenario.vehicle)
         parse_url(self.connect)
         if self.gcs:
             parse_url(self.gcs)
@@ -117,8 +117,8 @@ class BridgeConfig(ServiceConfig):
         if self.signing_key:
             load_key(self.signing_key)
         check_output_dirs(self.tlog, self.stats_json, self.record, self.ready_file)
-        return (f"controller {self.controller}, scenario {sc.name} (vehicle {sc.vehicle}), "
-                f"{self.clock}, autopilot {self.autopilot}, connect {self.connect}, "
-                f"{'signed' if self.signing_key else 'unsigned'}"
+        return (f"controller {self.controller}, scenario {scenario.name} (vehicle "
+                f"{scenario.vehicle}), {self.clock}, autopilot {self.autopilot}, connect "
+                f"{self.connect}, {'signed' if self.signing_key else 'unsigned'}"
                 + (f", operator targets from {self.gcs} within {self.operator_envelope}"
                    if self.gcs else ""))

@@ -111,10 +111,10 @@ class PlantConfig(ServiceConfig):
         scenario and its vehicle, the addresses (and their exposure), the signing key, the
         output paths' directories. Returns a one-line summary; raises ConfigError."""
         self.validate()
-        sc = load_scenario(self.scenario)
-        load_vehicle(sc.vehicle)
+        scenario = load_scenario(self.scenario)
+        load_vehicle(scenario.vehicle)
         if self.profile == "ardupilot-json":
-            require_thrusters(sc.vehicle)
+            require_thrusters(scenario.vehicle)
         for url in (self.listen, self.gcs):
             if url:
                 parse_url(url)
@@ -123,7 +123,7 @@ class PlantConfig(ServiceConfig):
         if self.signing_key:
             load_key(self.signing_key)
         check_output_dirs(self.tlog, self.stats_json, self.record, self.ready_file)
-        return (f"scenario {sc.name} (vehicle {sc.vehicle}), {self.clock}, profile "
+        return (f"scenario {scenario.name} (vehicle {scenario.vehicle}), {self.clock}, profile "
                 f"{self.profile}, listen {self.listen}, "
                 f"{'signed' if self.signing_key else 'unsigned'}")
 

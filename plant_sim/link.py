@@ -145,52 +145,54 @@ class PlantLink:
         screen = FrameScreen(
             (d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_TIMESYNC, cmd.id),
             {cmd.id: field_offset(cmd, self.profile.target_field)}, (cfg.sysid,))
-        self.ep = Endpoint(EndpointSpec(
+        self.endpoint = Endpoint(EndpointSpec(
             name="plant", url=cfg.listen, side="vehicle", sysid=cfg.sysid, compid=cfg.compid,
             topic_sysid=cfg.sysid, zenoh_connect=cfg.zenoh_connect, signing_key=cfg.signing_key,
             insecure=cfg.insecure, impairment=cfg.impairment, tlog=cfg.tlog, gcs=cfg.gcs,
             busy_poll_us=cfg.busy_poll_us), screen)
-        self.warn = self.ep.warn
+        self.warn = self.endpoint.warn
 
     @property
     def has_peer(self) -> bool:
-        return self.ep.has_peer
+        return self.endpoint.has_peer
 
     @property
     def rejected_invalid(self) -> int:
         """Commands refused as invalid, those the screen refused for another system included."""
-        return self.stats.cmds_rejected_invalid + self.ep.wrong_target
+        return self.stats.cmds_rejected_invalid + self.endpoint.wrong_target
 
     def as_dict(self) -> dict:
         """The counters, the link's refusals included (a command for another system refused
         by the screen counts as received, refused and wrong target, as one the profile
         refuses)."""
-        ep = self.ep
+        endpoint = self.endpoint
         out = asdict(self.stats)
         for k in ("cmds_received", "cmds_rejected_invalid", "cmds_wrong_target"):
-            out[k] += ep.wrong_target
-        return {**out, "cmds_rejected_signature": ep.bad_signature,
-                "frames_malformed": ep.malformed, "frames_malformed_by_kind": ep.malformed_by_kind,
-                "frames_rate_limited": ep.rate_limited, "datagrams_received": ep.datagrams,
-                **ep.rates(), "gcs_msgs_sent": ep.gcs_sent}
+            out[k] += endpoint.wrong_target
+        return {**out, "cmds_rejected_signature": endpoint.bad_signature,
+                "frames_malformed": endpoint.malformed,
+                "frames_malformed_by_kind": endpoint.malformed_by_kind,
+                "frames_rate_limited": endpoint.rate_limited,
+                "datagrams_received": endpoint.datagrams, **endpoint.rates(),
+                "gcs_msgs_sent": endpoint.gcs_sent}
 
     # -- outgoing ---------------------------------------------------------------------------
     def send_state(self, t: float, meas: np.ndarray, resend: bool = False) -> None:
         """The INS measurement ``meas`` = [eta; nu] at simulation time t (s), to the controller
         and the ground station."""
         for m in self.profile.state_messages(t, meas):
-            self.ep.send(m, gcs_too=True)
+            self.endpoint.send(m, gcs_too=True)
         self.stats.state_msgs_sent += 1
         self.stats.state_resends += resend
 
     def send_heartbeat(self) -> None:
         """At most once a second."""
-        self.ep.heartbeat(self.profile.heartbeat, gcs_too=True)
+        self.endpoint.heartbeat(self.profile.heartbeat, gcs_too=True)
 
     def send_gcs(self, t: float, eta: np.ndarray, nu: np.ndarray, R: np.ndarray) -> None:
         """The true state for the ground station (ODOMETRY and friends)."""
-        if self.ep.gcs is not None:
-            self.ep.send_gcs(msg.gcs_messages(round(t * 1e3), eta, nu, R))
+        if self.endpoint.gcs is not None:
+            self.endpoint.send_gcs(msg.gcs_messages(round(t * 1e3), eta, nu, R))
 
     # -- incoming ---------------------------------------------------------------------------
     def poll(self, timeout: float, sim_time: float | None = None) -> list[Command]:
@@ -199,7 +201,7 @@ class PlantLink:
         TIMESYNC is answered with ``sim_time`` (s); while the clock is not running (None) it is
         not answered, so a controller never maps our stamps onto a clock that is not there."""
         cmds: list[Command] = []
-        for m in self.ep.receive(timeout):
+        for m in self.endpoint.receive(timeout):
             kind = m.get_type()
             if kind == self.profile.command_type:
                 self.stats.cmds_received += 1
@@ -216,9 +218,9 @@ class PlantLink:
                 cmds.append(c)
             elif kind == "TIMESYNC" and m.tc1 == 0 and sim_time is not None:
                 # tc1 on the simulation clock, so the controller can map state stamps
-                self.ep.send(d.MAVLink_timesync_message(max(1, round(sim_time * 1e9)), m.ts1))
+                self.endpoint.send(d.MAVLink_timesync_message(max(1, round(sim_time * 1e9)), m.ts1))
                 self.stats.timesync_replies += 1
         return cmds
 
     def close(self) -> None:
-        self.ep.close()
+        self.endpoint.close()

@@ -296,7 +296,7 @@ class PlantService:
 
     def status_line(self) -> str:
         """One line of counters for systemd's STATUS= (``systemctl status``)."""
-        st, ep = self.link.stats, self.link.ep
+        st, ep = self.link.stats, self.link.endpoint
         return (f"{self.cfg.clock} t={self.plant.t:.1f}s{' FAILSAFE' if self.failsafe else ''}; "
                 f"states {st.state_msgs_sent}, cmds accepted {st.cmds_accepted}, refused "
                 f"{self.link.rejected_invalid} invalid / {ep.bad_signature} signature, "

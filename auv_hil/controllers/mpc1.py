@@ -197,12 +197,12 @@ class MPC1(PredictiveController):
 
     def qp_matrices_fast(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
         """The same QP as :meth:`qp_matrices`, from the compiled path of ``compiled``."""
-        from auv_hil.controllers import compiled as fm
+        from auv_hil.controllers import compiled  # numba: only on the compiled path
 
         t = self.tuning
         prof = self.profile
         t0 = time.perf_counter() if prof is not None else 0.0
-        A, Hk, ok = fm.lpv_AH(self._packed, eta, nu, self.Ts)
+        A, Hk, ok = compiled.lpv_AH(self._packed, eta, nu, self.Ts)
         if prof is not None:
             t1 = time.perf_counter()
             prof["model_us"].append((t1 - t0) * 1e6)
@@ -211,9 +211,9 @@ class MPC1(PredictiveController):
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
         dy = self.output_increment(eta, nu, Hk)
         if t.P == "dare":
-            At, Bt = (fm.augmented_integrated(A, self._B, Hk) if self.integrated
-                      else fm.augmented(A, self._B, Hk))
-            P, conv = (fm.dare_newton(At, Bt, self._Qx, self.R, self._P)
+            At, Bt = (compiled.augmented_integrated(A, self._B, Hk) if self.integrated
+                      else compiled.augmented(A, self._B, Hk))
+            P, conv = (compiled.dare_newton(At, Bt, self._Qx, self.R, self._P)
                        if self._P is not None else (None, False))
             if not conv:
                 P = dare(At, Bt, self._Qx, self.R)
@@ -224,10 +224,9 @@ class MPC1(PredictiveController):
         if prof is not None:
             t2 = time.perf_counter()
             prof["terminal_us"].append((t2 - t1) * 1e6)
-        Hq, fq, thr, lo_t, hi_t = fm.qp_build(A, self._B, Hk, np.concatenate((dnu, eta)), dy,
-                                              reference_horizon(eta_ref, t.N), self._qd, P,
-                                              self._rd, t.N, t.Nu, t.theta_max,
-                                              self.integrated)
+        Hq, fq, thr, lo_t, hi_t = compiled.qp_build(
+            A, self._B, Hk, np.concatenate((dnu, eta)), dy, reference_horizon(eta_ref, t.N),
+            self._qd, P, self._rd, t.N, t.Nu, t.theta_max, self.integrated)
         if prof is not None:
             prof["prediction_us"].append((time.perf_counter() - t2) * 1e6)
         lo_u, hi_u = self.limits.bounds(self.tau_prev)

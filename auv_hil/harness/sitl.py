@@ -114,7 +114,7 @@ def run_sitl(opt: SitlOptions) -> dict:
             opt.ardusub_sitl, opt.controller, opt.scenario,
             speedup=opt.speedup or fw.DEFAULT_SPEEDUP, tlog=opt.tlog, plot=opt.plot,
             extra_params=dict(opt.ardusub_params)))
-    sc = load_scenario(opt.scenario)
+    scenario = load_scenario(opt.scenario)
     port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)
     url = f"{opt.transport}://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory(prefix="auv-hil-sitl-") as tmp:
@@ -124,7 +124,7 @@ def run_sitl(opt: SitlOptions) -> dict:
         t0 = time.monotonic()
         plant = subprocess.Popen(plant_cmd, env=env, stderr=subprocess.PIPE, text=True)
         bridge = subprocess.Popen(bridge_cmd, env=env, stderr=subprocess.PIPE, text=True)
-        limit = 600.0 if opt.clock == "lockstep" else sc.duration_s + 60.0
+        limit = 600.0 if opt.clock == "lockstep" else scenario.duration_s + 60.0
         _, bridge_err = _supervise(plant, bridge, limit)
         wall = time.monotonic() - t0
         if not (d / "bridge.json").exists():
@@ -137,13 +137,13 @@ def run_sitl(opt: SitlOptions) -> dict:
         cut = frames + 1 if failure else len(rec["t"])   # a failed plant: its log ends there
         log = RunLog(rec["t"][:cut], rec["x"][:cut], rec["ref"][:cut], rec["tau"][:cut - 1],
                      np.zeros(0), failure=failure)
-    if frames < sc.n_control and not failure:
-        raise ServiceError(f"sitl: only {frames} of {sc.n_control} frames ran")
+    if frames < scenario.n_control and not failure:
+        raise ServiceError(f"sitl: only {frames} of {scenario.n_control} frames ran")
     sent = bs["cmds_sent"] + bs["cmd_resends"]
     lost = max(0, sent - ps["cmds_received"])
     out = {"transport": opt.transport, "clock": opt.clock, "controller": opt.controller,
            "autopilot": opt.autopilot,
-           "scenario": sc.name, **metrics(log), "duration_s": sc.duration_s,
+           "scenario": scenario.name, **metrics(log), "duration_s": scenario.duration_s,
            "wall_s": ps["loop_wall_s"], "session_wall_s": wall,
            "real_time_factor": ps["real_time_factor"], "state_msgs": ps["state_msgs_sent"],
            "cmd_msgs": sent, "cmds_lost": lost,
@@ -152,7 +152,7 @@ def run_sitl(opt: SitlOptions) -> dict:
            "services": {"plant": ps, "bridge": bs}}
     if opt.plot:
         from auv_hil.offline.compare import plot
-        plot({opt.controller: log}, f"sitl {opt.transport}/{opt.clock}: {sc.name}", opt.plot)
+        plot({opt.controller: log}, f"sitl {opt.transport}/{opt.clock}: {scenario.name}", opt.plot)
     return out
 
 

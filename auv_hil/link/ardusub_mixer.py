@@ -51,21 +51,21 @@ def mix(factors: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.clip(rpt + yfl, -1.0, 1.0)
 
 
-def manual_to_pwm(th: Thrusters, axes: dict[str, int], gain: float) -> np.ndarray:
+def manual_to_pwm(thrusters: Thrusters, axes: dict[str, int], gain: float) -> np.ndarray:
     """The thruster PWM (us, integers) ArduSub outputs in MANUAL for stick values ``axes``."""
-    out = mix(th.factors, axis_inputs(axes, gain))
-    return np.round(th.pwm_neutral + th.pwm_half_range * out)
+    out = mix(thrusters.factors, axis_inputs(axes, gain))
+    return np.round(thrusters.pwm_neutral + thrusters.pwm_half_range * out)
 
 
 class ThrusterScale:
     """Wrench <-> MANUAL_CONTROL through ArduSub's mixer and the vehicle's thrusters."""
 
-    def __init__(self, th: Thrusters, gain: float = DEFAULT_JS_GAIN) -> None:
+    def __init__(self, thrusters: Thrusters, gain: float = DEFAULT_JS_GAIN) -> None:
         if not 0 < gain <= 1:
             raise ValueError(f"joystick gain must be in (0, 1], got {gain}")
-        self.th, self.gain = th, gain
-        self.A_pinv = np.linalg.pinv(th.A)
-        self.F_pinv = np.linalg.pinv(th.factors)
+        self.thrusters, self.gain = thrusters, gain
+        self.A_pinv = np.linalg.pinv(thrusters.A)
+        self.F_pinv = np.linalg.pinv(thrusters.factors)
         self.max_wrench = np.array([self.applied(self._full(i)) [i] for i in range(6)])
 
     def _full(self, axis: int) -> dict[str, int]:
@@ -76,12 +76,12 @@ class ThrusterScale:
 
     def applied(self, axes: dict[str, int]) -> np.ndarray:
         """The body wrench (N, N m) the vehicle applies for stick values ``axes``."""
-        return self.th.wrench(manual_to_pwm(self.th, axes, self.gain))
+        return self.thrusters.wrench(manual_to_pwm(self.thrusters, axes, self.gain))
 
     def to_manual(self, tau: np.ndarray) -> tuple[dict[str, int], np.ndarray]:
         """Stick values for the wrench tau, and a mask of the axes whose stick was clipped."""
         f = self.A_pinv @ np.asarray(tau, float)
-        o = self.th.output_of_thrust(f)
+        o = self.thrusters.output_of_thrust(f)
         u = self.F_pinv @ o          # roll, pitch, yaw, throttle, forward, lateral
         raw = {"x": 1000 * u[4] / self.gain, "y": 1000 * u[5] / self.gain,
                "z": 500 + 500 * u[3] / self.gain, "t": PITCH_ROLL_COUNTS * u[0],
