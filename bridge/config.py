@@ -32,6 +32,7 @@ class BridgeConfig(ServiceConfig):
     controller: str = option(choices=sorted(PRESETS))
     connect: str = option(metavar="URL", help="udp://HOST:PORT or zenoh://HOST:PORT of the vehicle")
     scenario: str = option(help="scenario giving the vehicle model, Ts and the reference schedule")
+    # None: the default for the peer, set at construction (so a config always has its clock)
     clock: str | None = option(None, choices=CLOCKS,
                                help="default lockstep (realtime with --autopilot ardusub)")
     autopilot: str = option(
@@ -86,15 +87,14 @@ class BridgeConfig(ServiceConfig):
     max_predict: float = 0.25
 
     def __post_init__(self) -> None:
-        super().__post_init__()
         if self.clock is None:
             self.clock = clock_for(None, self.autopilot == "ardusub")
 
     def ardusub_options(self) -> ArduSubOptions:
         """What the ArduSub link takes from these settings."""
         return ArduSubOptions(target_system=self.target_system,
-                              manual_max=self.manual_max_wrench,
-                              manual_max_given=self.manual_max_given, arm=self.arm,
+                              manual_max=self.manual_max,
+                              manual_max_given=self.manual_max_wrench is not None, arm=self.arm,
                               origin=self.local_origin,
                               firmware_delay_s=self.firmware_delay_ms / 1e3)
 

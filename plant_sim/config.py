@@ -33,6 +33,7 @@ class PlantConfig(ServiceConfig):
     [X Y Z K M N] in N and N m. A field with an ``option`` is a flag, a TOML key and a check."""
 
     scenario: str = option(help="built-in scenario or TOML path")
+    # None: the default for the peer, set at construction (so a config always has its clock)
     clock: str | None = option(None, choices=CLOCKS,
                                help="default lockstep (realtime with --profile ardusub)")
     profile: str = option(
@@ -83,7 +84,6 @@ class PlantConfig(ServiceConfig):
     resend_timeout: float = 0.5
 
     def __post_init__(self) -> None:
-        super().__post_init__()
         if self.clock is None:
             self.clock = clock_for(None, self.profile == "ardusub")
 

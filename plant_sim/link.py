@@ -102,7 +102,7 @@ class NativeVehicle:
 
 class ArduSubVehicle:
     """An armed ArduSub in MANUAL mode: ATTITUDE + LOCAL_POSITION_NED out (time_boot_ms =
-    simulation time), MANUAL_CONTROL in, scaled by ``manual_max_wrench``."""
+    simulation time), MANUAL_CONTROL in, scaled by ``manual_max`` (``--manual-max-wrench``)."""
 
     command_type = "MANUAL_CONTROL"
     command_cls = d.MAVLink_manual_control_message
@@ -110,7 +110,7 @@ class ArduSubVehicle:
 
     def __init__(self, cfg: PlantConfig) -> None:
         self.sysid = cfg.sysid
-        self.manual_max = np.asarray(cfg.manual_max_wrench, float)
+        self.manual_max = np.asarray(cfg.manual_max, float)
         self._count = 0
 
     def heartbeat(self) -> d.MAVLink_message:

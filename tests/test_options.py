@@ -94,12 +94,14 @@ def test_defaults_from_the_command_line_equal_the_config_defaults():
                                                   "--listen", "udp://127.0.0.1:9"]))
     assert plant == PlantConfig(scenario="no-current", listen="udp://127.0.0.1:9")
     assert (plant.clock, plant.command_timeout, plant.wait_for_controller,
-            plant.manual_max_given) == ("lockstep", 0.5, True, False)
+            plant.manual_max_wrench) == ("lockstep", 0.5, True, None)
+    assert plant.manual_max == (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
     bridge = from_args(BridgeConfig, p.parse_args(
         ["bridge", "--controller", "mpc1", "--scenario", "no-current", "--connect",
          "udp://127.0.0.1:9", "--autopilot", "ardusub", "--no-arm",
          "--manual-max-wrench", "1,2,3,4,5,6", "--operator-envelope", "200,20"]))
-    assert bridge.clock == "realtime" and bridge.arm is False and bridge.manual_max_given
+    assert bridge.clock == "realtime" and bridge.arm is False
+    assert bridge.ardusub_options().manual_max_given
     assert bridge.operator_envelope == Envelope(x=200.0, y=200.0, z_max=20.0)
     assert bridge.ardusub_options().manual_max == (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
 
@@ -113,6 +115,10 @@ def test_operator_envelope_from_a_file(tmp_path):
                            "udp://127.0.0.1:9", *file_args(sub, str(f), [])])
     assert from_args(BridgeConfig, args).operator_envelope == Envelope(
         x=3.0, y=3.0, z_min=-1.0, z_max=1.0, yaw=1.5)
+    f.write_text("operator_envelope = 200\n")     # one number: the XY form
+    args = sub.parse_args(["--controller", "mpc1", "--scenario", "no-current", "--connect",
+                           "udp://127.0.0.1:9", *file_args(sub, str(f), [])])
+    assert from_args(BridgeConfig, args).operator_envelope == Envelope(x=200.0, y=200.0)
     f.write_text("operator_envelope = [3, 3, 1]\n")
     with pytest.raises(ConfigError, match="--operator-envelope must be 1, 2 or 4"):
         file_args(sub, str(f), [])

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from auv_hil.errors import ConfigError
 from auv_hil.link.endpoint import MAX_BUSY_POLL_US
@@ -67,8 +67,8 @@ class ServiceConfig:
         help="before each blocking wait on the link, poll it without sleeping for up to US "
         "microseconds (default 0: never spin). For a service that owns a core (--cpu): it "
         "trades that core for a shorter wake-up")
-    # None: not given (the bridge then scales by the vehicle's thrusters when it can); after
-    # __post_init__ always the scale, and manual_max_given says whether it was given
+    # None: not given (the bridge then scales by the vehicle's thrusters when it can); the scale
+    # in force is manual_max
     manual_max_wrench: tuple[float, ...] | None = option(
         None, type=Vector(6), metavar="X,Y,Z,K,M,N", unit="N, N m", rule=ardusub.check_scale,
         help="ardusub: the wrench (N, N m) of a full MANUAL_CONTROL deflection per axis "
@@ -80,12 +80,12 @@ class ServiceConfig:
         "signed frames, refuse replays")
     insecure: bool = option(False, switch=True, group=SECURITY,
                             help="allow a non-loopback address without a signing key")
-    manual_max_given: bool = field(default=False, init=False)
 
-    def __post_init__(self) -> None:
-        self.manual_max_given = self.manual_max_wrench is not None
-        if self.manual_max_wrench is None:
-            self.manual_max_wrench = ardusub.DEFAULT_MANUAL_MAX
+    @property
+    def manual_max(self) -> tuple[float, ...]:
+        """The MANUAL_CONTROL scale (N, N m per full deflection): given, or ArduSub's default."""
+        return (ardusub.DEFAULT_MANUAL_MAX if self.manual_max_wrench is None
+                else tuple(self.manual_max_wrench))
 
 
 def add_impairment_args(p: argparse.ArgumentParser) -> None:

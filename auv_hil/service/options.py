@@ -114,6 +114,10 @@ class Parsed:
     def vector_len(self) -> str:
         return self.vector.vector_len
 
+    @property
+    def counts(self) -> tuple[int, ...]:
+        return self.vector.counts
+
     def named(self, what: str) -> Parsed:
         return Parsed(self.vector.named(what), self.build, self.cls)
 

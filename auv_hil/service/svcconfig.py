@@ -7,8 +7,12 @@ the command line wins** over the file (for repeatable flags such as ``--outage``
 line replaces the file's list). Errors name the file and the key.
 
 TOML types: strings for paths and URLs, numbers for numeric flags, ``true``/``false`` for
-switches, arrays of numbers for vector flags (``max_wrench = [800, 800, 800, 300, 300, 300]``),
-and arrays of such arrays for repeatable vector flags (``outage = [[5.0, 1.0]]``).
+switches, arrays of numbers for vector flags (``max_wrench = [800, 800, 800, 300, 300, 300]``;
+a plain number where one value will do, ``operator_envelope = 200``), and arrays of such arrays
+for repeatable vector flags (``outage = [[5.0, 1.0]]``).
+
+The flags themselves, and so the keys, come from the services' config classes, one declaration
+per option (``auv_hil.service.options``).
 """
 
 from __future__ import annotations
@@ -36,6 +40,9 @@ def _scalar(where: str, action: argparse.Action, v) -> str:
     vector = getattr(action.type, "vector_len", None)
     numeric = action.type is int or getattr(action.type, "numeric", False)
     if vector is not None:
+        if 1 in getattr(action.type, "counts", ()) and isinstance(v, int | float) \
+                and not isinstance(v, bool):
+            v = [v]            # a vector that may be one number: the number itself will do
         if not isinstance(v, list) or not all(
                 isinstance(x, int | float) and not isinstance(x, bool) for x in v):
             raise ConfigError(f"{where}: expected an array of {vector} numbers, got {v!r}")
