@@ -41,25 +41,25 @@ class Impairment:
         """``inner`` itself when nothing is impaired, else an :class:`Impaired` around it."""
         if not self.active:
             return inner
-        return Impaired(inner, self.latency_ms, self.jitter_ms, self.loss, self.reorder,
-                        self.seed, self.outages)
+        return Impaired(inner, self)
 
 
 class Impaired(Transport):
-    def __init__(self, inner: Transport, latency_ms: float = 0.0, jitter_ms: float = 0.0,
-                 loss: float = 0.0, reorder: float = 0.0, seed: int = 0,
-                 outages: tuple[tuple[float, float], ...] = ()) -> None:
-        for name, v, hi in (("latency_ms", latency_ms, 1e4), ("jitter_ms", jitter_ms, 1e4),
-                            ("loss", loss, 1.0), ("reorder", reorder, 1.0)):
+    """``inner`` behind the seeded impairment ``imp`` (see the module)."""
+
+    def __init__(self, inner: Transport, imp: Impairment) -> None:
+        for name, v, hi in (("latency_ms", imp.latency_ms, 1e4),
+                            ("jitter_ms", imp.jitter_ms, 1e4), ("loss", imp.loss, 1.0),
+                            ("reorder", imp.reorder, 1.0)):
             if not (0.0 <= v <= hi):
                 raise ValueError(f"{name} must be in [0, {hi:g}], got {v}")
         self.inner, self.url = inner, inner.url
-        self.latency, self.jitter = latency_ms / 1e3, jitter_ms / 1e3
-        self.loss, self.reorder = loss, reorder
-        self.seed = seed
+        self.latency, self.jitter = imp.latency_ms / 1e3, imp.jitter_ms / 1e3
+        self.loss, self.reorder = imp.loss, imp.reorder
+        self.seed = imp.seed
         self._rngs: dict[int, np.random.Generator] = {}
         self.sent = self.dropped = self.reordered = self.outage_dropped = 0
-        self.outages = tuple(outages)   # (start, duration) s after the first datagram: link down
+        self.outages = tuple(imp.outages)   # (start, duration) s after the first datagram
         self._t_first: float | None = None
         self._heap: list = []
         self._seq = itertools.count()
