@@ -81,6 +81,7 @@ class Vector:
         return c[0] if len(c) == 1 else f"{', '.join(c[:-1])} or {c[-1]}"
 
     def named(self, what: str) -> Vector:
+        """This type, its messages naming the flag ``what``."""
         return Vector(self.counts, what)
 
     def __call__(self, text: str) -> list[float]:
@@ -112,13 +113,16 @@ class Parsed:
 
     @property
     def vector_len(self) -> str:
+        """The counts, as words (svcconfig's message)."""
         return self.vector.vector_len
 
     @property
     def counts(self) -> tuple[int, ...]:
+        """How many numbers the vector may have."""
         return self.vector.counts
 
     def named(self, what: str) -> Parsed:
+        """This type, its messages naming the flag ``what``."""
         return Parsed(self.vector.named(what), self.build, self.cls)
 
     def __call__(self, text: str) -> Any:
@@ -161,6 +165,7 @@ class Option:
     rule: Callable[[Any], None] | None = None   # more checks on the typed value (ConfigError)
 
     def flag_for(self, name: str) -> str:
+        """The long flag of field ``name``."""
         return self.flag or "--" + name.replace("_", "-")
 
     def check(self, name: str, value: Any) -> None:
@@ -190,16 +195,19 @@ class Nested:
     options: dict[str, Option]
 
     def add_to(self, p: argparse.ArgumentParser) -> None:
+        """The fields' flags, in a group of their own."""
         g = p.add_argument_group(self.title)
         for name, opt in self.options.items():
             _add(g, name, opt)
 
     def from_args(self, args: argparse.Namespace):
+        """The dataclass from parsed arguments (its defaults for the flags not given)."""
         kw = {name: v for name, opt in self.options.items()
               if (v := _value(args, name, opt)) is not None}
         return self.cls(**kw)
 
     def check(self, name: str, value: Any) -> None:
+        """ConfigError naming ``name.field`` unless each field holds what its option takes."""
         for sub, opt in self.options.items():
             opt.check(f"{name}.{sub}", getattr(value, sub))
 
@@ -227,10 +235,12 @@ def declared(cls: type) -> list[tuple[str, Option | Nested]]:
 
 
 def _dest(name: str, opt: Option) -> str:
+    """argparse's dest, and so the TOML key: the flag's long name in snake_case."""
     return opt.flag_for(name).lstrip("-").replace("-", "_")
 
 
 def _add(p, name: str, opt: Option) -> None:
+    """The argparse option of field ``name`` on ``p`` (a parser or a group)."""
     flag = opt.flag_for(name)
     kw: dict[str, Any] = {"dest": _dest(name, opt), "help": opt.help}
     if opt.switch:
@@ -268,15 +278,15 @@ def _value(args: argparse.Namespace, name: str, opt: Option) -> Any:
     return _tuples(v)
 
 
-def from_args(cls: type, args: argparse.Namespace, **extra: Any):
+def from_args(cls: type, args: argparse.Namespace):
     """``cls`` from parsed arguments: each declared field from its flag (its default when not
-    given), with ``extra`` fields set by the caller."""
+    given)."""
     kw: dict[str, Any] = {}
     for name, opt in declared(cls):
         v = opt.from_args(args) if isinstance(opt, Nested) else _value(args, name, opt)
         if v is not None:
             kw[name] = v
-    return cls(**kw, **extra)
+    return cls(**kw)
 
 
 def check_options(cfg: Any) -> None:
