@@ -70,8 +70,9 @@ class Envelope:
         finite = all(math.isfinite(v) for v in (self.x, self.y, self.z_min, self.z_max, self.yaw))
         if not (finite and self.x > 0 and self.y > 0 and self.yaw > 0
                 and self.z_min < self.z_max):
-            raise ConfigError(f"operator envelope must have |x|, |y| and |yaw| bounds > 0 and "
-                              f"z_min < z_max, all finite, got {self}")
+            raise ConfigError(f"operator envelope needs finite bounds, |x|, |y| and |yaw| > 0 and "
+                              f"z_min < z_max; got x {self.x:g}, y {self.y:g}, z from "
+                              f"{self.z_min:g} to {self.z_max:g}, yaw {self.yaw:g}")
 
     @classmethod
     def from_values(cls, v: Sequence[float]) -> Envelope:

@@ -11,7 +11,7 @@ from auv_hil.link.wire.signing import load_key
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle, require_thrusters
 from auv_hil.service.clocks import CLOCKS, clock_for
-from auv_hil.service.flags import ServiceConfig, nonneg, number, positive
+from auv_hil.service.flags import ServiceConfig, nonneg, positive
 from auv_hil.service.options import Vector, check_options, option
 from auv_hil.service.runtime import check_output_dirs
 
@@ -20,6 +20,11 @@ RELEASES = ("thrust", "start", "never")   # ardupilot-json: when the moored vehi
 # An absurd-wrench guard, not a thruster model: commands beyond it are refused, never applied.
 DEFAULT_MAX_WRENCH = (2000.0, 2000.0, 2000.0, 1000.0, 1000.0, 1000.0)
 MAX_HOME_DEPTH = 1000.0   # m: deeper than any site this plant stands for
+
+
+def _home_depth_ok(depth: float) -> None:
+    if depth > MAX_HOME_DEPTH:
+        raise ConfigError(f"home_depth must be in [0, {MAX_HOME_DEPTH:g}] m, got {depth}")
 
 
 def _positive_entries(w: tuple[float, ...]) -> None:
@@ -48,7 +53,7 @@ class PlantConfig(ServiceConfig):
         "first runs (thrust, the default), not at all (start) or for good (never: a bench "
         "test); the scenario's clock starts at the release")
     home_depth: float = option(
-        0.0, type=number(0.0, MAX_HOME_DEPTH), metavar="M", unit="m",
+        0.0, type=nonneg, metavar="M", unit="m", rule=_home_depth_ok,
         help="ardupilot-json: the scenario's z = 0 is this far below the firmware's home, the "
         "sea surface (default 0)")
     listen: str = option(metavar="URL",

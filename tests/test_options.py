@@ -125,8 +125,8 @@ def test_operator_envelope_from_a_file(tmp_path):
 
 
 @pytest.mark.parametrize("value, needle", [
-    ("0", "--operator-envelope: operator envelope must have"),
-    ("10,-2", "--operator-envelope: operator envelope must have"),
+    ("0", "argument --operator-envelope: operator envelope needs finite bounds"),
+    ("10,-2", "z from 0 to -2"),
     ("1,2,3", "--operator-envelope must be 1, 2 or 4"),
     ("wide", "--operator-envelope must be 1, 2 or 4"),
 ])

@@ -130,7 +130,7 @@ class Parsed:
         try:
             return self.build(values)
         except ConfigError as exc:
-            raise argparse.ArgumentTypeError(f"{self.vector.what}: {exc}") from None
+            raise argparse.ArgumentTypeError(str(exc)) from None
 
     def check(self, name: str, value: Any, unit: str = "") -> None:
         if not isinstance(value, self.cls):
