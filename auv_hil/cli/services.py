@@ -35,13 +35,14 @@ def _plant(sub) -> None:
 
 
 def _run_plant(args) -> int:
-    from plant_sim.json_physics import JsonPhysicsService
-    from plant_sim.service import PlantService
-
+    # the services are imported when run, not when the parser is built (and the JSON physics,
+    # which loads numba, only for its profile: --kernels numpy never loads it)
     start_service(args)
     cfg = from_args(PlantConfig, args)
     if cfg.profile == "ardupilot-json":
+        from plant_sim.json_physics import JsonPhysicsService
         return serve("plant", cfg, JsonPhysicsService, args)
+    from plant_sim.service import PlantService
     return serve("plant", cfg, PlantService, args)
 
 
