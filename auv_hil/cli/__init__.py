@@ -10,7 +10,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from auv_hil.cli import commands as cmd
+from auv_hil.cli import services as svc
 from auv_hil.errors import ConfigError, NumericalError, ServiceError
+from auv_hil.service.svcconfig import expand_config
 
 
 class _Parser(argparse.ArgumentParser):
@@ -21,13 +24,11 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from auv_hil.cli import commands as cmd
-
+    """The ``auv-hil`` parser with every subcommand registered (``subcommands``: by name)."""
     p = _Parser(prog="auv-hil", description="MAVLink HIL bridge and simulator for AUV dynamic "
                 "positioning with the velocity-form LPV-MPC (Jimoh, Yue & Kucukdemiral 2023).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser,
                            metavar="COMMAND")
-    from auv_hil.cli import services as svc
     for register in (*cmd.REGISTRY, *svc.REGISTRY):
         register(sub)
     p.subcommands = sub.choices  # type: ignore[attr-defined]  # for svcconfig
@@ -36,7 +37,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``auv-hil`` console script."""
-    from auv_hil.service.svcconfig import expand_config
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     try:

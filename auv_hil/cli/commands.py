@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from auv_hil.controllers import PRESETS
 from auv_hil.service.flags import floats, positive
+from auv_hil.service.runtime import write_json
 
 
 def _simulate(sub) -> None:
@@ -38,7 +40,6 @@ def _run_simulate(args: argparse.Namespace) -> int:
 
 
 def _controller_list(text: str) -> list[str]:
-    from auv_hil.controllers import PRESETS
     names = [n.strip() for n in text.split(",") if n.strip()]
     bad = [n for n in names if n not in PRESETS]
     if not names or bad:
@@ -65,7 +66,6 @@ def _compare(sub) -> None:
 
 def _run_compare(args: argparse.Namespace) -> int:
     from auv_hil.offline.compare import compare, markdown_table, plot
-    from auv_hil.service.runtime import write_json
     report, logs = compare(args.scenario, args.controllers, args.qp, args.seed)
     print(markdown_table(report))
     if args.json:
@@ -158,7 +158,6 @@ def _scenario_list(text: str) -> list[str]:
 def _run_campaign(args: argparse.Namespace) -> int:
     from auv_hil.offline import envelope as env
     from auv_hil.offline.campaign import campaign, parse_vary, plot
-    from auv_hil.service.runtime import write_json
     vary = [parse_vary(v) for v in args.vary]
     envelope = None
     if args.envelope is not None:

@@ -7,6 +7,7 @@ import math
 
 from auv_hil.controllers import PRESETS
 from auv_hil.link.transport.base import check_exposure
+from auv_hil.link.transport.zenoh_link import run_router
 from auv_hil.service.clocks import clock_for
 from auv_hil.service.flags import (
     add_impairment_args,
@@ -215,7 +216,6 @@ def _router(sub) -> None:
 
 
 def _run_router(args) -> int:
-    from auv_hil.link.transport.zenoh_link import run_router
     check_exposure([args.listen], False, args.insecure, "zenoh-router")
     run_router(args.listen, StopFlag().install())
     return 0
