@@ -13,6 +13,7 @@ import pytest
 
 from auv_hil.cli import build_parser
 from auv_hil.errors import ConfigError
+from auv_hil.link.transport.impair import Impairment
 from auv_hil.service.flags import ServiceConfig, positive
 from auv_hil.service.options import (
     Vector,
@@ -152,6 +153,12 @@ def test_check_rules_name_the_field():
     with pytest.raises(ConfigError, match="operator_envelope must be of type Envelope"):
         BridgeConfig(controller="mpc1", connect="udp://127.0.0.1:9", scenario="x",
                      operator_envelope=(3.0, 3.0, 1.0, 1.5)).validate()
+    with pytest.raises(ConfigError, match="impairment.loss must be a finite number >= 0 and <= 1"):
+        PlantConfig(scenario="x", listen="udp://127.0.0.1:9",
+                    impairment=Impairment(loss=1.5)).validate()
+    with pytest.raises(ConfigError, match=r"impairment.outages needs 2 finite values \(s\)"):
+        PlantConfig(scenario="x", listen="udp://127.0.0.1:9",
+                    impairment=Impairment(outages=((1.0,),))).validate()
     with pytest.raises(ConfigError, match="the ground-station link is udp"):
         BridgeConfig(controller="mpc1", connect="udp://127.0.0.1:9", scenario="x",
                      gcs="tcp://h:1").validate()
