@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -73,6 +74,18 @@ class NativeLink:
         return None
 
 
+@dataclass(frozen=True, kw_only=True)
+class ArduSubOptions:
+    """How the bridge commands an ArduSub vehicle (``BridgeConfig.ardusub_options``)."""
+
+    target_system: int
+    manual_max: tuple[float, ...]       # N, N m: the linear MANUAL_CONTROL scale, full deflection
+    manual_max_given: bool = False      # the user gave it: never the thrusters' scale instead
+    arm: bool = True                    # set MANUAL and arm once it has a position
+    origin: tuple[float, ...] = (0.0, 0.0, 0.0)   # scenario-frame NED of the EKF origin (m)
+    firmware_delay_s: float = 0.012     # MANUAL_CONTROL -> thrusters, vehicle time
+
+
 class ArduSubLink:
     """An ArduSub vehicle: we are a GCS (sysid 255) sending MANUAL_CONTROL with six axes."""
 
@@ -82,16 +95,13 @@ class ArduSubLink:
                  d.MAVLINK_MSG_ID_COMMAND_ACK, d.MAVLINK_MSG_ID_PARAM_VALUE,
                  d.MAVLINK_MSG_ID_STATUSTEXT, d.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
 
-    def __init__(self, target_system: int, manual_max: tuple[float, ...],
-                 thrusters: Thrusters | None = None, manual_max_given: bool = False,
-                 arm: bool = True, origin: tuple[float, ...] = (0.0, 0.0, 0.0),
-                 firmware_delay_s: float = 0.012) -> None:
-        self.target_system = target_system
-        self.w_max = np.asarray(manual_max, float)
-        self.thrusters, self.manual_max_given = thrusters, manual_max_given
-        self.origin = np.asarray(origin, float)
-        self.session = ArduSubSession(target_system, self.sysid, arm=arm,
-                                      fw_latency_s=firmware_delay_s)
+    def __init__(self, options: ArduSubOptions, thrusters: Thrusters | None = None) -> None:
+        self.target_system = options.target_system
+        self.w_max = np.asarray(options.manual_max, float)
+        self.thrusters, self.manual_max_given = thrusters, options.manual_max_given
+        self.origin = np.asarray(options.origin, float)
+        self.session = ArduSubSession(options.target_system, self.sysid, arm=options.arm,
+                                      fw_latency_s=options.firmware_delay_s)
         self.scale: ThrusterScale | None = None
         self._scale_chosen = False
         self._waiting: str | None = "starting"
@@ -116,15 +126,15 @@ class ArduSubLink:
         if m.get_type() == "HEARTBEAT":
             self._vehicle_heartbeat(m)
             return None
-        st = self.assembler.add(m)
-        if st is None or not self.ready():
+        state = self.assembler.add(m)
+        if state is None or not self.ready():
             return None
-        if self.t0_us is None or st.t_usec < self.t0_us:
-            self.t0_us = st.t_usec
+        if self.t0_us is None or state.t_usec < self.t0_us:
+            self.t0_us = state.t_usec
         self._arrival = time.monotonic()
-        eta = st.eta.copy()
+        eta = state.eta.copy()
         eta[:3] += self.origin
-        return State(st.t_usec - self.t0_us, eta, st.nu, st.reset_counter)
+        return State(state.t_usec - self.t0_us, eta, state.nu, state.reset_counter)
 
     def ready(self) -> bool:
         """Whether to command now; says why not when that changes (and every few seconds)."""
@@ -199,9 +209,9 @@ class ArduSubLink:
                            f"MANUAL_CONTROL on {''.join(names)} (max {self.w_max.tolist()})")
         m = ardusub.manual_control(self.target_system, axes)
         if self.scale is not None:
-            pwm = manual_to_pwm(self.scale.th, axes, self.scale.gain)
+            pwm = manual_to_pwm(self.scale.thrusters, axes, self.scale.gain)
             self.session.note_command(st.t_usec + (self.t0_us or 0), pwm)
-            return m, self.scale.th.wrench(pwm)
+            return m, self.scale.thrusters.wrench(pwm)
         return m, ardusub.manual_to_wrench(m, self.w_max)
 
     def counters(self) -> dict:

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+from auv_hil.controllers import PRESETS
 from auv_hil.errors import ConfigError
 from auv_hil.service.flags import floats, positive
+from auv_hil.service.runtime import write_json
 
 
 def _simulate(sub) -> None:
@@ -39,7 +41,6 @@ def _run_simulate(args: argparse.Namespace) -> int:
 
 
 def _controller_list(text: str) -> list[str]:
-    from auv_hil.controllers import PRESETS
     names = [n.strip() for n in text.split(",") if n.strip()]
     bad = [n for n in names if n not in PRESETS]
     if not names or bad:
@@ -66,7 +67,6 @@ def _compare(sub) -> None:
 
 def _run_compare(args: argparse.Namespace) -> int:
     from auv_hil.offline.compare import compare, markdown_table, plot
-    from auv_hil.service.runtime import write_json
     report, logs = compare(args.scenario, args.controllers, args.qp, args.seed)
     print(markdown_table(report))
     if args.json:

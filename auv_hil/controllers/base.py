@@ -25,6 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from auv_hil.controllers.condense import InputConstraints
+from auv_hil.controllers.qp import QPResult, make_qp
+from auv_hil.controllers.tuning import diag6
 from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
 from auv_hil.model.packing import check_kernels, pack_model
@@ -165,8 +168,6 @@ class Controller(ABC):
 
     def _solve(self, qp, H, f, A, lo, hi):
         """Run the QP, time it, record status; returns the solution or None (failure counted)."""
-        from auv_hil.controllers.qp import QPResult
-
         t0 = time.perf_counter()
         if self._qp_fault is not None and self._qp_fault():
             res = QPResult(None, "injected failure", 0, False)
@@ -191,10 +192,6 @@ class PredictiveController(Controller):
 
     def __init__(self, model: Model, Ts: float, tuning, kernels: str = "compiled",
                  input_limits: bool = True) -> None:
-        from auv_hil.controllers.condense import InputConstraints
-        from auv_hil.controllers.qp import make_qp
-        from auv_hil.controllers.tuning import diag6
-
         super().__init__(model, Ts)
         self.kernels = check_kernels(kernels)
         self.tuning = t = tuning
