@@ -5,6 +5,7 @@ the MPC, the integrated output increment against the frozen LPV model."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -197,51 +198,56 @@ sigma = [1e-3, 1e-3, 1e-3, 5e-4, 5e-4, 5e-4, 5e-3, 5e-3, 5e-3, 1e-3, 1e-3, 1e-3]
 """
 
 
-def test_a_restarted_bridge_redocks_a_risen_hull_without_overshoot(tmp_path):
+def _vehicle_t(svc) -> float:
+    """The plant's vehicle time from its last STATUS= line (sent once a second), -1 before."""
+    m = re.search(r"t=([0-9.]+)s", svc.status)
+    return float(m.group(1)) if m else -1.0
+
+
+DOCKED_M = 0.02     # "docked": mean position error over the last second, per axis
+
+
+@pytest.mark.slow
+def test_a_restarted_bridge_redocks_a_risen_hull_without_overshoot(tmp_path, services):
     """Bridge SIGKILL mid-run: the plant fails safe (zero wrench) and the buoyant hull rises
     about 1 m until a new bridge is up. The new controller plans the way back from where the
-    hull is: overshoot at most 20 % of the distance, no roll-over, docked again."""
+    hull is: no overshoot past the target depth beyond the docking tolerance, no roll-over,
+    docked again. Every wait is on the plant's own clock (its STATUS= line), none on a sleep."""
     import json
     import signal
-    import subprocess
-    import time
 
-    from auv_hil.harness.procs import free_port, service_cmd, service_env
+    from auv_hil.harness.procs import free_port
 
     sc = tmp_path / "restart.toml"
     sc.write_text(RESTART_SCENARIO)
     url = f"udp://127.0.0.1:{free_port()}"
     ready, stats, rec = tmp_path / "ready", tmp_path / "plant.json", tmp_path / "rec.npz"
-    env = service_env()
-    plant = subprocess.Popen(service_cmd("plant", "--scenario", str(sc), "--clock", "realtime",
-                                         "--listen", url, "--ready-file", str(ready),
-                                         "--stats-json", str(stats), "--record", str(rec)),
-                             env=env, stderr=subprocess.DEVNULL)
+    plant = services.spawn("plant", "plant", "--scenario", str(sc), "--clock", "realtime",
+                           "--listen", url, "--ready-file", str(ready), "--stats-json",
+                           str(stats), "--record", str(rec))
     bridge_args = ("bridge", "--controller", "mpc1-robust", "--connect", url, "--scenario",
                    str(sc), "--clock", "realtime")
-    b1 = subprocess.Popen(service_cmd(*bridge_args), env=env, stderr=subprocess.DEVNULL)
-    b2 = None
-    try:
-        deadline = time.monotonic() + 120
-        while not ready.exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(2.0)
-        b1.send_signal(signal.SIGKILL)
-        b1.wait()
-        time.sleep(3.0)                  # + the new bridge's start-up: about 1 m of rise
-        b2 = subprocess.Popen(service_cmd(*bridge_args), env=env, stderr=subprocess.DEVNULL)
-        assert plant.wait(timeout=60) == 0
-    finally:
-        for b in (b1, b2):
-            if b is not None and b.poll() is None:
-                b.send_signal(signal.SIGTERM)
-                b.wait(timeout=20)
-        plant.kill()
+    b1 = services.spawn("bridge1", *bridge_args)
+    services.wait_ready_file(ready, plant)
+    services.wait_until(lambda: _vehicle_t(plant) >= 2.0, "2 s of vehicle time under control")
+    b1.signal(signal.SIGKILL)
+    b1.wait(timeout=10)
+    services.wait_until(lambda: "FAILSAFE" in plant.status, "the plant's failsafe",
+                        timeout=10, alive=(plant,))
+    t_fs = _vehicle_t(plant)
+    # 1.5 s of zero wrench (seen on a 1 Hz status), plus the new bridge's start-up: about 1 m
+    services.wait_until(lambda: _vehicle_t(plant) >= t_fs + 1.5, "1.5 s in failsafe",
+                        timeout=10, alive=(plant,))
+    services.spawn("bridge2", *bridge_args)
+    assert plant.wait(timeout=60) == 0, plant.describe()
     s = json.loads(stats.read_text())
     assert s["failsafe_events"] == 1 and s["cmds_rejected_invalid"] == 0
     first = s["failsafe_periods"][0]
-    # the plant fails safe one command timeout (0.5 s) after the last command, to a step or two
-    assert first["enter_s"] - first["last_cmd_s"] <= 0.5 + 0.01 + 0.02
+    # The plant checks the command timeout (0.5 s, measured on its wall clock) once per physics
+    # step (dt = 0.01 s): on time, it fails safe within 0.5 s + dt of vehicle time after the
+    # last command. A plant late when that command came catches up afterwards, so allow two
+    # more steps of lateness.
+    assert 0.5 - 0.02 <= first["enter_s"] - first["last_cmd_s"] <= 0.5 + 0.01 + 0.02
     back = first["exit_s"]
     assert back is not None
     r = np.load(rec)
@@ -251,8 +257,9 @@ def test_a_restarted_bridge_redocks_a_risen_hull_without_overshoot(tmp_path):
     print(f"new bridge in control at t = {back:.2f} s with the hull at z = {z0:.3f} m; "
           f"after: z max {x[after, 2].max():.3f} m, min {x[after, 2].min():.3f} m")
     assert z0 < -0.6                                  # it did rise, towards a metre
-    overshoot = max(0.0, x[after, 2].max()) / abs(z0)  # past the target depth (z = 0, down)
-    assert overshoot <= 0.2, overshoot
+    # the plan ends at the target depth (z = 0, down) and the MPC tracks it: any excursion past
+    # it must stay inside the tolerance the vehicle is called docked with
+    assert max(0.0, x[after, 2].max()) <= DOCKED_M, x[after, 2].max()
     assert np.abs(x[:, 3:5]).max() < 0.5              # no roll-over
     tail = t >= t[-1] - 1.0
-    assert np.abs(x[tail, :3]).mean(axis=0).max() < 0.02   # docked again
+    assert np.abs(x[tail, :3]).mean(axis=0).max() < DOCKED_M   # docked again

@@ -125,6 +125,7 @@ def test_envelope_sample_is_seeded_and_inside_the_bounds(sampler):
         env.sample(4, sampler="grid")
 
 
+@pytest.mark.slow   # a campaign of 8 runs of 20 s (conftest: campaigns are slow)
 def test_envelope_campaign_at_both_ins_levels(tmp_path, capsys):
     from auv_hil.cli import main
     out, png = tmp_path / "e.json", tmp_path / "e.png"

@@ -151,6 +151,7 @@ def _wait_vehicle_time(gcs, t_ms: float, deadline: float) -> mavutil.mavlink.MAV
     raise AssertionError(f"no POSITION_TARGET_LOCAL_NED at vehicle time {t_ms} ms")
 
 
+@pytest.mark.slow
 def test_operator_target_is_docked_and_a_nan_target_refused(tmp_path, monkeypatch):
     monkeypatch.setenv("MAVLINK20", "1")
     sc = tmp_path / "operator.toml"
@@ -176,14 +177,18 @@ def test_operator_target_is_docked_and_a_nan_target_refused(tmp_path, monkeypatc
         assert hb is not None and hb.get_srcSystem() == 254
         gcs.mav.heartbeat_send(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0)  # as QGC does
         deadline = time.monotonic() + 120
-        _wait_vehicle_time(gcs, 1000, deadline)
+        last = _wait_vehicle_time(gcs, 1000, deadline)     # a report: the 1 Hz timer restarts
         gcs.mav.set_position_target_local_ned_send(0, 1, 0, d.MAV_FRAME_LOCAL_NED, POS_YAW,
                                                    target[0], target[1], target[2], 0, 0, 0,
                                                    0, 0, 0, target[3], 0)
         echo = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=3)
         while echo is not None and abs(echo.x - target[0]) > 1e-6:
             echo = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=3)
-        assert echo is not None and echo.time_boot_ms < 3000      # on change, not at 1 Hz
+        # on change, not at 1 Hz: a periodic report goes a whole period (1 s of wall clock)
+        # after the one before; its stamp is the newest state's vehicle time, which lags by
+        # less than one pass of the control loop (Ts = 100 ms). Stamped sooner than 1000 - 100
+        # ms after that report, the echo was sent because the target changed.
+        assert echo is not None and echo.time_boot_ms - last.time_boot_ms < 1000 - 100
         assert (echo.y, echo.z, echo.yaw) == pytest.approx(target[1:], abs=1e-6)
         _wait_vehicle_time(gcs, 8000, deadline)
         gcs.mav.set_position_target_local_ned_send(0, 1, 0, d.MAV_FRAME_LOCAL_NED, POS_YAW,

@@ -130,7 +130,10 @@ def test_malformed_and_bad_wrenches_counted_never_applied(tmp_path, services):
         sock.close()
     plant.stop()
     s = json.loads(stats.read_text())
-    assert s["frames_malformed"] >= 2          # garbage, truncated, flipped CRC
+    # each datagram is parsed on its own (a frame never spans two), so each of the three
+    # malformed ones is one refusal of its own kind: no magic byte, cut short, CRC broken
+    assert s["frames_malformed_by_kind"] == {"bad_prefix": 1, "truncated": 1, "bad_crc": 1}
+    assert s["frames_malformed"] == 3
     assert s["cmds_rejected_invalid"] == 3     # NaN, 1e6 N, wrong target
     assert s["cmds_wrong_target"] == 1
     assert s["cmds_accepted"] == 0 and s["frames"] == 0   # nothing was applied
