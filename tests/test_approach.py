@@ -179,7 +179,7 @@ def test_mpc1_robust_docks_where_the_paper_mpc1_rolls_over(target):
 RESTART_SCENARIO = """
 name = "restart-test"
 vehicle = "naminow-d"
-duration_s = 18.0
+duration_s = 24.0        # a new bridge up to 10 s late (a loaded machine) still redocks
 Ts = 0.1
 physics_rate_hz = 100.0
 origin_depth = 10.0     # m: deep water, as the paper's scenarios
@@ -205,6 +205,7 @@ def _vehicle_t(svc) -> float:
 
 
 DOCKED_M = 0.02     # "docked": mean position error over the last second, per axis
+RISE_S = 2.0        # s of vehicle time the hull is left to rise before a new bridge starts
 
 
 @pytest.mark.slow
@@ -235,9 +236,9 @@ def test_a_restarted_bridge_redocks_a_risen_hull_without_overshoot(tmp_path, ser
     services.wait_until(lambda: "FAILSAFE" in plant.status, "the plant's failsafe",
                         timeout=10, alive=(plant,))
     t_fs = _vehicle_t(plant)
-    # 1.5 s of zero wrench (seen on a 1 Hz status), plus the new bridge's start-up: about 1 m
-    services.wait_until(lambda: _vehicle_t(plant) >= t_fs + 1.5, "1.5 s in failsafe",
-                        timeout=10, alive=(plant,))
+    # at least 2 s of zero wrench on the plant's clock, then the new bridge's start-up
+    services.wait_until(lambda: _vehicle_t(plant) >= t_fs + RISE_S, f"{RISE_S} s in failsafe",
+                        timeout=20, alive=(plant,))
     services.spawn("bridge2", *bridge_args)
     assert plant.wait(timeout=60) == 0, plant.describe()
     s = json.loads(stats.read_text())
@@ -256,10 +257,13 @@ def test_a_restarted_bridge_redocks_a_risen_hull_without_overshoot(tmp_path, ser
     z0 = x[after][0, 2]
     print(f"new bridge in control at t = {back:.2f} s with the hull at z = {z0:.3f} m; "
           f"after: z max {x[after, 2].max():.3f} m, min {x[after, 2].min():.3f} m")
-    assert z0 < -0.6                                  # it did rise, towards a metre
+    # it did rise: free for RISE_S at least, from rest, under its net buoyancy B - W = 59 N
+    # against m - Z_wdot = 428 kg and Z_ww = -574 kg/m (terminal 0.32 m/s), the hull rises
+    # v_t^2 / a * ln cosh(a t / v_t) = 0.25 m in 2 s
+    assert z0 < -0.2, (back, z0)
     # the plan ends at the target depth (z = 0, down) and the MPC tracks it: any excursion past
     # it must stay inside the tolerance the vehicle is called docked with
     assert max(0.0, x[after, 2].max()) <= DOCKED_M, x[after, 2].max()
     assert np.abs(x[:, 3:5]).max() < 0.5              # no roll-over
     tail = t >= t[-1] - 1.0
-    assert np.abs(x[tail, :3]).mean(axis=0).max() < DOCKED_M   # docked again
+    assert np.abs(x[tail, :3]).mean(axis=0).max() < DOCKED_M, (back, z0)   # docked again

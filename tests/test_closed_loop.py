@@ -51,8 +51,51 @@ def test_mpc3_keeps_a_larger_steady_offset(comparisons):
 
 
 def test_mpc2_degrades_under_current(comparisons):
+    """The paper's MPC2 rows grow with the current: z 59x, phi 196x, theta 43x, psi 1.7x. The
+    claim is the order of magnitude on z, phi and theta (the current's oscillation, which MPC2's
+    estimator trails), and growth on psi, whose RMSE is mostly the 0.1 rad step's transient."""
     no, mx = (_c(comparisons, s, "mpc2")["rmse"] for s in ("no-current", "max-current"))
-    assert mx["z_mm"] > 10 * no["z_mm"] and mx["phi_mrad"] > 10 * no["phi_mrad"]
+    for ax in ("z_mm", "phi_mrad", "theta_mrad"):
+        assert mx[ax] > 10 * no[ax], (ax, no[ax], mx[ax])
+    assert mx["psi_mrad"] > no["psi_mrad"]
+
+
+# -- the paper's z and angle rows ---------------------------------------------------------------
+# What Table 2 claims there, under the maximum current: MPC1 below MPC2 on z and on every angle
+# (4.9 < 41.4 mm; 8.3 < 39.3, 6.1 < 12.8, 8.0 < 32.5 mrad), and z ordered MPC1 < MPC2 < MPC3
+# (4.9 < 41.4 < 157.3 mm). These are orderings, so they are compared as orderings. The paper's
+# MPC3 is below MPC1 on the angles (3.2, 2.5, 6.4 mrad); ours is not (docs/reproduction.md,
+# "MPC3 z and theta under the current"); what the project claims against MPC3 is MPC1 beating
+# it on position and on the final error, so MPC3's angle rows are not claimed.
+def test_mpc1_beats_mpc2_on_z_and_every_angle_under_max_current(comparisons):
+    m1, m2 = (_c(comparisons, "max-current", c)["rmse"] for c in ("mpc1", "mpc2"))
+    for ax in ("z_mm", *ATT):
+        assert m1[ax] < m2[ax], (ax, m1[ax], m2[ax])
+
+
+def test_z_rows_ordered_as_in_the_paper_under_max_current(comparisons):
+    z = [_c(comparisons, "max-current", c)["rmse"]["z_mm"] for c in ("mpc1", "mpc2", "mpc3")]
+    assert z[0] < z[1] < z[2], z
+
+
+def test_mpc1_at_least_as_good_as_the_papers_on_z_roll_pitch_under_max_current(comparisons):
+    """Same method, same vehicle, same current: our MPC1 must do no worse than the published
+    MPC1 where the paper's figure is the current's effect (z 4.9 mm, phi 8.3, theta 6.1
+    mrad). psi is left out: the paper's 8.0 mrad for a 100 mrad step implies a yaw faster than
+    the hull's yaw inertia and damping allow (docs/reproduction.md, "psi RMSE")."""
+    ours = _c(comparisons, "max-current", "mpc1")["rmse"]
+    paper = TABLE2["mpc1"]["max-current"]
+    for ax in ("z_mm", "phi_mrad", "theta_mrad"):
+        assert ours[ax] <= paper[ax], (ax, ours[ax], paper[ax])
+
+
+def test_mpc1_wins_the_final_error_under_max_current(comparisons):
+    """The standing decision: MPC2 may be faster on x, MPC1 still ends closer on every output
+    (MPC2 oscillates with the current to the end; MPC3 keeps its offset)."""
+    m1 = _c(comparisons, "max-current", "mpc1")["final_error"]
+    for other in ("mpc2", "mpc3"):
+        o = _c(comparisons, "max-current", other)["final_error"]
+        assert all(m1[a] < o[a] for a in POS + ATT), (other, m1, o)
 
 
 # Our RMSE over the paper's (Table 2), measured with this code (ratio ours / paper):
@@ -63,7 +106,8 @@ def test_mpc2_degrades_under_current(comparisons):
 #                mpc2  x 0.716  y 1.126  | z 1.07  phi 0.44  theta 0.85  psi 0.72
 #                mpc3  x 1.223  y 1.028  | z 2.27  phi 0.93  theta 23.5  psi 10.5
 # x and y are the 0.5 m docking steps and comparable; z and the angles are sub-mm / a few mrad
-# in the paper, where a ratio says little (0.1x to 52x), so they are not compared. The known
+# in the paper, where a ratio says little (0.1x to 52x), so their ratios are not compared; what
+# the paper claims on those rows (orderings, growth under the current) is checked above. The known
 # deviations (README 'Table 2'): MPC2 reaches x faster than MPC1 (ratio 0.72 under max current,
 # see the xfail above); MPC3's y is +26 %, accepted within 30 %. The tolerances are the measured
 # deviation plus about 5 points.

@@ -154,3 +154,52 @@ def test_compiled_kinematics_refuses_the_pitch_singularity(naminow):
 
     p = mc.pack_model(naminow)
     assert not mc.kinematics(p, np.array([0, 0, 0, 0, math.pi / 2 - 1e-3, 0]), np.empty((6, 6)))
+
+
+# -- the Euler angles <-> unit quaternion round trip (Fossen 2011, eqs. 2.77 and 2.83) --------
+half_open = st.floats(-math.pi, math.pi, exclude_min=True)
+# |theta| <= 1.55 rad: 1.2 deg from gimbal lock, where phi and psi are still one split
+away_from_lock = st.floats(-1.55, 1.55)
+quat = (st.lists(st.floats(-1, 1, allow_nan=False), min_size=4, max_size=4).map(np.array)
+        .filter(lambda q: np.linalg.norm(q) > 0.1).map(lambda q: q / np.linalg.norm(q)))
+
+
+def _wrapped(a):
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+@settings(max_examples=300, deadline=None)
+@given(half_open, away_from_lock, half_open)
+def test_euler_to_quaternion_and_back(phi, theta, psi):
+    from auv_hil.model.kinematics import Rquat, euler2q, q2euler
+    q = euler2q(phi, theta, psi)
+    assert abs(np.linalg.norm(q) - 1.0) < 1e-12
+    assert np.allclose(Rquat(q), Rzyx(phi, theta, psi), atol=1e-12)   # the same attitude
+    back = q2euler(q)
+    assert -math.pi < back[0] <= math.pi and -math.pi < back[2] <= math.pi   # the INS's ranges
+    # the same angles, up to a whole turn (+pi and -pi are one roll or yaw)
+    assert np.allclose(_wrapped(back - [phi, theta, psi]), 0.0, atol=1e-9), (back, phi, psi)
+
+
+@settings(max_examples=300, deadline=None)
+@given(quat)
+def test_quaternion_to_euler_and_back(q):
+    """Any unit quaternion, gimbal lock included: the angles give the same rotation, and so q
+    back up to its sign (q and -q are one attitude)."""
+    from auv_hil.model.kinematics import Rquat, euler2q, q2euler
+    e = q2euler(q)
+    assert np.all(np.isfinite(e)) and abs(e[1]) <= math.pi / 2
+    assert np.allclose(Rzyx(*e), Rquat(q), atol=1e-7)
+    q2 = euler2q(*e)
+    assert min(np.abs(q2 - q).max(), np.abs(q2 + q).max()) < 1e-7, (q, q2)
+
+
+@pytest.mark.parametrize("q", [[0.0, 0.5 ** 0.5, 0.0, 0.5 ** 0.5],     # pitched up, upside down
+                               [0.5 ** 0.5, 0.0, 0.5 ** 0.5, 0.0],     # nose straight up
+                               [0.5, -0.5, 0.5, 0.5]])                 # nose up, turned
+def test_gimbal_lock_keeps_the_heading(q):
+    """At theta = +-pi/2 the rotation about the vertical is all in psi (phi = 0), not lost."""
+    from auv_hil.model.kinematics import Rquat, q2euler
+    e = q2euler(np.array(q))
+    assert abs(abs(e[1]) - math.pi / 2) < 1e-7 and e[0] == 0.0
+    assert np.allclose(Rzyx(*e), Rquat(np.array(q)), atol=1e-7)

@@ -91,14 +91,25 @@ def euler2q(phi: float, theta: float, psi: float) -> np.ndarray:
 def q2euler(q: np.ndarray) -> np.ndarray:
     """zyx Euler angles [phi, theta, psi] of a unit quaternion (Fossen 2011, eq. 2.77, from the
     entries of R(q)): phi, psi in (-pi, pi], theta in [-pi/2, pi/2] -- what an INS reports.
-    At theta = +-pi/2 the split between phi and psi is not unique (gimbal lock): the output is
-    still finite and R(euler) = R(q) holds."""
+    At theta = +-pi/2 the split between phi and psi is not unique (gimbal lock): there phi = 0
+    and psi carries the whole rotation about the vertical, so R(euler) = R(q) still holds."""
     w, x, y, z = (float(v) for v in q)
     r31 = 2.0 * (x * z - y * w)
-    phi = math.atan2(2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y))
+    r32, r33 = 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)
     theta = -math.asin(max(-1.0, min(1.0, r31)))
-    psi = math.atan2(2.0 * (x * y + z * w), 1.0 - 2.0 * (y * y + z * z))
+    if math.hypot(r32, r33) < _LOCK:   # |cos theta|: r32, r33, r21, r11 all vanish
+        phi = 0.0
+        psi = math.atan2(-2.0 * (x * y - z * w), 1.0 - 2.0 * (x * x + z * z))   # -r12, r22
+    else:
+        phi = math.atan2(r32, r33)
+        psi = math.atan2(2.0 * (x * y + z * w), 1.0 - 2.0 * (y * y + z * z))
     return np.array([_half_open(phi), theta, _half_open(psi)])
+
+
+# |cos theta| below which q2euler takes the gimbal-lock branch: about sqrt(machine epsilon),
+# where the general branch's atan2 loses half its digits and the lock branch's error (of order
+# |cos theta| in R) is as small
+_LOCK = 1e-8
 
 
 def _half_open(a: float) -> float:
