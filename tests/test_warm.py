@@ -59,3 +59,57 @@ def test_warm_cache_command_is_there():
     r = subprocess.run([sys.executable, "-m", "auv_hil.cli", "warm-cache", "--help"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "NUMBA_CACHE_DIR" in r.stdout
+
+
+_AFTER_WARM = r"""
+import json, sys
+from numba.core.registry import CPUDispatcher
+from auv_hil.harness.warm import warm_cache
+from auv_hil.controllers import PRESETS, make_controller
+from auv_hil.model.dynamics import Model
+from auv_hil.model.scenario import load_scenario
+from auv_hil.model.vehicle import load_vehicle
+from auv_hil.offline.closed_loop import run_closed_loop
+from auv_hil.sim.predictor import Predictor
+
+
+def compiled():
+    return {f"{n}.{k}": sorted(map(str, v.signatures)) for n, m in list(sys.modules.items())
+            if n.split(".")[0] in ("auv_hil", "plant_sim", "bridge")
+            for k, v in vars(m).items() if isinstance(v, CPUDispatcher) and v.__module__ == n}
+
+
+r = warm_cache()
+warmed = compiled()
+for scenario in ("max-current", "no-current"):
+    sc = load_scenario(scenario).with_(duration_s=1.0)
+    model = Model.from_vehicle(load_vehicle(sc.vehicle))
+    Predictor(model)(sc.eta0, sc.nu0, sc.eta0 * 0.0 + 1.0, 0.05)
+    for name in sorted(PRESETS):
+        run_closed_loop(sc, model, make_controller(name, model, sc.Ts))
+print(json.dumps({"report": r, "warmed": warmed, "after": compiled()}))
+"""
+
+
+@pytest.mark.slow
+def test_warm_cache_leaves_nothing_to_compile():
+    """In a fresh interpreter: after ``warm_cache`` a plant, the predictor and every controller
+    preset run a control loop without one new compilation (no kernel gains a signature), on
+    both built-in scenarios' vehicles and currents. Kernels only called from other kernels are
+    part of their callers' machine code, so the entry points are what must be warmed."""
+    import json
+    import subprocess
+
+    from auv_hil.controllers import PRESETS
+    from auv_hil.harness.procs import service_env
+    env = service_env()
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-c", _AFTER_WARM], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    r = json.loads(out.stdout)
+    assert set(r["report"]["seconds"]) == {"plant_and_predictor", *PRESETS}
+    assert r["report"]["cache_dir"] == "(next to the sources)"
+    assert any(r["warmed"].values())            # the kernels were found at all
+    grew = {k: (r["warmed"][k], v) for k, v in r["after"].items() if v != r["warmed"].get(k)}
+    assert not grew, grew
