@@ -5,12 +5,12 @@ signed: ``make bench``)."""
 
 from __future__ import annotations
 
+import json
 import os
 import stat
 
 import pytest
 
-from auv_hil.harness.flood import FloodOptions, run_flood
 from auv_hil.model.tomlcheck import data_file
 
 pytestmark = pytest.mark.slow
@@ -44,10 +44,17 @@ def _assert_docks_undisturbed(r: dict) -> None:
     assert 0.0 <= ps["rx_latency_ms"]["median"] < 50.0
 
 
-def test_flooded_signed_loop_still_docks(short_scenario, tmp_path):
+def test_flooded_signed_loop_still_docks(short_scenario, tmp_path, capsys):
+    """Through ``auv-hil flood``: what it prints is its JSON's outcome."""
+    from auv_hil.cli import main
+    from auv_hil.cli.services import flood_line
     key = tmp_path / "k.key"
     key.write_text(os.urandom(32).hex())
     key.chmod(stat.S_IRUSR | stat.S_IWUSR)
-    r = run_flood(FloodOptions(RATE, scenario=short_scenario, signing_key=str(key)))
+    rep = tmp_path / "flood.json"
+    assert main(["flood", "--scenario", short_scenario, "--rate", str(RATE), "--seed", "0",
+                 "--signing-key", str(key), "--json", str(rep)]) == 0
+    r = json.loads(rep.read_text())
     _assert_docks_undisturbed(r)
     assert r["signed"]
+    assert capsys.readouterr().out == flood_line(r) + "\n"

@@ -25,9 +25,11 @@ def offline():
     return compare("max-current", ["mpc1", "mpc2"])[0]["controllers"]
 
 
-# the fast tier keeps one round trip through the two services (mpc1 over UDP, ~3 s)
-@pytest.mark.parametrize("transport", ["udp", pytest.param("zenoh", marks=pytest.mark.slow)])
-@pytest.mark.parametrize("controller", ["mpc1", pytest.param("mpc2", marks=pytest.mark.slow)])
+# the fast tier keeps one round trip through the two services (mpc1 over UDP, ~3 s); mpc2 over
+# UDP is the demo's run (test_demo_reproduces_the_in_process_run)
+@pytest.mark.parametrize("transport, controller", [
+    ("udp", "mpc1"), pytest.param("zenoh", "mpc1", marks=pytest.mark.slow),
+    pytest.param("zenoh", "mpc2", marks=pytest.mark.slow)])
 def test_lockstep_reproduces_offline(offline, transport, controller):
     r = run_sitl(SitlOptions(transport=transport, clock="lockstep", controller=controller))
     for key in ("rmse", "final_error"):
@@ -35,6 +37,17 @@ def test_lockstep_reproduces_offline(offline, transport, controller):
             assert r[key][ax] == pytest.approx(v, rel=1e-6), (key, ax)
     assert r["cmds_lost"] == 0 and r["services"]["plant"]["frames_gap"] == 0
     assert r["services"]["plant"]["cmds_rejected_invalid"] == 0
+
+
+@pytest.mark.slow
+def test_demo_reproduces_the_in_process_run(capsys):
+    """``auv-hil demo`` (``make sitl``) for mpc2 over UDP on max-current: its table, and its own
+    check against the in-process run (RMSE equal to 1e-6 relative, as above)."""
+    from auv_hil.cli import main
+    assert main(["demo", "--controllers", "mpc2"]) == 0
+    out = capsys.readouterr().out
+    assert "| mpc2 | udp/lockstep |" in out
+    assert "lockstep reproduces the in-process run: yes" in out
 
 
 @pytest.mark.slow
@@ -80,10 +93,17 @@ def test_gcs_sees_submarine_heartbeat_and_odometry(tmp_path, monkeypatch, servic
 
 
 @pytest.mark.slow
-def test_tlog_reads_back_in_pymavlink(tmp_path):
-    tlog = tmp_path / "run.tlog"
-    run_sitl(SitlOptions(transport="udp", clock="lockstep", controller="mpc2",
-                         scenario="no-current", tlog=str(tlog)))
+def test_tlog_reads_back_in_pymavlink(tmp_path, capsys):
+    """Through ``auv-hil sitl``: its JSON report is the run's, its table one row."""
+    from auv_hil.cli import main
+    tlog, rep = tmp_path / "run.tlog", tmp_path / "sitl.json"
+    assert main(["sitl", "--controller", "mpc2", "--scenario", "no-current", "--tlog",
+                 str(tlog), "--json", str(rep)]) == 0
+    r = json.loads(rep.read_text())
+    assert r["controller"] == "mpc2" and r["cmds_lost"] == 0
+    # lockstep: one state and one command per control period (30 s at Ts = 0.1 s)
+    assert r["services"]["plant"]["cmds_accepted"] == 300
+    assert "| mpc2 | udp/lockstep |" in capsys.readouterr().out
     m = mavutil.mavlink_connection(str(tlog), dialect="common")
     types: dict[str, int] = {}
     while (msg := m.recv_match()) is not None:
