@@ -99,3 +99,22 @@ def test_bench_command_writes_what_it_prints(monkeypatch, tmp_path, capsys, nami
     printed = capsys.readouterr().out
     assert f"| mpc1 | {r['mpc1']['step_us']['median']:.0f} |" in printed
     assert "lockstep SITL" not in printed
+
+
+@pytest.mark.slow
+def test_service_weight_script_starts_a_service_that_loads_only_what_it_runs():
+    """The bench's start-up probe, once (the bench takes the median of three), for the bridge:
+    it builds the service from its config as the command line does, so a config change that
+    breaks it fails here. Plotting and the campaign's cluster are offline tools: a service that
+    loads them pays their import and memory for nothing."""
+    import subprocess
+    import sys
+
+    from auv_hil.harness.procs import service_env
+    out = subprocess.run([sys.executable, "-c", bench._WEIGHT, "bridge", "mpc1-robust"],
+                         env=service_env(), capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    w = json.loads(out.stdout)
+    assert 0 < w["import_s"] < w["ready_s"] and 0 < w["rss_mb"] <= w["peak_rss_mb"]
+    assert "numba" in w["modules"]                      # compiled kernels by default
+    assert not {"matplotlib", "dask"} & set(w["modules"]), w["modules"]
