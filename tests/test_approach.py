@@ -179,7 +179,7 @@ def test_mpc1_robust_docks_where_the_paper_mpc1_rolls_over(target):
 RESTART_SCENARIO = """
 name = "restart-test"
 vehicle = "naminow-d"
-duration_s = 24.0        # a new bridge up to 10 s late (a loaded machine) still redocks
+duration_s = 24.0        # a bridge slow to start (loaded machine: back at 11.5 s, 2.2 m up) redocks
 Ts = 0.1
 physics_rate_hz = 100.0
 origin_depth = 10.0     # m: deep water, as the paper's scenarios
