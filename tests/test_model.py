@@ -168,7 +168,7 @@ def _wrapped(a):
     return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)   # seeded
 @given(half_open, away_from_lock, half_open)
 def test_euler_to_quaternion_and_back(phi, theta, psi):
     from auv_hil.model.kinematics import Rquat, euler2q, q2euler
@@ -181,7 +181,7 @@ def test_euler_to_quaternion_and_back(phi, theta, psi):
     assert np.allclose(_wrapped(back - [phi, theta, psi]), 0.0, atol=1e-9), (back, phi, psi)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)   # seeded
 @given(quat)
 def test_quaternion_to_euler_and_back(q):
     """Any unit quaternion, gimbal lock included: the angles give the same rotation, and so q
