@@ -55,16 +55,15 @@ class Envelope:
 
     The default is a site, not a test: 100 m by 100 m around the scenario's origin, from its
     z = 0 (for ArduSub the EKF origin, the surface) down to 50 m -- half the BlueROV2's rated
-    100 m --, and headings within +-pi/2 of north: a target across +-pi is refused, because the
-    controllers' reference is not unwrapped across that seam (issue #20). A site sets its own
-    with ``--operator-envelope`` (:meth:`from_values`).
+    100 m --, and any heading: the controllers turn the short way across +-pi. A site sets its
+    own with ``--operator-envelope`` (:meth:`from_values`).
     """
 
     x: float = 50.0
     y: float = 50.0
     z_min: float = 0.0
     z_max: float = 50.0
-    yaw: float = math.pi / 2
+    yaw: float = math.pi
 
     def __post_init__(self) -> None:
         finite = all(math.isfinite(v) for v in (self.x, self.y, self.z_min, self.z_max, self.yaw))

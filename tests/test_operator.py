@@ -78,8 +78,10 @@ def test_the_default_envelope_is_a_site_from_the_surface_down():
     at = CURRENT.copy()
     for x, y, z in ((40.0, -45.0, 30.0), (-50.0, 50.0, 0.0), (0.0, 0.0, 50.0)):
         assert np.allclose(target_from(_set(x, y, z, 1.0), at, 1, 191, site)[:3], [x, y, z])
+    # any heading: facing south across +-pi is a target like any other
+    assert target_from(_set(1.0, 1.0, 1.0, -3.1), at, 1, 191, site)[5] == pytest.approx(-3.1)
     for x, y, z, yaw in ((50.5, 0.0, 1.0, 0.0), (0.0, -51.0, 1.0, 0.0), (0.0, 0.0, -0.1, 0.0),
-                         (0.0, 0.0, 50.5, 0.0), (0.0, 0.0, 1.0, 2.0)):
+                         (0.0, 0.0, 50.5, 0.0)):
         with pytest.raises(TargetRefused, match="outside the envelope") as exc:
             target_from(_set(x, y, z, yaw), at, 1, 191, site)
         assert exc.value.reason == "out_of_envelope"
