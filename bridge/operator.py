@@ -5,20 +5,36 @@ in force as POSITION_TARGET_LOCAL_NED (1 Hz and whenever it changes) -- and it l
 answers on that socket, as QGroundControl and MAVProxy do on 14550. From there it takes
 SET_POSITION_TARGET_LOCAL_NED:
 
-* ``coordinate_frame`` MAV_FRAME_LOCAL_NED; ``target_system`` the vehicle's system id (not the
-  broadcast 0); ``target_component`` 0 or the bridge's own;
-* x, y, z (NED, m) and yaw (rad) per ``type_mask``: a field whose IGNORE bit is set keeps the
-  value of the target in force; velocity, acceleration and yaw-rate fields are not used (this is
-  a position controller); roll and pitch keep the target in force.
+* ``target_system`` the vehicle's system id (not the broadcast 0); ``target_component`` 0 or
+  the bridge's own;
+* x, y, z (m) and yaw (rad) per ``type_mask``: a field whose IGNORE bit is set keeps the value
+  of the target in force; roll and pitch keep the target in force;
+* ``coordinate_frame``, converted with the vehicle's pose when the target arrives (the last
+  state the bridge received), as ArduPilot reads them:
 
-A target whose used fields are not finite, or that lies outside the :class:`Envelope` (the
-site's: ``--operator-envelope``), is refused and counted by reason, and the target in force is
-kept. Until an operator's target is accepted, the scenario's
-schedule is the reference (repeatable runs); after it, the operator's. The controller plans the
-approach to a new target from the pose it measures at that moment (``auv_hil.controllers
-.approach``). The link is an :class:`~auv_hil.link.endpoint.Endpoint` with its own
-:class:`~auv_hil.link.screen.FrameScreen`: signing, malformed-frame counting and the flood budget
-are the command link's.
+  - MAV_FRAME_LOCAL_NED (1): x, y, z in the local NED frame, yaw absolute;
+  - MAV_FRAME_LOCAL_OFFSET_NED (7): x, y, z an offset from the vehicle's position along the
+    NED axes, yaw absolute;
+  - MAV_FRAME_BODY_NED (8) and MAV_FRAME_BODY_OFFSET_NED (9): x, y, z an offset from the
+    vehicle's position along its heading (x forward, y right, z down), yaw relative to its
+    heading;
+* vx, vy, vz (m/s) and yaw_rate (rad/s), when ``type_mask`` uses them: the target's velocity,
+  fed forward to the controller (``ApproachController.target_velocity``; NED axes, rotated by
+  the heading in the body frames); without them the controller estimates it from the stream.
+  Acceleration fields are not used.
+
+A target is refused, counted by reason and the target in force kept when its used fields are
+not finite (``non_finite``), it lies outside the :class:`Envelope` (the site's:
+``--operator-envelope``; a jump of a kilometre is outside it: ``out_of_envelope``), its frame
+is another (``frame``), it comes from a second ground station while the first is alive
+(``second_operator``: the first station that sends an accepted target owns the vehicle until
+it is silent for ``OWNER_TIMEOUT_S``), or it comes faster than ``MAX_RATE_HZ`` from the owner
+(``rate_limited``: a flood costs one decode per message and never a re-plan). Until an
+operator's target is accepted, the scenario's schedule is the reference (repeatable runs);
+after it, the operator's. The controller follows a stream of targets from its planned state
+(``auv_hil.controllers.approach``). The link is an :class:`~auv_hil.link.endpoint.Endpoint`
+with its own :class:`~auv_hil.link.screen.FrameScreen`: signing, malformed-frame counting and
+the flood budget are the command link's.
 """
 
 from __future__ import annotations
@@ -36,6 +52,14 @@ from auv_hil.link.screen import FrameScreen, field_offset
 from auv_hil.link.wire import dialect as d
 
 TARGET_PERIOD_S = 1.0
+MAX_RATE_HZ = 100.0       # targets per second taken from the owner; more are rate-limited
+OWNER_TIMEOUT_S = 5.0     # s without a message from the owning station: another may take over
+FRAMES = {d.MAV_FRAME_LOCAL_NED: "local", d.MAV_FRAME_LOCAL_OFFSET_NED: "local_offset",
+          d.MAV_FRAME_BODY_NED: "body", d.MAV_FRAME_BODY_OFFSET_NED: "body"}
+_VEL = (("vx", d.POSITION_TARGET_TYPEMASK_VX_IGNORE, 0),
+        ("vy", d.POSITION_TARGET_TYPEMASK_VY_IGNORE, 1),
+        ("vz", d.POSITION_TARGET_TYPEMASK_VZ_IGNORE, 2),
+        ("yaw_rate", d.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE, 5))
 # the fields we read, with the type_mask bit that says "ignore it" and the index in eta
 _FIELDS = (("x", d.POSITION_TARGET_TYPEMASK_X_IGNORE, 0),
            ("y", d.POSITION_TARGET_TYPEMASK_Y_IGNORE, 1),
@@ -109,33 +133,68 @@ class TargetRefused(ValueError):
         self.reason = reason
 
 
-def target_from(m, current: np.ndarray, vehicle: int, component: int,
-                envelope: Envelope) -> np.ndarray:
+def target_from(m, current: np.ndarray, vehicle: int, component: int, envelope: Envelope,
+                pose: np.ndarray | None = None) -> np.ndarray:
     """The new eta target (6,) a SET_POSITION_TARGET_LOCAL_NED sets over ``current`` (the target
-    in force), or :class:`TargetRefused` with the reason."""
+    in force), its offsets taken from the vehicle's ``pose`` (6,; NED m, rad; default: the
+    target in force), or :class:`TargetRefused` with the reason."""
+    return target_and_velocity(m, current, vehicle, component, envelope, pose)[0]
+
+
+def target_and_velocity(m, current: np.ndarray, vehicle: int, component: int,
+                        envelope: Envelope, pose: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, np.ndarray | None]:
+    """(the target (6,), its velocity (6,; m/s, rad/s) or None when the message has none) of a
+    SET_POSITION_TARGET_LOCAL_NED (see the module docstring), or :class:`TargetRefused`."""
     if m.target_system != vehicle:
         raise TargetRefused("wrong_target", f"target_system {m.target_system}, the vehicle is "
                             f"{vehicle}")
     if m.target_component not in (0, component):
         raise TargetRefused("wrong_component", f"target_component {m.target_component}, not 0 "
                             f"or {component}")
-    if m.coordinate_frame != d.MAV_FRAME_LOCAL_NED:
-        raise TargetRefused("frame", f"coordinate_frame {m.coordinate_frame}, only "
-                            f"MAV_FRAME_LOCAL_NED ({d.MAV_FRAME_LOCAL_NED}) is taken")
+    frame = FRAMES.get(m.coordinate_frame)
+    if frame is None:
+        raise TargetRefused("frame", f"coordinate_frame {m.coordinate_frame}: taken are "
+                            "MAV_FRAME_LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED and "
+                            "BODY_OFFSET_NED (1, 7, 8, 9)")
     used = [(name, i) for name, bit, i in _FIELDS if not m.type_mask & bit]
+    vel_used = [(name, i) for name, bit, i in _VEL if not m.type_mask & bit]
     if not used:
         raise TargetRefused("nothing_to_set", f"type_mask {m.type_mask:#06x} ignores x, y, z "
-                            "and yaw (velocity and acceleration targets are not taken)")
-    out = np.array(current, float)
-    for name, i in used:
+                            "and yaw (a velocity alone is no target)")
+    for name, _ in used + vel_used:
         v = float(getattr(m, name))
         if not math.isfinite(v):
             raise TargetRefused("non_finite", f"{name} = {v}")
-        out[i] = v
+    here = np.array(current if pose is None else pose, float)
+    psi = float(here[5])
+    c, s = math.cos(psi), math.sin(psi)
+    out = np.array(current, float)
+    given = {name: float(getattr(m, name)) for name, _ in used}
+    if frame == "local":
+        for name, i in used:
+            out[i] = given[name]
+    else:
+        off = np.array([given.get(k, 0.0) for k in ("x", "y", "z")])
+        if frame == "body":                     # along the heading: x forward, y right
+            off[:2] = c * off[0] - s * off[1], s * off[0] + c * off[1]
+        for _name, i in used:
+            if i < 3:
+                out[i] = here[i] + off[i]
+        if "yaw" in given:
+            out[5] = math.remainder(given["yaw"] + (psi if frame == "body" else 0.0),
+                                    2 * math.pi)
     if not envelope.contains(*out[[0, 1, 2, 5]]):
         raise TargetRefused("out_of_envelope", f"x y z yaw = {np.round(out[[0, 1, 2, 5]], 3)} "
                             f"outside the envelope {envelope}")
-    return out
+    if not vel_used:
+        return out, None
+    vel = np.zeros(6)
+    for name, i in vel_used:
+        vel[i] = float(getattr(m, name))
+    if frame == "body":
+        vel[0], vel[1] = c * vel[0] - s * vel[1], s * vel[0] + c * vel[1]
+    return out, vel
 
 
 @dataclass
@@ -165,6 +224,11 @@ class Operator:
         self.vehicle, self.compid = spec.topic_sysid, spec.compid
         self.envelope = envelope if envelope is not None else Envelope()
         self.target: np.ndarray | None = None      # None: the scenario's schedule
+        self.velocity: np.ndarray | None = None    # the target's, when the station gives it
+        self.pose: np.ndarray | None = None        # the vehicle's, for offsets (set by the bridge)
+        self.owner: tuple[int, int] | None = None  # (sysid, compid) of the station in control
+        self._owner_seen = -math.inf
+        self._last_taken = -math.inf
         self.stats = OperatorStats()
         self._reported: np.ndarray | None = None
         self._last_report = -1e9
@@ -179,14 +243,28 @@ class Operator:
         for m in self.endpoint.receive(0.0):
             if m.get_type() == "HEARTBEAT":
                 self.stats.gcs_heartbeats += 1
+                if (m.get_srcSystem(), m.get_srcComponent()) == self.owner:
+                    self._owner_seen = time.monotonic()
             elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
                 self.offer(m, scheduled)
 
-    def offer(self, m, scheduled: np.ndarray) -> bool:
-        """Take one SET_POSITION_TARGET_LOCAL_NED, or refuse and count it; True if taken."""
+    def offer(self, m, scheduled: np.ndarray, now: float | None = None) -> bool:
+        """Take one SET_POSITION_TARGET_LOCAL_NED, or refuse and count it; True if taken.
+        ``now``: the wall clock (s, monotonic; default: now), for the rate limit and the
+        owner's timeout."""
+        now = time.monotonic() if now is None else now
+        src = (m.get_srcSystem(), m.get_srcComponent())
         try:
-            self.target = target_from(m, self.reference(scheduled), self.vehicle, self.compid,
-                                      self.envelope)
+            if (self.owner is not None and src != self.owner
+                    and now - self._owner_seen < OWNER_TIMEOUT_S):
+                raise TargetRefused("second_operator", f"station {src[0]}/{src[1]} while "
+                                    f"{self.owner[0]}/{self.owner[1]} is in control")
+            if src == self.owner:
+                self._owner_seen = now
+            if src == self.owner and now - self._last_taken < 1.0 / MAX_RATE_HZ:
+                raise TargetRefused("rate_limited", f"more than {MAX_RATE_HZ:g} targets/s")
+            target, vel = target_and_velocity(m, self.reference(scheduled), self.vehicle,
+                                              self.compid, self.envelope, self.pose)
         except TargetRefused as exc:
             stats = self.stats
             stats.targets_refused += 1
@@ -194,6 +272,8 @@ class Operator:
             self.endpoint.warn.warn(f"target-{exc.reason}", f"bridge: operator target refused "
                               f"({exc.reason}): {exc}; the target in force is kept")
             return False
+        self.target, self.velocity = target, vel
+        self.owner, self._owner_seen, self._last_taken = src, now, now
         self.stats.targets_accepted += 1
         return True
 

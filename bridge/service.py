@@ -178,6 +178,10 @@ class BridgeService:
             if a <= t < a + dur:
                 time.sleep(ms / 1e3)
         eta, nu = st.eta, st.nu
+        if self.operator is not None:
+            self.operator.pose = eta            # the pose an offset target is taken from
+            if self.operator.target is not None and hasattr(self.ctrl, "target_velocity"):
+                self.ctrl.target_velocity = self.operator.velocity   # None: estimated
         if delay > 0:
             eta, nu = self.predict(eta, nu, self._applied, delay)
             self.delays.append(delay)

@@ -24,7 +24,14 @@ from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as M
 from auv_hil.link.wire.codec import Codec
 from auv_hil.link.wire.signing import load_key
-from bridge.operator import Envelope, Operator, TargetRefused, target_from
+from bridge.operator import (
+    MAX_RATE_HZ,
+    Envelope,
+    Operator,
+    TargetRefused,
+    target_and_velocity,
+    target_from,
+)
 
 POS_YAW = (d.POSITION_TARGET_TYPEMASK_VX_IGNORE | d.POSITION_TARGET_TYPEMASK_VY_IGNORE
            | d.POSITION_TARGET_TYPEMASK_VZ_IGNORE | d.POSITION_TARGET_TYPEMASK_AX_IGNORE
@@ -33,9 +40,10 @@ POS_YAW = (d.POSITION_TARGET_TYPEMASK_VX_IGNORE | d.POSITION_TARGET_TYPEMASK_VY_
 NAN = float("nan")
 
 
-def _set(x, y, z, yaw, mask=POS_YAW, system=1, component=0, frame=d.MAV_FRAME_LOCAL_NED):
+def _set(x, y, z, yaw, mask=POS_YAW, system=1, component=0, frame=d.MAV_FRAME_LOCAL_NED,
+         vel=(NAN, NAN, NAN), yaw_rate=NAN):
     return d.MAVLink_set_position_target_local_ned_message(
-        0, system, component, frame, mask, x, y, z, NAN, NAN, NAN, NAN, NAN, NAN, yaw, NAN)
+        0, system, component, frame, mask, x, y, z, *vel, NAN, NAN, NAN, yaw, yaw_rate)
 
 
 CURRENT = np.array([0.1, 0.2, 0.3, 0.01, 0.02, 0.4])
@@ -55,6 +63,84 @@ def test_position_and_yaw_are_taken_per_type_mask():
                        [[0, 5]], [1.0, 1.0])
 
 
+def test_offset_and_body_frames_are_taken_from_the_pose_at_arrival():
+    """LOCAL_OFFSET_NED: an offset along NED, yaw absolute; BODY_NED and BODY_OFFSET_NED: an
+    offset along the heading (x forward, y right), yaw relative to it (ArduPilot's reading)."""
+    pose = np.array([1.0, 2.0, 0.5, 0.0, 0.0, math.pi / 2])     # facing east
+    site = Envelope()
+    t = target_from(_set(1.0, 0.5, 0.2, 0.3, frame=d.MAV_FRAME_LOCAL_OFFSET_NED), CURRENT, 1,
+                    191, site, pose)
+    assert np.allclose(t[[0, 1, 2, 5]], [2.0, 2.5, 0.7, 0.3])
+    for frame in (d.MAV_FRAME_BODY_NED, d.MAV_FRAME_BODY_OFFSET_NED):
+        t = target_from(_set(1.0, 0.5, 0.2, 0.3, frame=frame), CURRENT, 1, 191, site, pose)
+        # 1 m forward is 1 m east, 0.5 m right is 0.5 m south
+        assert np.allclose(t[[0, 1, 2, 5]], [0.5, 3.0, 0.7, math.pi / 2 + 0.3])
+    # a body-frame yaw across +-pi comes back wrapped
+    back = np.array([0, 0, 1.0, 0, 0, 3.0])
+    t = target_from(_set(0.0, 0.0, 0.0, 0.5, frame=d.MAV_FRAME_BODY_NED), CURRENT, 1, 191,
+                    site, back)
+    assert t[5] == pytest.approx(math.remainder(3.5, 2 * math.pi))
+
+
+def test_the_velocity_fields_are_the_targets_velocity_when_the_mask_uses_them():
+    use_vel = POS_YAW & ~(d.POSITION_TARGET_TYPEMASK_VX_IGNORE
+                          | d.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                          | d.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+                          | d.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+    m = _set(1.0, 1.0, 1.0, 0.0, mask=use_vel, vel=(0.2, -0.1, 0.05), yaw_rate=0.02)
+    target, vel = target_and_velocity(m, CURRENT, 1, 191, Envelope())
+    assert np.allclose(vel, [0.2, -0.1, 0.05, 0, 0, 0.02])
+    assert target_and_velocity(_set(1.0, 1.0, 1.0, 0.0), CURRENT, 1, 191, Envelope())[1] is None
+    facing_east = np.array([0, 0, 1.0, 0, 0, math.pi / 2])
+    m = _set(0.0, 0.0, 0.0, 0.0, mask=use_vel, vel=(0.2, 0.0, 0.0), yaw_rate=0.0,
+             frame=d.MAV_FRAME_BODY_OFFSET_NED)
+    assert np.allclose(target_and_velocity(m, CURRENT, 1, 191, Envelope(), facing_east)[1][:2],
+                       [0.0, 0.2], atol=1e-12)
+    with pytest.raises(TargetRefused, match="vx"):
+        target_and_velocity(_set(1.0, 1.0, 1.0, 0.0, mask=use_vel, vel=(NAN, 0, 0),
+                                 yaw_rate=0.0), CURRENT, 1, 191, Envelope())
+
+
+class _FromStation:
+    """A decoded message as it arrives: with the station's system and component ids."""
+
+    def __init__(self, m, sysid: int, compid: int = 190):
+        self._m, self._src = m, (sysid, compid)
+
+    def __getattr__(self, name):
+        return getattr(self._m, name)
+
+    def get_srcSystem(self):
+        return self._src[0]
+
+    def get_srcComponent(self):
+        return self._src[1]
+
+
+def test_a_flood_is_rate_limited_and_a_second_station_refused(tmp_path):
+    """1 kHz of targets from the owner: at most MAX_RATE_HZ taken, the rest counted as
+    rate_limited; another station's targets are refused while the owner is alive, taken once it
+    has been silent for OWNER_TIMEOUT_S."""
+    from bridge.operator import OWNER_TIMEOUT_S
+
+    op = Operator(EndpointSpec(name="operator", url=f"udp://127.0.0.1:{free_port()}",
+                               side="controller", sysid=1, compid=191, topic_sysid=1),
+                  Envelope())
+    try:
+        sched = np.zeros(6)
+        taken = sum(op.offer(_FromStation(_set(0.001 * k, 0, 1.0, 0), 255), sched, k * 1e-3)
+                    for k in range(1000))
+        assert taken == pytest.approx(MAX_RATE_HZ, abs=1)
+        assert op.stats.refused_by_reason["rate_limited"] == 1000 - taken
+        assert not op.offer(_FromStation(_set(2.0, 0, 1.0, 0), 254), sched, 1.5)
+        assert op.stats.refused_by_reason["second_operator"] == 1
+        assert op.target[0] < 1.0                                # the owner's target kept
+        assert op.offer(_FromStation(_set(2.0, 0, 1.0, 0), 254), sched, 1.0 + OWNER_TIMEOUT_S)
+        assert op.owner == (254, 190) and op.target[0] == 2.0
+    finally:
+        op.close()
+
+
 @pytest.mark.parametrize("m, reason", [
     (_set(NAN, 0.0, 0.0, 0.0), "non_finite"),
     (_set(0.0, 0.0, 0.0, math.inf), "non_finite"),
@@ -64,7 +150,9 @@ def test_position_and_yaw_are_taken_per_type_mask():
     (_set(0.0, 0.0, 0.0, 0.0, system=2), "wrong_target"),
     (_set(0.0, 0.0, 0.0, 0.0, system=0), "wrong_target"),     # broadcast: not for the vehicle
     (_set(0.0, 0.0, 0.0, 0.0, component=1), "wrong_component"),
-    (_set(0.0, 0.0, 0.0, 0.0, frame=d.MAV_FRAME_BODY_NED), "frame"),
+    (_set(0.0, 0.0, 0.0, 0.0, frame=d.MAV_FRAME_GLOBAL), "frame"),
+    (_set(0.0, 0.0, 0.0, 0.0, frame=d.MAV_FRAME_BODY_FRD), "frame"),
+    (_set(1000.0, 0.0, 0.0, 0.0), "out_of_envelope"),          # a jump of a kilometre
     (_set(0.0, 0.0, 0.0, 0.0, mask=0x0DFF), "nothing_to_set"),
 ])
 def test_bad_targets_are_refused_with_their_reason(m, reason):
