@@ -111,8 +111,9 @@ def _campaign(sub) -> None:
         description="Run every controller on every scenario over seeds and a grid of varied "
         "quantities (noise, V_c, beta_c, d_c, added_mass, damping, mismatch, ref_x, ref_y, "
         "ref_z, ref_psi), or over a seeded quasi-random sample of the docking envelope "
-        "(--envelope N: targets x, y in [-3, 3] m, z in [-1, 1] m, psi in [-pi/2, pi/2] from "
-        "rest; currents V_c in [0, 0.5] m/s, beta_c in [0, pi/4] rad/s, d_c in [0, 0.3] m/s), "
+        "(--envelope N: targets x, y in [-10, 10] m, z in [-2, 2] m, psi in [-pi, pi] from "
+        "rest at any heading; currents V_c in [0, 0.8] m/s, beta_c in [0, pi/4] rad/s, d_c in "
+        "[0, 0.2] m/s; each run as long as its approach needs), "
         "on the local cores or an existing Dask cluster. Writes per-run results (wrapped "
         "errors, peak error and attitude, time to within 5 cm and 5 mrad, divergence and its "
         "reason) and summaries: per grid point (median and p95 of RMSE and final error, "
@@ -142,8 +143,8 @@ def _campaign(sub) -> None:
     p.add_argument("--tracking-seed", type=int, default=0, metavar="SEED",
                    help="seed of the tracking sample (default 0)")
     p.add_argument("--duration", type=positive, metavar="S",
-                   help="run length in s (default: the scenario's; with --envelope 60 s, "
-                   "time to cover up to 4.4 m after the step)")
+                   help="run length in s (default: the scenario's; with --envelope the "
+                   "step, the planned approach and 25 s to settle)")
     p.add_argument("--workers", type=int, help="local processes (default: all cores)")
     p.add_argument("--dask-scheduler", metavar="tcp://HOST:PORT",
                    help="run on an existing Dask distributed cluster instead")

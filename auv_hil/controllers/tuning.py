@@ -84,7 +84,7 @@ class PIDTuning:
     limits (those of ``mpc1-robust``); ``approach`` the planner and follower in front of it (no
     preview: a PID has no horizon)."""
 
-    bandwidth: float = 4.0
+    bandwidth: float = 6.0
     zeta: float = 1.0
     ki_ratio: float = 0.1
     limits: Limits = field(default_factory=lambda: Limits(

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_hil.errors import ConfigError
+from auv_hil.offline import envelope as env
 
 KEYS = ("noise", "V_c", "beta_c", "d_c", "added_mass", "damping", "mismatch", "ref_x", "ref_y",
         "ref_z", "ref_psi")
@@ -86,10 +87,16 @@ def case_scenario(case: Case):
     for k, i in REF_KEYS:
         if k in p:
             refs[-1, i] = p[k]
-    sc = sc.with_(current=cur, ref_etas=refs, ins_sigma=sc.ins_sigma * p.get("noise", 1.0),
-                  seed=sc.seed + case.seed)
+    eta0 = sc.eta0.copy()
+    if "init_psi" in p:            # the heading at the start, held until the step
+        eta0[5] = p["init_psi"]
+        refs[:-1, 5] = p["init_psi"]
+    sc = sc.with_(current=cur, ref_etas=refs, eta0=eta0,
+                  ins_sigma=sc.ins_sigma * p.get("noise", 1.0), seed=sc.seed + case.seed)
     if case.duration_s is not None:
         sc = sc.with_(duration_s=float(case.duration_s))
+    elif any(k in p for k in env.BOUNDS):
+        sc = sc.with_(duration_s=env.run_length(p))
     return sc
 
 
@@ -282,7 +289,6 @@ def campaign(scenario: str | list[str], controllers: list[str], seeds: int,
     varied, and the envelope table if ``envelope`` (``{"n", "seed", "sampler"}``) is given.
     ``scenario``: one name or path, or several (each run on every one)."""
     from auv_hil.model.scenario import load_scenario
-    from auv_hil.offline import envelope as env
     from auv_hil.offline import metrics as mt
 
     if seeds < 1:
@@ -296,7 +302,6 @@ def campaign(scenario: str | list[str], controllers: list[str], seeds: int,
         load_scenario(sc)  # fail early, in this process, on a bad scenario
     points = None
     if envelope is not None:
-        duration_s = env.DURATION_S if duration_s is None else duration_s
         points = env.sample(envelope["n"], envelope.get("seed", 0),
                             envelope.get("sampler", "sobol"))
     cases = build_cases(scenarios, controllers, seeds, vary, points, duration_s)

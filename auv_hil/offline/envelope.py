@@ -5,9 +5,13 @@ Each sample point is a docking target, reached from rest at the origin by the sc
 reference step (its last reference entry is replaced), under the paper's current model with
 the sampled parameters (``BOUNDS``):
 
-* target x, y in [-3, 3] m, z in [-1, 1] m (NED), yaw psi in [-pi/2, pi/2] rad, roll and
-  pitch 0;
-* current V_c in [0, 0.5] m/s, beta_c in [0, pi/4] rad/s, offset d_c in [0, 0.3] m/s.
+* target x, y in [-10, 10] m, z in [-2, 2] m (NED), yaw psi anywhere in [-pi, pi] rad, roll
+  and pitch 0; the vehicle's initial heading anywhere in [-pi, pi] too (so many turns cross
+  +-pi), held until the step;
+* current V_c in [0, 0.8] m/s, beta_c in [0, pi/4] rad/s, offset d_c in [0, 0.2] m/s.
+
+A run lasts as long as its approach needs (:func:`run_length`): the step, the planned approach
+at ``mpc1-robust``'s limits, and ``SETTLE_S`` to settle and be judged.
 
 The sample is a scrambled Sobol' sequence (default) or a Latin hypercube, from
 ``scipy.stats.qmc``, seeded: the same n and seed give the same points on every machine. The
@@ -29,21 +33,39 @@ import numpy as np
 from auv_hil.errors import ConfigError
 
 BOUNDS: dict[str, tuple[float, float]] = {
-    "ref_x": (-3.0, 3.0),            # m
-    "ref_y": (-3.0, 3.0),            # m
-    "ref_z": (-1.0, 1.0),            # m
-    "ref_psi": (-math.pi / 2, math.pi / 2),   # rad
-    "V_c": (0.0, 0.5),               # m/s
+    "ref_x": (-10.0, 10.0),          # m
+    "ref_y": (-10.0, 10.0),          # m
+    "ref_z": (-2.0, 2.0),            # m
+    "ref_psi": (-math.pi, math.pi),  # rad
+    "init_psi": (-math.pi, math.pi),  # rad, the vehicle's heading at the start
+    "V_c": (0.0, 0.8),               # m/s
     "beta_c": (0.0, math.pi / 4),    # rad/s
-    "d_c": (0.0, 0.3),               # m/s
+    "d_c": (0.0, 0.2),               # m/s
 }
 BOUNDS_DOC = {"bounds": {k: list(v) for k, v in BOUNDS.items()},
               "units": {"ref_x": "m", "ref_y": "m", "ref_z": "m", "ref_psi": "rad",
-                        "V_c": "m/s", "beta_c": "rad/s", "d_c": "m/s"}}
+                        "init_psi": "rad", "V_c": "m/s", "beta_c": "rad/s", "d_c": "m/s"}}
 SAMPLERS = ("sobol", "lhs")
-DURATION_S = 60.0
-"""Run length of an envelope run unless given (s): the step comes at the scenario's last
-reference time (7.5 s in the paper's scenarios), which leaves 52.5 s to cover up to 4.4 m."""
+STEP_S = 7.5
+"""When the step comes (s): the paper's scenarios' last reference time."""
+SETTLE_S = 25.0
+"""Time after the planned approach ends to settle and be judged (the last 5 s of it)."""
+
+
+def run_length(point: dict[str, float]) -> float:
+    """The run length (s) of an envelope point: the step, the planned approach from rest at
+    the origin (heading ``init_psi``) to the target at ``mpc1-robust``'s limits
+    (``controllers.approach.ApproachPlan``), and ``SETTLE_S``."""
+    from auv_hil.controllers.approach import ApproachPlan
+    from auv_hil.controllers.tuning import ApproachSettings
+
+    a = ApproachSettings()
+    start = np.array([0, 0, 0, 0, 0, point.get("init_psi", 0.0)])
+    goal = np.array([point.get("ref_x", 0.0), point.get("ref_y", 0.0), point.get("ref_z", 0.0),
+                     0, 0, point.get("ref_psi", 0.0)])
+    plan = ApproachPlan(0.0, start, goal, np.broadcast_to(a.speed, (6,)),
+                        np.broadcast_to(a.accel, (6,)))
+    return STEP_S + plan.duration + SETTLE_S
 DOCK_POS_MM = 5.0
 DOCK_ATT_MRAD = 5.0
 DOCK_TILT_RAD = 0.5
