@@ -29,7 +29,8 @@ not finite (``non_finite``), it lies outside the :class:`Envelope` (the site's:
 is another (``frame``), it comes from a second ground station while the first is alive
 (``second_operator``: the first station that sends an accepted target owns the vehicle until
 it is silent for ``OWNER_TIMEOUT_S``), or it comes faster than ``MAX_RATE_HZ`` from the owner
-(``rate_limited``: a flood costs one decode per message and never a re-plan). Until an
+(``rate_limited``: a token bucket of ``BURST``; a flood costs one decode per message and never
+a re-plan). Until an
 operator's target is accepted, the scenario's schedule is the reference (repeatable runs);
 after it, the operator's. The controller follows a stream of targets from its planned state
 (``auv_hil.controllers.approach``). The link is an :class:`~auv_hil.link.endpoint.Endpoint`
@@ -53,6 +54,7 @@ from auv_hil.link.wire import dialect as d
 
 TARGET_PERIOD_S = 1.0
 MAX_RATE_HZ = 100.0       # targets per second taken from the owner; more are rate-limited
+BURST = 10                # targets the owner may send at once (a token bucket of this depth)
 OWNER_TIMEOUT_S = 5.0     # s without a message from the owning station: another may take over
 FRAMES = {d.MAV_FRAME_LOCAL_NED: "local", d.MAV_FRAME_LOCAL_OFFSET_NED: "local_offset",
           d.MAV_FRAME_BODY_NED: "body", d.MAV_FRAME_BODY_OFFSET_NED: "body"}
@@ -225,10 +227,11 @@ class Operator:
         self.envelope = envelope if envelope is not None else Envelope()
         self.target: np.ndarray | None = None      # None: the scenario's schedule
         self.velocity: np.ndarray | None = None    # the target's, when the station gives it
+        self.target_time: float | None = None      # vehicle time (s) the target arrived
         self.pose: np.ndarray | None = None        # the vehicle's, for offsets (set by the bridge)
         self.owner: tuple[int, int] | None = None  # (sysid, compid) of the station in control
         self._owner_seen = -math.inf
-        self._last_taken = -math.inf
+        self._tokens, self._refill = float(BURST), -math.inf
         self.stats = OperatorStats()
         self._reported: np.ndarray | None = None
         self._last_report = -1e9
@@ -237,16 +240,19 @@ class Operator:
         """The target in force: the operator's, or (none accepted yet) the schedule's."""
         return scheduled if self.target is None else self.target
 
-    def poll(self, scheduled: np.ndarray) -> None:
+    def poll(self, scheduled: np.ndarray, vehicle_time: float | None = None) -> None:
         """Take what the ground station sent (never waits); ``scheduled`` is the schedule's
-        reference now, over which a first operator's target is laid."""
+        reference now, over which a first operator's target is laid; ``vehicle_time`` (s) the
+        vehicle's clock now, the arrival time of a target taken (the follower extrapolates a
+        moving target from it)."""
         for m in self.endpoint.receive(0.0):
             if m.get_type() == "HEARTBEAT":
                 self.stats.gcs_heartbeats += 1
                 if (m.get_srcSystem(), m.get_srcComponent()) == self.owner:
                     self._owner_seen = time.monotonic()
             elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-                self.offer(m, scheduled)
+                if self.offer(m, scheduled):
+                    self.target_time = vehicle_time
 
     def offer(self, m, scheduled: np.ndarray, now: float | None = None) -> bool:
         """Take one SET_POSITION_TARGET_LOCAL_NED, or refuse and count it; True if taken.
@@ -261,8 +267,11 @@ class Operator:
                                     f"{self.owner[0]}/{self.owner[1]} is in control")
             if src == self.owner:
                 self._owner_seen = now
-            if src == self.owner and now - self._last_taken < 1.0 / MAX_RATE_HZ:
-                raise TargetRefused("rate_limited", f"more than {MAX_RATE_HZ:g} targets/s")
+            if src == self.owner:
+                self._tokens = min(BURST, self._tokens + (now - self._refill) * MAX_RATE_HZ)
+                self._refill = now
+                if self._tokens < 1.0:
+                    raise TargetRefused("rate_limited", f"more than {MAX_RATE_HZ:g} targets/s")
             target, vel = target_and_velocity(m, self.reference(scheduled), self.vehicle,
                                               self.compid, self.envelope, self.pose)
         except TargetRefused as exc:
@@ -273,7 +282,10 @@ class Operator:
                               f"({exc.reason}): {exc}; the target in force is kept")
             return False
         self.target, self.velocity = target, vel
-        self.owner, self._owner_seen, self._last_taken = src, now, now
+        if src != self.owner:
+            self._tokens, self._refill = float(BURST), now
+        self._tokens -= 1.0
+        self.owner, self._owner_seen = src, now
         self.stats.targets_accepted += 1
         return True
 

@@ -122,7 +122,8 @@ class BridgeService:
         """Take the ground station's targets; send it our heartbeat and the target in force."""
         if self.operator is not None:
             t = 0.0 if self._last_t is None else self._last_t / 1e6
-            self.operator.poll(self.sc.eta_ref(t))
+            self.operator.poll(self.sc.eta_ref(t), self.clock.now() if self.cfg.clock ==
+                               "realtime" else t)
             self.operator.publish(self.link.heartbeat, round(t * 1e3), self.reference(t))
 
     def vehicle_time(self) -> float | None:
@@ -182,6 +183,7 @@ class BridgeService:
             self.operator.pose = eta            # the pose an offset target is taken from
             if self.operator.target is not None and hasattr(self.ctrl, "target_velocity"):
                 self.ctrl.target_velocity = self.operator.velocity   # None: estimated
+                self.ctrl.target_time = self.operator.target_time
         if delay > 0:
             eta, nu = self.predict(eta, nu, self._applied, delay)
             self.delays.append(delay)

@@ -25,6 +25,7 @@ from auv_hil.link.wire import messages as M
 from auv_hil.link.wire.codec import Codec
 from auv_hil.link.wire.signing import load_key
 from bridge.operator import (
+    BURST,
     MAX_RATE_HZ,
     Envelope,
     Operator,
@@ -118,7 +119,8 @@ class _FromStation:
 
 
 def test_a_flood_is_rate_limited_and_a_second_station_refused(tmp_path):
-    """1 kHz of targets from the owner: at most MAX_RATE_HZ taken, the rest counted as
+    """1 kHz of targets from the owner for 1 s: at most MAX_RATE_HZ (and the first BURST at
+    once) taken, the rest counted as
     rate_limited; another station's targets are refused while the owner is alive, taken once it
     has been silent for OWNER_TIMEOUT_S."""
     from bridge.operator import OWNER_TIMEOUT_S
@@ -130,7 +132,7 @@ def test_a_flood_is_rate_limited_and_a_second_station_refused(tmp_path):
         sched = np.zeros(6)
         taken = sum(op.offer(_FromStation(_set(0.001 * k, 0, 1.0, 0), 255), sched, k * 1e-3)
                     for k in range(1000))
-        assert taken == pytest.approx(MAX_RATE_HZ, abs=1)
+        assert taken == pytest.approx(MAX_RATE_HZ + BURST, abs=1)  # a second's rate + a burst
         assert op.stats.refused_by_reason["rate_limited"] == 1000 - taken
         assert not op.offer(_FromStation(_set(2.0, 0, 1.0, 0), 254), sched, 1.5)
         assert op.stats.refused_by_reason["second_operator"] == 1

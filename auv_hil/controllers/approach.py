@@ -123,6 +123,9 @@ class ApproachController(Controller):
         self.target_velocity: np.ndarray | None = None
         """The velocity (6,; m/s, rad/s) the operator gives with the next target, or None:
         estimated from the stream (``target_motion``). Read when a new target arrives."""
+        self.target_time: float | None = None
+        """When the next target arrived (s, the controller's clock), if before the step that
+        sees it (an operator's stream between control instants); None: at the step."""
         self.motion = TargetMotion()
         self.replans = 0
 
@@ -185,7 +188,8 @@ class ApproachController(Controller):
         return self.plan(t + self.Ts * np.arange(1, self.N + 1))
 
     def _new_target(self, t: float, eta_meas: np.ndarray, target: np.ndarray) -> None:
-        self.motion.arrive(t, target, self.target_velocity)
+        arrived = t if self.target_time is None else min(float(self.target_time), t)
+        self.motion.arrive(arrived, target, self.target_velocity)
         plan = self.plan
         if isinstance(plan, Follower):
             plan.advance(t)                 # on the old target up to now, then the new one
