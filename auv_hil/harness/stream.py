@@ -1,0 +1,139 @@
+"""A ground station streaming a moving target to the real-time services, as an operator's
+mission software does: ``plant --clock realtime`` and ``bridge --gcs``, with a pymavlink
+station sending SET_POSITION_TARGET_LOCAL_NED (positions, or positions and velocity) at a
+rate, for a dock drifting in a straight line.
+
+The dock's true motion is known in the vehicle's clock: a second station socket takes the
+plant's ``--gcs`` ODOMETRY (stamped in vehicle time), whose least-delayed sample gives the
+offset between the wall clock and the vehicle's. The result is judged as the tracking campaign
+judges (``auv_hil.offline.tracking``): the RMS position error against the dock's motion from
+``follow_from_s`` to the end of the motion, and the still dock after it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from auv_hil.errors import ServiceError
+from auv_hil.harness.procs import free_port, service_cmd, service_env
+
+SCENARIO = """
+name = "stream"
+vehicle = "naminow-d"
+duration_s = {duration}
+Ts = 0.1
+physics_rate_hz = 100.0
+origin_depth = 10.0
+seed = 3
+
+[[reference]]
+t = 0.0
+eta = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+[current]
+kind = "constant"
+velocity = [0.1, 0.05, 0.0]
+
+[ins]
+sigma = [1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4]
+"""
+
+
+def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
+               follow_from_s: float = 15.0, settle_s: float = 8.0,
+               controller: str = "mpc1-robust", give_velocity: bool = False,
+               workdir: str | Path | None = None) -> dict:
+    """Stream the dock (from the origin at ``velocity`` m/s NED for ``move_s`` s, then still)
+    at ``rate_hz`` to a real-time plant and bridge; the judgement and the bridge's counters."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    from auv_hil.link.wire import dialect as d
+
+    v = np.asarray(velocity, float)
+    ignore = (d.POSITION_TARGET_TYPEMASK_AX_IGNORE | d.POSITION_TARGET_TYPEMASK_AY_IGNORE
+              | d.POSITION_TARGET_TYPEMASK_AZ_IGNORE | d.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+    if not give_velocity:
+        ignore |= (d.POSITION_TARGET_TYPEMASK_VX_IGNORE | d.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                   | d.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+    tmp = tempfile.TemporaryDirectory(prefix="auv-hil-stream-") if workdir is None else None
+    wd = Path(tmp.name if tmp is not None else workdir)
+    sc = wd / "stream.toml"
+    sc.write_text(SCENARIO.format(duration=repr(float(move_s + settle_s + 5.0))))
+    gport, tport, url = free_port(), free_port(), f"udp://127.0.0.1:{free_port()}"
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gport}", dialect="common",
+                                     source_system=255, source_component=190)
+    truth = mavutil.mavlink_connection(f"udpin:127.0.0.1:{tport}", dialect="common")
+    env = service_env()
+    plant = subprocess.Popen(service_cmd(
+        "plant", "--scenario", str(sc), "--clock", "realtime", "--listen", url, "--stats-json",
+        str(wd / "plant.json"), "--record", str(wd / "rec.npz"), "--gcs",
+        f"udp://127.0.0.1:{tport}"), env=env, stderr=subprocess.DEVNULL)
+    bridge = subprocess.Popen(service_cmd(
+        "bridge", "--controller", controller, "--connect", url, "--scenario", str(sc), "--clock",
+        "realtime", "--gcs", f"udp://127.0.0.1:{gport}", "--stats-json",
+        str(wd / "bridge.json")), env=env, stderr=subprocess.DEVNULL)
+    offsets: list[float] = []
+    try:
+        if gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=180) is None:
+            raise ServiceError("stream: the bridge never sent its heartbeat")
+        gcs.mav.heartbeat_send(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        while len(offsets) < 20:
+            o = truth.recv_match(type="ODOMETRY", blocking=True, timeout=60)
+            if o is None:
+                raise ServiceError("stream: the plant sends no ODOMETRY to the station")
+            offsets.append(time.monotonic() - o.time_usec / 1e6)
+        w0, k = time.monotonic(), 0
+        while (tw := time.monotonic() - w0) <= move_s + 1.0:
+            p = v * min(tw, move_s)
+            vel = v if tw < move_s else np.zeros(3)
+            gcs.mav.set_position_target_local_ned_send(
+                0, 1, 0, d.MAV_FRAME_LOCAL_NED, ignore, *p, *vel, 0, 0, 0, 0.0, 0.0)
+            k += 1
+            while gcs.recv_match(blocking=False) is not None:
+                pass
+            while (o := truth.recv_match(blocking=False)) is not None:
+                if o.get_type() == "ODOMETRY":
+                    offsets.append(time.monotonic() - o.time_usec / 1e6)
+            time.sleep(max(0.0, w0 + k / rate_hz - time.monotonic()))
+        if plant.wait(timeout=120) != 0:
+            raise ServiceError("stream: the plant failed")
+    finally:
+        bridge.send_signal(signal.SIGTERM)
+        try:
+            bridge.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            bridge.kill()
+        if plant.poll() is None:
+            plant.kill()
+        gcs.close()
+        truth.close()
+    rec = np.load(wd / "rec.npz")
+    t, x = rec["t"], rec["x"]
+    ok = np.isfinite(x[:, 0])
+    t, x = t[ok], x[ok]
+    t0 = w0 - min(offsets)          # the dock starts moving at this vehicle time
+    s = np.clip(t - t0, 0.0, move_s)
+    err = np.linalg.norm(x[:, :3] - np.outer(s, v), axis=1)
+    following = (t - t0 >= follow_from_s) & (t - t0 <= move_s)
+    still = t - t0 >= move_s + settle_s - 3.0
+    b = json.loads((wd / "bridge.json").read_text())
+    out = {"rate_hz": rate_hz, "velocity_given": give_velocity, "targets_sent": k,
+           "rms_pos_mm": float(np.sqrt(np.mean(err[following] ** 2)) * 1e3),
+           "peak_pos_mm": float(err.max() * 1e3),
+           "still_pos_mm": float(err[still].mean() * 1e3) if still.any() else None,
+           "peak_tilt_rad": float(np.abs(x[:, 3:5]).max()),
+           "targets_accepted": b.get("operator_targets_accepted"),
+           "refused_by_reason": b.get("operator_refused_by_reason"),
+           "deadline_misses": b.get("deadline_misses")}
+    if tmp is not None:
+        tmp.cleanup()
+    return out
