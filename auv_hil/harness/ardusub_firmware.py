@@ -19,6 +19,18 @@ WARMUP = {"EK3_YAW_M_NSE": 0.05, "EK3_NOAID_M_NSE": 0.5, "GPS_AUTO_CONFIG": 0}
 # the simulated depth sensor's noise: SITL's default (0.2 m) is an air barometer's; ArduPilot's
 # own Sub SITL defaults (Tools/autotest/default_params/sub.parm) set 0.02 m, nearer a Bar30
 SENSORS = {"SIM_BARO_RND": 0.02}
+# the depth sensor's zero is the sea surface: ArduSub means depth from the surface ("Always use
+# absolute altitude for ROV", ArduSub/AP_Arming_Sub.cpp), but an unset ground pressure is taken
+# from the first sample (libraries/AP_Baro/AP_Baro.cpp, AP_Baro::update) -- the start depth, for
+# a vehicle that boots moored there -- and is re-zeroed whenever the depth reads above it
+# (ArduSub/sensors.cpp, read_barometer: "if we are reading a positive altitude, the sensor needs
+# calibration"), so every rise above the boot depth read as no rise (issue 19). We state the
+# surface's pressure, as a surface calibration stores it (MAV_CMD_PREFLIGHT_CALIBRATION), and
+# the water SITL's sensor is in: sea water of 1024 kg/m^3 (AP_Baro::SimpleUnderWaterAtmosphere)
+# for BARO_SPEC_GRAV (1.0, fresh water, read depths 2.5 % deep). docs/operations.md
+SEA_LEVEL_PA = 101325.0     # SITL's atmosphere at the surface (SSL_AIR_PRESSURE)
+DEPTH = {"BARO1_GND_PRESS": SEA_LEVEL_PA, "BARO2_GND_PRESS": SEA_LEVEL_PA,
+         "BARO3_GND_PRESS": SEA_LEVEL_PA, "BARO_SPEC_GRAV": 1.024}
 # the body rates ArduSub reports (ATTITUDE) pass its gyro low-pass, 20 Hz by default: its phase
 # lag at a light vehicle's pitch dynamics makes mpc1-robust limit-cycle on the BlueROV2 (60 mrad
 # of pitch; reproduced in-process with two 20 Hz stages, gone at 120 Hz): docs/operations.md
@@ -42,13 +54,13 @@ def check_firmware(path: str) -> Path:
 
 def firmware_params(frame_config: int, extra: dict | None = None) -> dict:
     """The parameters our runs give the firmware: the frame, the EKF warm-up, the depth sensor's
-    noise, the gyro filter, then ``extra`` (which wins)."""
-    return {"FRAME_CONFIG": frame_config, **WARMUP, **SENSORS, **CONTROL, **(extra or {})}
+    noise and its surface, the gyro filter, then ``extra`` (which wins)."""
+    return {"FRAME_CONFIG": frame_config, **WARMUP, **SENSORS, **DEPTH, **CONTROL,
+            **(extra or {})}
 
 
 def defaults_file(run_dir: Path, frame_config: int, extra: dict | None = None) -> Path:
-    """The firmware's defaults file: the frame, the EKF warm-up parameters, the depth sensor's
-    noise, the gyro filter, then ``extra`` (which wins)."""
+    """The firmware's defaults file: :func:`firmware_params` as ``NAME VALUE`` lines."""
     params = firmware_params(frame_config, extra)
     path = run_dir / "defaults.parm"
     path.write_text("".join(f"{k} {v}\n" for k, v in params.items()))

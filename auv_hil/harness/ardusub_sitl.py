@@ -8,14 +8,15 @@ Every process is started here, on 127.0.0.1, in a run directory of its own, and 
 even when one dies:
 
 * the plant, ``auv-hil plant --profile ardupilot-json`` on the firmware's JSON port
-  (9002 + 10 I for instance I), with ``--home-depth`` keeping the scenario at least 1 m below
-  the surface (``home_depth``), and the firmware, ``--model JSON``, pinned to one CPU together
+  (9002 + 10 I for instance I; the scenario's NED is the firmware's: z is depth below the sea
+  surface for both), and the firmware, ``--model JSON``, pinned to one CPU together
   (lockstep hand-overs on one core cost no cross-core wake-up: the README beside the firmware
   measured 5x on two CPUs against 36-40x on one);
 * the firmware with its sea-level home, ``-w``, a defaults file written here (the vehicle's
-  FRAME_CONFIG, the EKF warm-up parameters ``WARMUP``, the depth sensor's noise ``SENSORS``,
-  the gyro filter ``CONTROL``, then ``--ardusub-param`` overrides), ``--serial0 udpclient:`` to
-  the relay and its other serial ports off (``none``: no TCP listener on 0.0.0.0);
+  FRAME_CONFIG, the EKF warm-up parameters ``WARMUP``, the depth sensor's noise ``SENSORS``
+  and its surface ``DEPTH``, the gyro filter ``CONTROL``, then ``--ardusub-param``
+  overrides), ``--serial0 udpclient:`` to the relay and its other serial ports off
+  (``none``: no TCP listener on 0.0.0.0);
 * the relay (a thread here): SITL's ``udpclient`` sends to a UDP address, and the bridge, a
   client, sends to one; the relay joins the two as ``mavlink-router`` does on a BlueROV2's
   companion computer, and records the firmware's link (``--tlog``);
@@ -25,8 +26,10 @@ even when one dies:
 The run ends when the plant has run the scenario (it starts at the first thrust after arming).
 The report is that of ``auv-hil sitl`` (RMSE, final error from the plant's truth) plus
 ``estimator_error``: ArduSub's estimate (as the bridge received it) against the truth, mean
-|estimate - truth| over the last 5 s, same keys as ``final_error``. Vehicle time is the JSON
-physics time (the firmware's clock follows our timestamps; measured within 12 ms).
+|estimate - truth| over the last 5 s, same keys as ``final_error`` (all None when no estimate
+fell there, and ``estimator_missing`` says why); ``broached``: the truth reached the surface
+(z <= SURFACE_Z_M) while no reference was there, which counts as ``diverged``. Vehicle time is
+the JSON physics time (the firmware's clock follows our timestamps; measured within 12 ms).
 """
 
 from __future__ import annotations
@@ -61,8 +64,8 @@ from auv_hil.offline.closed_loop import AXES, RunLog, metrics
 
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
-MIN_DEPTH_M = 1.0      # the scenario is kept this far below the surface (the pressure sensor)
 DIVERGED_POS_M = 2.0
+SURFACE_Z_M = 0.0      # m, NED: a body origin this shallow (or above) is at the surface
 
 
 @dataclass
@@ -168,7 +171,6 @@ class Session:
                               "PWM cannot be mapped to a wrench")
         self.fw_path = check_firmware(opt.firmware)
         self.physics_cpu, self.bridge_cpu = _cpus()
-        self.home_depth = home_depth(self.sc)
         self.procs: dict[str, subprocess.Popen] = {}
         self.relay: Relay | None = None
         self.tap: JsonTap | None = None
@@ -215,7 +217,7 @@ class Session:
             "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
             f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
             str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
-            "--duration", str(sc.duration_s), "--home-depth", f"{self.home_depth:g}", "-v"),
+            "--duration", str(sc.duration_s), "-v"),
             self.physics_cpu, notify=True)
         self.notify.wait_ready(plant, "plant", 180)
         self.relay = Relay(opt.tlog)
@@ -283,23 +285,24 @@ class Session:
         self.notify.close()
 
 
-def home_depth(sc) -> float:
-    """How far below the surface the scenario's z = 0 goes so that its initial state and every
-    reference are at least MIN_DEPTH_M deep (0 when they are already): near the surface the
-    firmware's pressure sensor reads air (about 12 Pa a metre against 10 kPa in water)."""
-    shallowest = min(float(sc.eta0[2]), float(np.min(sc.ref_etas[:, 2])))
-    return max(0.0, MIN_DEPTH_M - shallowest)
-
-
 def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
-                    est_eta: np.ndarray, t_end: float, window: float = FINAL_WINDOW_S) -> dict:
-    """Mean |estimate - truth| over the estimates in the last ``window`` s before ``t_end``
-    (vehicle time), truth interpolated at the estimates' times; keys of ``final_error``."""
+                    est_eta: np.ndarray, t_end: float,
+                    window: float = FINAL_WINDOW_S) -> tuple[dict, str | None]:
+    """Mean |estimate - truth| (mm, mrad) over the estimates in the last ``window`` s before
+    ``t_end`` (vehicle time, s), truth interpolated at the estimates' times; keys of
+    ``final_error``. Returns (errors, None), or (all None, why no estimate fell there)."""
+    none = dict.fromkeys(AXES)
     ok = np.isfinite(truth_t)
+    if not ok.any():
+        return none, "the plant recorded no truth"
+    if len(est_t) == 0:
+        return none, "the bridge recorded no estimate: it never commanded"
     tt, tx = truth_t[ok], truth_x[ok, :6]
     sel = (est_t >= t_end - window) & (est_t <= t_end) & (est_t >= tt[0])
     if not sel.any():
-        return {k: None for k in AXES}
+        return none, (f"no estimate in the last {window:g} s before the end (t = {t_end:.1f} s "
+                      f"of vehicle time): the bridge's {len(est_t)} estimates span "
+                      f"{est_t[0]:.1f}-{est_t[-1]:.1f} s")
     out = {}
     for i, k in enumerate(AXES):
         truth = np.interp(est_t[sel], tt, np.unwrap(tx[:, i]) if i >= 3 else tx[:, i])
@@ -307,7 +310,15 @@ def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
         if i >= 3:
             e = np.angle(np.exp(1j * e))
         out[k] = float(np.mean(np.abs(e)) * 1000.0)
-    return out
+    return out, None
+
+
+def broached(truth_z: np.ndarray, ref_z: np.ndarray, surface_z: float = SURFACE_Z_M) -> bool:
+    """Whether the truth's depth (m, NED z) reached the surface (``<= surface_z``) at an instant
+    whose reference depth was below it: the vehicle left the water uncommanded."""
+    z, r = np.asarray(truth_z, float), np.asarray(ref_z, float)
+    ok = np.isfinite(z) & np.isfinite(r)
+    return bool(np.any((z[ok] <= surface_z) & (r[ok] > surface_z)))
 
 
 def run_ardusub_sitl(opt: ArduSubSitlOptions) -> dict:
@@ -352,18 +363,24 @@ def _report(s: Session, wall: float) -> dict:
         plot({s.opt.controller: log}, f"ArduSub SITL in the loop: {sc.name}", s.opt.plot)
     br = np.load(d_ / f"{bname}.npz")
     t0v = bs.get("t0_vehicle_s") or 0.0
-    est = estimator_error(rec["sitl_t"], rec["x"], br["t"] + t0v, br["eta"],
-                          float(np.nanmax(rec["sitl_t"])))
+    est, est_missing = estimator_error(rec["sitl_t"], rec["x"], br["t"] + t0v, br["eta"],
+                                       float(np.nanmax(rec["sitl_t"])))
+    if est_missing is not None and s.failsafe.get("bridge_ready_wall_s") is not None:
+        est_missing += (f"; the new bridge took {s.failsafe['bridge_ready_wall_s']:.1f} s of "
+                        "wall time to start")
     err = rec["x"][:, :3] - rec["ref"][:, :3]
-    diverged = bool(not np.all(np.isfinite(rec["x"])) or np.abs(err).max() > DIVERGED_POS_M)
+    broach = broached(rec["x"][:, 2], rec["ref"][:, 2])
+    diverged = bool(not np.all(np.isfinite(rec["x"])) or np.abs(err).max() > DIVERGED_POS_M
+                    or broach)
     relay = s.relay.counts
     arming = [(t, e) for t, e in s.relay.events if e in ("ARMED", "DISARMED")]
     texts = [(t, e) for t, e in s.relay.events if e not in ("ARMED", "DISARMED")][-30:]
     fw_events = [(round(t, 3), e) for t, e in sorted(arming + texts)]
     return {"transport": "udp", "clock": "lockstep (firmware frames)",
             "controller": s.opt.controller, "autopilot": "ardusub-sitl",
-            "scenario": sc.name, "vehicle": sc.vehicle, "home_depth_m": s.home_depth,
-            **m, "estimator_error": est,
+            "scenario": sc.name, "vehicle": sc.vehicle,
+            **m, "estimator_error": est, "estimator_missing": est_missing,
+            "broached": broach, "min_depth_m": float(np.nanmin(rec["x"][:, 2])),
             "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
             "firmware_params": firmware_params(s.veh.thrusters.frame_config,
                                                s.opt.extra_params),
@@ -378,18 +395,32 @@ def _report(s: Session, wall: float) -> dict:
             "services": {"plant": ps, "bridge": bs, "relay": relay}}
 
 
+def _mm(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2f}"
+
+
 def print_table(results: list[dict]) -> None:
-    """Markdown table of firmware-in-the-loop results."""
+    """Markdown table of firmware-in-the-loop results: the truth's final errors beside the
+    estimator's (its depth error next to the truth's), the broach flag and why an estimator
+    error is missing, if it is."""
     print("| controller | scenario | x / y / z RMSE mm | final pos. error mm | estimator pos. "
-          "error mm | final / estimator psi mrad | speed-up | wall s | states | cmds |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "error mm | final / estimator depth mm | final / estimator psi mrad | broached | "
+          "diverged | speed-up | wall s | states | cmds |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         rm, fe, ee = r["rmse"], r["final_error"], r["estimator_error"]
         fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
-        epos = (max(ee["x_mm"], ee["y_mm"], ee["z_mm"]) if ee["x_mm"] is not None
-                else float("nan"))
+        epos = None if ee["x_mm"] is None else max(ee["x_mm"], ee["y_mm"], ee["z_mm"])
         print(f"| {r['controller']} | {r['scenario']} (ardusub-sitl) | {rm['x_mm']:.2f} / "
-              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {epos:.2f} | "
-              f"{fe['psi_mrad']:.2f} / {ee['psi_mrad'] or float('nan'):.2f} | "
+              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {_mm(epos)} | "
+              f"{fe['z_mm']:.2f} / {_mm(ee['z_mm'])} | "
+              f"{fe['psi_mrad']:.2f} / {_mm(ee['psi_mrad'])} | "
+              f"{'yes' if r['broached'] else 'no'} | {'yes' if r['diverged'] else 'no'} | "
               f"{r['real_time_factor']:.1f} | {r['session_wall_s']:.1f} | {r['state_msgs']} | "
               f"{r['cmd_msgs']} |")
+    for r in results:
+        if r.get("estimator_missing"):
+            print(f"{r['scenario']}: no estimator error: {r['estimator_missing']}")
+        if r["broached"]:
+            print(f"{r['scenario']}: BROACHED: the vehicle reached the surface (min depth "
+                  f"{r['min_depth_m']:.2f} m) where no reference was")
