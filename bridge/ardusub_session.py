@@ -36,7 +36,8 @@ from auv_hil.link.wire import ardusub
 from auv_hil.link.wire import dialect as d
 
 PARAM_WAIT_S = 3.0          # wall: a vehicle that answers no parameter request by then has none
-HEARTBEAT_LOST_S = 3.0      # wall
+HEARTBEAT_LOST_S = 3.0      # wall, at a vehicle clock of 1x or faster (a slower one stretches it)
+HEARTBEAT_LOST_MAX_S = 30.0 # wall, however slow the vehicle's clock
 RETRY_VEHICLE_S = 1.0       # vehicle time between repeated requests ...
 RETRY_MIN_WALL_S = 0.1      # ... but never more often than this (wall)
 RETRY_MAX_WALL_S = 2.0      # ... and at least this often (wall) whatever the vehicle's clock
@@ -167,7 +168,15 @@ class ArduSubSession:
         return self.params.get(GAIN_PARAM)
 
     def heartbeat_alive(self) -> bool:
-        return self.hb_wall is not None and time.monotonic() - self.hb_wall < HEARTBEAT_LOST_S
+        """A heartbeat within HEARTBEAT_LOST_S of wall time, stretched by a vehicle clock that
+        runs slower than ours (a SITL held by a slow loop sends its 1 Hz heartbeat in vehicle
+        time), up to HEARTBEAT_LOST_MAX_S."""
+        if self.hb_wall is None:
+            return False
+        rate = self.vehicle_rate()
+        limit = HEARTBEAT_LOST_S if rate is None or rate >= 1.0 else min(
+            HEARTBEAT_LOST_S / max(rate, 1e-3), HEARTBEAT_LOST_MAX_S)
+        return time.monotonic() - self.hb_wall < limit
 
     def waiting_for(self) -> str | None:
         """Why the bridge is not commanding, or None when it may (armed in MANUAL, ready)."""

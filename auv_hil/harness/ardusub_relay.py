@@ -1,10 +1,27 @@
 """The relay between the ArduSub firmware and the bridge (mavlink-router's job: SITL can only send
-to a UDP address, and the bridge's client side cannot listen), and a tap on the JSON physics link
-(to record an exchange). Both count what passes by MAVLink frame.
+to a UDP address, and the bridge's client side cannot listen), the run's gate, and a tap on the
+JSON physics link (to record an exchange). The relay and the tap count what passes by MAVLink
+frame.
+
+The gate (:class:`Gate`): the bridge flies in real time against the vehicle's clock, so at a
+speed-up of 5 a bridge starved of its CPU for 10 ms acts 50 ms of vehicle time late, and one that
+cannot keep up with the datagrams works through an ever older queue of states (its estimates then
+end seconds before the plant does: issue 19). The bridge answers each state (one per
+LOCAL_POSITION_NED, which ArduSub streams at about 37 Hz when asked for 50: slower than the
+control period) with one MANUAL_CONTROL; once it commands, the gate counts the states passed to
+it against the commands received, and when the bridge is more than ``states`` behind it stops
+the firmware (SIGSTOP: its lockstep physics waits with it). The bridge then works off its queue;
+the firmware goes on (SIGCONT) when the bridge is at most one state behind, or has answered and
+gone quiet for ``GATE_QUIET_S`` of wall time (its queue is empty, and a state it skipped no
+longer counts). So a run holds at the speed the machine reaches. A hold longer than
+``GATE_MAX_HOLD_S`` lets go until the next command (a bridge that stopped commanding must not
+freeze the vehicle).
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
 import threading
 import time
@@ -38,14 +55,98 @@ def _sysid(frame: bytes) -> int:
     return frame[5] if frame[0] == 0xFD else frame[3]
 
 
+GATE_MAX_HOLD_S = 2.0      # wall s: a hold this long lets the firmware go (under the bridge's
+                           # 3 s heartbeat timeout)
+GATE_QUIET_S = 0.1         # wall s: a held bridge this long without a command has caught up
+
+
+class Gate:
+    """Holds the firmware (``pid``) while the bridge is more than ``states`` states behind
+    (module docstring). Not thread-safe: the relay calls it under its lock."""
+
+    def __init__(self, states: int = 3) -> None:
+        if not states >= 1:
+            raise ValueError(f"gate: states must be >= 1, got {states}")
+        self.states = states
+        self.pid: int | None = None
+        self.armed = False             # counting (a command came since the gate was opened)
+        self._states = 0               # states passed to the bridge since the count's start
+        self._cmds = 0                 # commands since then
+        self.held_at: float | None = None   # wall s of the current hold
+        self._answered = False         # a command came during this hold
+        self._last_cmd_wall = 0.0
+        self.counts = {"gate_holds": 0, "gate_held_wall_s": 0.0, "gate_timeouts": 0}
+
+    def lag(self) -> int:
+        """States passed to the bridge and not answered yet."""
+        return self._states - self._cmds
+
+    def _restart_count(self) -> None:
+        self._states = self._cmds = 0
+
+    def on_state(self) -> None:
+        """A LOCAL_POSITION_NED went to the bridge."""
+        self._states += 1
+        if self.armed and self.held_at is None and self.lag() > self.states:
+            self._signal(signal.SIGSTOP)
+            self.held_at, self._answered = time.monotonic(), False
+            self.counts["gate_holds"] += 1
+
+    def on_command(self) -> None:
+        if self.pid is None:
+            return
+        if not self.armed:
+            self.armed = True
+            self._restart_count()
+        else:
+            self._cmds = min(self._cmds + 1, self._states)
+        self._answered, self._last_cmd_wall = True, time.monotonic()
+
+    def poll(self) -> str | None:
+        """Release a hold that is done; a message when one had to let go."""
+        if self.held_at is None:
+            return None
+        now = time.monotonic()
+        if self.lag() <= 1:
+            self._release()
+        elif self._answered and now - self._last_cmd_wall > GATE_QUIET_S:
+            self._restart_count()
+            self._release()
+        elif now - self.held_at > GATE_MAX_HOLD_S:
+            self.counts["gate_timeouts"] += 1
+            self.open()
+            return f"gate let go: no command for {GATE_MAX_HOLD_S:g} s of wall time"
+        return None
+
+    def open(self) -> None:
+        """Let the firmware run free until the next command."""
+        self.armed = False
+        self._release()
+
+    def _release(self) -> None:
+        if self.held_at is not None:
+            self._signal(signal.SIGCONT)
+            self.counts["gate_held_wall_s"] += time.monotonic() - self.held_at
+            self.held_at = None
+
+    def _signal(self, sig: int) -> None:
+        try:
+            os.kill(self.pid, sig)
+        except (ProcessLookupError, TypeError):
+            pass
+
+
 class Relay(threading.Thread):
     """UDP between the firmware (``udpclient`` to ``fw_port``) and the bridge (``--connect`` to
     ``bridge_port``), both on 127.0.0.1; records a tlog of both directions and watches the
-    vehicle's heartbeat, clock and messages, and who sends MANUAL_CONTROL."""
+    vehicle's heartbeat, clock and messages, and who sends MANUAL_CONTROL; with a ``gate``
+    (whose ``pid`` the session sets once the firmware runs) it holds a lagging bridge's vehicle."""
 
-    WATCH_FW = (d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_STATUSTEXT)
+    WATCH_FW = (d.MAVLINK_MSG_ID_HEARTBEAT, d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_STATUSTEXT,
+                d.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 
-    def __init__(self, tlog: str | None) -> None:
+    def __init__(self, tlog: str | None, gate: Gate | None = None) -> None:
+        self.gate = gate
         super().__init__(daemon=True, name="ardusub-relay")
         self.fw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.fw.bind(("127.0.0.1", 0))
@@ -74,6 +175,8 @@ class Relay(threading.Thread):
                 kind = m.get_type()
                 if kind == "ATTITUDE":
                     self.vehicle_s = m.time_boot_ms / 1e3
+                elif kind == "LOCAL_POSITION_NED" and self.gate is not None:
+                    self.gate.on_state()
                 elif kind == "HEARTBEAT" and m.type == d.MAV_TYPE_SUBMARINE:
                     armed = bool(m.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
                     if armed != self.armed:
@@ -89,11 +192,26 @@ class Relay(threading.Thread):
             c["manual_control_sysids"][sid] = c["manual_control_sysids"].get(sid, 0) + 1
             if self.first_manual_s is None:
                 self.first_manual_s = self.vehicle_s
+            if self.gate is not None:
+                self.gate.on_command()
+
+    def open_gate(self) -> None:
+        """Let the firmware run free until the next MANUAL_CONTROL (the bridge was killed on
+        purpose, or the run ends)."""
+        if self.gate is not None:
+            with self.lock:
+                self.gate.open()
 
     def run(self) -> None:
         import select
         while not self.stop.is_set():
-            ready, _, _ = select.select([self.fw, self.br], [], [], 0.2)
+            held = self.gate is not None and self.gate.held_at is not None
+            ready, _, _ = select.select([self.fw, self.br], [], [],
+                                        GATE_QUIET_S / 4 if held else 0.2)
+            if held:
+                with self.lock:
+                    if (why := self.gate.poll()) is not None:
+                        self.events.append((self.vehicle_s, why))
             for s in ready:
                 try:
                     data, addr = s.recvfrom(65535)
@@ -118,6 +236,7 @@ class Relay(threading.Thread):
                         pass
 
     def close(self) -> None:
+        self.open_gate()
         self.stop.set()
         self.join(timeout=2)
         self.fw.close()

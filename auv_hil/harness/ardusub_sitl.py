@@ -56,7 +56,7 @@ from auv_hil.harness.ardusub_firmware import (
     firmware_params,
     free_instance,
 )
-from auv_hil.harness.ardusub_relay import JsonTap, Relay
+from auv_hil.harness.ardusub_relay import Gate, JsonTap, Relay
 from auv_hil.harness.procs import service_cmd, service_env
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
@@ -85,6 +85,8 @@ class ArduSubSitlOptions:
     keep_dir: str | None = None              # write the run directory here (else a temp dir)
     bridge_args: list[str] = field(default_factory=list)   # more flags for the bridge
     json_tap: bool = False                   # record the JSON physics link (Session.tap)
+    gate_states: int | None = 3              # hold the firmware while the bridge is more than
+                                             # this many states behind (None: never; the Gate)
 
 
 def _cpus() -> tuple[int, int]:
@@ -220,15 +222,18 @@ class Session:
             "--duration", str(sc.duration_s), "-v"),
             self.physics_cpu, notify=True)
         self.notify.wait_ready(plant, "plant", 180)
-        self.relay = Relay(opt.tlog)
+        self.relay = Relay(opt.tlog, None if opt.gate_states is None
+                           else Gate(opt.gate_states))
         self.relay.start()
         self.start_bridge("bridge")
         defaults = defaults_file(self.dir, self.veh.thrusters.frame_config, opt.extra_params)
-        self._spawn("firmware", [str(self.fw_path), "--model", "JSON:127.0.0.1", "--speedup",
-                                 f"{opt.speedup:g}", "--home", HOME, "--defaults",
-                                 str(defaults), "-I", str(inst), "-w", "--serial0",
-                                 f"udpclient:127.0.0.1:{self.relay.fw_port}", "--serial1",
-                                 "none", "--serial2", "none"], self.physics_cpu, cwd=self.dir)
+        fw = self._spawn("firmware", [
+            str(self.fw_path), "--model", "JSON:127.0.0.1", "--speedup", f"{opt.speedup:g}",
+            "--home", HOME, "--defaults", str(defaults), "-I", str(inst), "-w", "--serial0",
+            f"udpclient:127.0.0.1:{self.relay.fw_port}", "--serial1", "none", "--serial2",
+            "none"], self.physics_cpu, cwd=self.dir)
+        if self.relay.gate is not None:
+            self.relay.gate.pid = fw.pid
 
     def supervise(self) -> None:
         """Until the plant has run the scenario; the bridge kill and restart when asked."""
@@ -248,6 +253,7 @@ class Session:
                     and relay.vehicle_s >= relay.first_manual_s + opt.kill_bridge_at):
                 self.procs["bridge"].kill()           # no disarm, no goodbye
                 self.procs["bridge"].wait()
+                relay.open_gate()                     # the firmware runs on alone
                 bridge = None
                 fs["killed_at_vehicle_s"] = relay.vehicle_s
             if bridge is None:
@@ -257,7 +263,10 @@ class Session:
                 if dis is not None and relay.vehicle_s >= dis + opt.restart_bridge_after:
                     fs["restarted_at_vehicle_s"] = relay.vehicle_s
                     bridge = "bridge2"
+                    w0 = time.monotonic()
                     self.start_bridge(bridge)
+                    fs["bridge_ready_wall_s"] = time.monotonic() - w0
+                    fs["bridge_ready_at_vehicle_s"] = relay.vehicle_s
             time.sleep(0.05)
         if self.procs["plant"].returncode != 0:
             raise ServiceError(f"ardusub sitl: the plant exited with "
@@ -274,6 +283,8 @@ class Session:
                 f"{[e for _, e in r.events[-4:]]}")
 
     def close(self) -> None:
+        if self.relay is not None:
+            self.relay.open_gate()               # a held firmware would not see its SIGTERM
         for name in ("bridge2", "bridge"):       # the bridge first: it disarms on exit
             end_process(self.procs.get(name), 20.0)
         end_process(self.procs.get("firmware"), 5.0)
@@ -362,9 +373,13 @@ def _report(s: Session, wall: float) -> dict:
         from auv_hil.offline.compare import plot
         plot({s.opt.controller: log}, f"ArduSub SITL in the loop: {sc.name}", s.opt.plot)
     br = np.load(d_ / f"{bname}.npz")
+    # the bridge's times count from its t0, which it sets again when it resumes commanding
+    # (after a lost heartbeat, say); only the rows since the last resume are on the final t0
     t0v = bs.get("t0_vehicle_s") or 0.0
-    est, est_missing = estimator_error(rec["sitl_t"], rec["x"], br["t"] + t0v, br["eta"],
-                                       float(np.nanmax(rec["sitl_t"])))
+    back = np.flatnonzero(np.diff(br["t"]) < 0)
+    first = int(back[-1]) + 1 if back.size else 0
+    est, est_missing = estimator_error(rec["sitl_t"], rec["x"], br["t"][first:] + t0v,
+                                       br["eta"][first:], float(np.nanmax(rec["sitl_t"])))
     if est_missing is not None and s.failsafe.get("bridge_ready_wall_s") is not None:
         est_missing += (f"; the new bridge took {s.failsafe['bridge_ready_wall_s']:.1f} s of "
                         "wall time to start")
@@ -392,6 +407,8 @@ def _report(s: Session, wall: float) -> dict:
             "manual_control_sysids": {str(k): v for k, v in
                                       relay["manual_control_sysids"].items()},
             "failsafe": s.failsafe, "firmware_events": fw_events,
+            "gate": None if s.relay.gate is None else {"states": s.opt.gate_states,
+                                                       **s.relay.gate.counts},
             "services": {"plant": ps, "bridge": bs, "relay": relay}}
 
 
