@@ -64,7 +64,7 @@ class Gate:
     """Holds the firmware (``pid``) while the bridge is more than ``states`` states behind
     (module docstring). Not thread-safe: the relay calls it under its lock."""
 
-    def __init__(self, states: int = 3) -> None:
+    def __init__(self, states: int = 1) -> None:
         if not states >= 1:
             raise ValueError(f"gate: states must be >= 1, got {states}")
         self.states = states
