@@ -344,13 +344,83 @@ def test_session_waits_for_the_firmware_in_order():
     assert [m.param1 for m in s.closing()] == [0, 0, 0]      # it disarms what it armed
 
 
-# -- the firmware in the loop -------------------------------------------------------------------
+# -- the firmware in the loop: the report's rules, and the gate ----------------------------------
+def test_a_missing_estimate_is_a_stated_reason():
+    from auv_hil.harness.ardusub_sitl import estimator_error
+    t = np.arange(0.0, 20.0, 0.02)
+    x = np.zeros((len(t), 12))
+    x[:, 2] = 1.0
+    eta = np.zeros((len(t), 6))
+    eta[:, 2] = 1.01                       # 10 mm deep of the truth
+    err, why = estimator_error(t, x, t, eta, 20.0)
+    assert why is None and err["z_mm"] == pytest.approx(10.0) and err["x_mm"] == 0.0
+    # the bridge's estimates end 8 s before the plant's truth does: no error, and why
+    err, why = estimator_error(t, x, t[:600], eta[:600], 20.0)
+    assert set(err.values()) == {None} and "no estimate in the last 5 s" in why
+    assert "11.98 s" in why or "0.0-12.0 s" in why
+    err, why = estimator_error(t, x, np.zeros(0), np.zeros((0, 6)), 20.0)
+    assert set(err.values()) == {None} and "never commanded" in why
+
+
+def test_a_broach_is_the_surface_reached_where_no_reference_was():
+    from auv_hil.harness.ardusub_sitl import broached
+    ref = np.full(5, 1.3)
+    assert not broached(np.array([1.6, 1.4, 1.3, 1.3, 1.3]), ref)
+    assert broached(np.array([1.6, 0.8, 0.0, -12.9, np.nan]), ref)      # issue 19's flight
+    assert not broached(np.array([0.5, 0.2, 0.0, 0.0, 0.0]), np.zeros(5))   # asked to surface
+
+
+def test_the_gate_holds_the_firmware_while_the_bridge_lags(monkeypatch):
+    import signal
+
+    from auv_hil.harness import ardusub_relay
+    from auv_hil.harness.ardusub_relay import Gate
+    sent: list[int] = []
+    now = [100.0]
+    monkeypatch.setattr(ardusub_relay.time, "monotonic", lambda: now[0])
+    g = Gate(states=1)
+    monkeypatch.setattr(g, "_signal", sent.append)
+    for _ in range(5):
+        g.on_state()
+    assert sent == []                          # no firmware yet, no command yet: never holds
+    g.pid = 12345
+    g.on_command()                             # the bridge commands: the count starts
+    g.on_state()
+    g.on_command()                             # answered: no lag
+    g.on_state()
+    assert sent == [] and g.lag() == 1
+    g.on_state()                               # two unanswered: held
+    assert sent == [signal.SIGSTOP] and g.held_at == 100.0
+    g.on_command()
+    assert g.poll() is None and sent == [signal.SIGSTOP, signal.SIGCONT]   # caught up
+    g.on_state()
+    g.on_state()
+    assert sent[-1] == signal.SIGSTOP
+    now[0] += ardusub_relay.GATE_QUIET_S / 2
+    g.poll()
+    assert sent[-1] == signal.SIGSTOP          # no answer yet: still held
+    now[0] += ardusub_relay.GATE_MAX_HOLD_S
+    assert "let go" in g.poll() and sent[-1] == signal.SIGCONT and not g.armed
+    for _ in range(5):
+        g.on_state()
+    assert sent[-1] == signal.SIGCONT          # open until the next command
+    assert g.counts["gate_holds"] == 2 and g.counts["gate_timeouts"] == 1
+    with pytest.raises(ValueError, match="states"):
+        Gate(states=0)
+
+
 def _ok(res: dict) -> None:
+    """Docked onto ArduSub's own estimate: the truth's final position error within 20 mm of
+    the estimator's (and its depth error within 20 mm of the estimator's depth error), no
+    divergence, no broach, and an estimate at the end (or the report's reason why not)."""
     fe, ee = res["final_error"], res["estimator_error"]
+    assert res["estimator_missing"] is None, res["estimator_missing"]
+    assert not res["broached"], res["min_depth_m"]
+    assert not res["diverged"]
     pos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
     est = max(ee["x_mm"], ee["y_mm"], ee["z_mm"])
-    assert not res["diverged"]
-    assert pos < 50.0 or abs(pos - est) < 20.0, (fe, ee)
+    assert abs(pos - est) < 20.0, (fe, ee)
+    assert abs(fe["z_mm"] - ee["z_mm"]) < 20.0, (fe, ee)
 
 
 def _tlog_manual_sysids(path: str) -> dict[int, int]:
@@ -364,6 +434,8 @@ def _tlog_manual_sysids(path: str) -> dict[int, int]:
 
 @needs_firmware
 def test_firmware_docks_the_bluerov2(tmp_path):
+    """bluerov2-docking: a descent of 0.5 m with 1 m x, 1 m y and 0.5 rad of yaw, under a
+    0.11 m/s current."""
     from auv_hil.harness.ardusub_sitl import ArduSubSitlOptions, run_ardusub_sitl
     tlog = str(tmp_path / "fw.tlog")
     res = run_ardusub_sitl(ArduSubSitlOptions(FIRMWARE, "mpc1-robust", "bluerov2-docking",
@@ -378,6 +450,45 @@ def test_firmware_docks_the_bluerov2(tmp_path):
     assert bs["states_received"] > 1900
     assert _tlog_manual_sysids(tlog) == {255: res["manual_control_sysids"]["255"]}
     assert any(e == "ARMED" for _, e in res["firmware_events"])
+
+
+def _variant(directory: Path, name: str, eta0: list[float], ref: list[float],
+             current: list[float], duration_s: float) -> Path:
+    """bluerov2-docking with another start, target, current (m/s, body) and duration (s)."""
+    from auv_hil.model.tomlcheck import data_file
+    text = data_file("scenarios", "bluerov2-docking").read_text()
+    for key, old, new in (("name", '"bluerov2-docking"', f'"{name}"'),
+                          ("duration_s", "40.0", f"{duration_s!r}"),
+                          ("eta", "[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]", str(eta0)),
+                          ("eta", "[1.0, 1.0, 1.5, 0.0, 0.0, 0.5]", str(ref)),
+                          ("velocity", "[0.1, 0.05, 0.0]", str(current))):
+        assert f"{key} = {old}" in text, key
+        text = text.replace(f"{key} = {old}", f"{key} = {new}", 1)
+    path = directory / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+# issue 19: any target shallower than the start flew the vehicle out of the water (ArduSub
+# re-zeroed a depth sensor calibrated at the start depth); each under a 0.2 m/s current
+VERTICAL = {
+    "rise-0.3m": ([0.0, 0.0, 1.6, 0, 0, 0], [0.0, 0.0, 1.3, 0, 0, 0], 20.0),
+    "rise-1m": ([0.0, 0.0, 2.0, 0, 0, 0], [0.0, 0.0, 1.0, 0, 0, 0], 20.0),
+    "combined-from-2.2m": ([0.0, 0.0, 2.2, 0, 0, 0], [-1.0, 0.6, 1.6, 0, 0, 0.8], 25.0),
+}
+
+
+@needs_firmware
+@pytest.mark.parametrize("case", VERTICAL)
+def test_firmware_reaches_depths_above_and_below_its_start(tmp_path, case):
+    from auv_hil.harness.ardusub_sitl import ArduSubSitlOptions, run_ardusub_sitl
+    eta0, ref, duration = VERTICAL[case]
+    sc = _variant(tmp_path, case, eta0, ref, [0.16, 0.12, 0.0], duration)
+    res = run_ardusub_sitl(ArduSubSitlOptions(FIRMWARE, "mpc1-robust", str(sc)))
+    _ok(res)
+    assert res["min_depth_m"] > min(eta0[2], ref[2]) - 0.3      # never near the surface
+    # the depth sensor reads from the surface: no re-zeroing, so the estimate follows the rise
+    assert res["firmware_params"]["BARO1_GND_PRESS"] == 101325.0
 
 
 @needs_firmware
