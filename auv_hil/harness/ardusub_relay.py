@@ -75,6 +75,7 @@ class Gate:
         self.held_at: float | None = None   # wall s of the current hold
         self._answered = False         # a command came during this hold
         self._last_cmd_wall = 0.0
+        self.pinned = False            # held by the session (hold()), not by the count
         self.counts = {"gate_holds": 0, "gate_held_wall_s": 0.0, "gate_timeouts": 0}
 
     def lag(self) -> int:
@@ -102,9 +103,19 @@ class Gate:
             self._cmds = min(self._cmds + 1, self._states)
         self._answered, self._last_cmd_wall = True, time.monotonic()
 
+    def hold(self) -> None:
+        """Stop the firmware now and keep it stopped until :meth:`open` (e.g. while a new
+        bridge loads: its start-up is no vehicle time)."""
+        self.armed = False
+        if self.held_at is None:
+            self._signal(signal.SIGSTOP)
+            self.held_at = time.monotonic()
+            self.counts["gate_holds"] += 1
+        self.pinned = True
+
     def poll(self) -> str | None:
         """Release a hold that is done; a message when one had to let go."""
-        if self.held_at is None:
+        if self.held_at is None or self.pinned:
             return None
         now = time.monotonic()
         if self.lag() <= 1:
@@ -120,7 +131,7 @@ class Gate:
 
     def open(self) -> None:
         """Let the firmware run free until the next command."""
-        self.armed = False
+        self.armed = self.pinned = False
         self._release()
 
     def _release(self) -> None:
@@ -194,6 +205,12 @@ class Relay(threading.Thread):
                 self.first_manual_s = self.vehicle_s
             if self.gate is not None:
                 self.gate.on_command()
+
+    def hold_firmware(self) -> None:
+        """Stop the firmware until :meth:`open_gate` (no gate: nothing)."""
+        if self.gate is not None:
+            with self.lock:
+                self.gate.hold()
 
     def open_gate(self) -> None:
         """Let the firmware run free until the next MANUAL_CONTROL (the bridge was killed on

@@ -264,7 +264,11 @@ class Session:
                     fs["restarted_at_vehicle_s"] = relay.vehicle_s
                     bridge = "bridge2"
                     w0 = time.monotonic()
-                    self.start_bridge(bridge)
+                    relay.hold_firmware()       # its start-up (imports, kernels) is no vehicle
+                    try:                        # time: on a busy machine it took ~10 s of wall
+                        self.start_bridge(bridge)
+                    finally:
+                        relay.open_gate()
                     fs["bridge_ready_wall_s"] = time.monotonic() - w0
                     fs["bridge_ready_at_vehicle_s"] = relay.vehicle_s
             time.sleep(0.05)
