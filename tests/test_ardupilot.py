@@ -405,6 +405,11 @@ def test_the_gate_holds_the_firmware_while_the_bridge_lags(monkeypatch):
         g.on_state()
     assert sent[-1] == signal.SIGCONT          # open until the next command
     assert g.counts["gate_holds"] == 2 and g.counts["gate_timeouts"] == 1
+    g.hold()                                   # the session's hold (a new bridge loading)
+    now[0] += 10 * ardusub_relay.GATE_MAX_HOLD_S
+    assert g.poll() is None and sent[-1] == signal.SIGSTOP      # kept until opened
+    g.open()
+    assert sent[-1] == signal.SIGCONT and g.held_at is None
     with pytest.raises(ValueError, match="states"):
         Gate(states=0)
 
