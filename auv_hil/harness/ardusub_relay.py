@@ -134,6 +134,11 @@ class Gate:
         self.armed = self.pinned = False
         self._release()
 
+    def disable(self) -> None:
+        """Let the firmware run free for good (the run is ending)."""
+        self.open()
+        self.pid = None
+
     def _release(self) -> None:
         if self.held_at is not None:
             self._signal(signal.SIGCONT)
@@ -252,8 +257,14 @@ class Relay(threading.Thread):
                     except OSError:
                         pass
 
+    def disable_gate(self) -> None:
+        """Let the firmware run free for good (the run is ending: it must see its SIGTERM)."""
+        if self.gate is not None:
+            with self.lock:
+                self.gate.disable()
+
     def close(self) -> None:
-        self.open_gate()
+        self.disable_gate()
         self.stop.set()
         self.join(timeout=2)
         self.fw.close()

@@ -288,7 +288,7 @@ class Session:
 
     def close(self) -> None:
         if self.relay is not None:
-            self.relay.open_gate()               # a held firmware would not see its SIGTERM
+            self.relay.disable_gate()            # a held firmware would not see its SIGTERM
         for name in ("bridge2", "bridge"):       # the bridge first: it disarms on exit
             end_process(self.procs.get(name), 20.0)
         end_process(self.procs.get("firmware"), 5.0)
