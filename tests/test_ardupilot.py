@@ -477,7 +477,7 @@ def _variant(directory: Path, name: str, eta0: list[float], ref: list[float],
 # issue 19: any target shallower than the start flew the vehicle out of the water (ArduSub
 # re-zeroed a depth sensor calibrated at the start depth); each under a 0.2 m/s current
 VERTICAL = {
-    "rise-0.3m": ([0.0, 0.0, 1.6, 0, 0, 0], [0.0, 0.0, 1.3, 0, 0, 0], 20.0),
+    "rise-0.3m": ([0.0, 0.0, 1.6, 0, 0, 0], [0.0, 0.0, 1.3, 0, 0, 0], 15.0),
     "rise-1m": ([0.0, 0.0, 2.0, 0, 0, 0], [0.0, 0.0, 1.0, 0, 0, 0], 20.0),
     "combined-from-2.2m": ([0.0, 0.0, 2.2, 0, 0, 0], [-1.0, 0.6, 1.6, 0, 0, 0.8], 25.0),
 }
@@ -499,8 +499,9 @@ def test_firmware_reaches_depths_above_and_below_its_start(tmp_path, case):
 @needs_firmware
 def test_a_killed_bridge_leaves_ardusub_in_its_failsafe_and_a_new_one_docks():
     from auv_hil.harness.ardusub_sitl import ArduSubSitlOptions, run_ardusub_sitl
+    # (the firmware is held while the new bridge loads: it docks from about 20 s on)
     res = run_ardusub_sitl(ArduSubSitlOptions(FIRMWARE, "mpc1-robust", "bluerov2-docking",
-                                              duration=90.0, kill_bridge_at=10.0,
+                                              duration=55.0, kill_bridge_at=10.0,
                                               restart_bridge_after=2.0))
     fs = res["failsafe"]
     # the firmware's own failsafe disarmed it 5 s (FS_GCS_TIMEOUT) after the last command
@@ -509,6 +510,8 @@ def test_a_killed_bridge_leaves_ardusub_in_its_failsafe_and_a_new_one_docks():
     assert "DISARMED" in texts and any("failsafe" in t.lower() or "lost" in t.lower()
                                        for t in texts), texts
     assert texts.index("ARMED") > texts.index("DISARMED")          # the new bridge re-armed
+    # its start-up was no vehicle time: it armed within a few vehicle seconds of its start
+    assert fs["bridge_ready_at_vehicle_s"] - fs["restarted_at_vehicle_s"] < 1.0, fs
     ps, bs = res["services"]["plant"], res["services"]["bridge"]
     assert ps["refused"] == 0 and ps["restarts"] == 0            # no crash on our side
     assert bs["arm_requests"] >= 1 and bs["cmds_sent"] > 1000
