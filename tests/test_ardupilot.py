@@ -510,7 +510,7 @@ def test_a_killed_bridge_leaves_ardusub_in_its_failsafe_and_a_new_one_docks():
     assert "DISARMED" in texts and any("failsafe" in t.lower() or "lost" in t.lower()
                                        for t in texts), texts
     assert texts.index("ARMED") > texts.index("DISARMED")          # the new bridge re-armed
-    # its start-up was no vehicle time: it armed within a few vehicle seconds of its start
+    # the vehicle's clock stood still while the new bridge loaded
     assert fs["bridge_ready_at_vehicle_s"] - fs["restarted_at_vehicle_s"] < 1.0, fs
     ps, bs = res["services"]["plant"], res["services"]["bridge"]
     assert ps["refused"] == 0 and ps["restarts"] == 0            # no crash on our side
