@@ -344,6 +344,30 @@ def test_session_waits_for_the_firmware_in_order():
     assert [m.param1 for m in s.closing()] == [0, 0, 0]      # it disarms what it armed
 
 
+def test_the_heartbeat_timeout_stretches_with_a_slow_vehicle_clock(monkeypatch):
+    from bridge import ardusub_session
+    from bridge.ardusub_session import HEARTBEAT_LOST_MAX_S, HEARTBEAT_LOST_S, ArduSubSession
+    now = [50.0]
+    monkeypatch.setattr(ardusub_session.time, "monotonic", lambda: now[0])
+    s = ArduSubSession(1, 255)
+    mav = d.MAVLink(None, 1, 1)
+    s.on_message(mav.parse_buffer(d.MAVLink_heartbeat_message(
+        d.MAV_TYPE_SUBMARINE, 3, 81, 19, 4, 3).pack(mav))[0])
+    now[0] += HEARTBEAT_LOST_S + 0.1
+    assert not s.heartbeat_alive()             # no clock known: wall time
+    for i in range(40):                        # a vehicle clock at 0.25x
+        s._clock.append((now[0] + i * 0.1, i * 0.025))
+    assert s.vehicle_rate() == pytest.approx(0.25)
+    assert s.heartbeat_alive()                 # 3 s of wall is 0.75 s of its time: not lost
+    now[0] += 4 * HEARTBEAT_LOST_S
+    assert not s.heartbeat_alive()
+    s._clock.clear()
+    for i in range(40):                        # at 0.001x: capped
+        s._clock.append((now[0] + i * 0.1, i * 1e-4))
+    now[0] = s.hb_wall + HEARTBEAT_LOST_MAX_S + 0.1
+    assert not s.heartbeat_alive()
+
+
 # -- the firmware in the loop: the report's rules, and the gate ----------------------------------
 def test_a_missing_estimate_is_a_stated_reason():
     from auv_hil.harness.ardusub_sitl import estimator_error
@@ -379,6 +403,7 @@ def test_the_gate_holds_the_firmware_while_the_bridge_lags(monkeypatch):
     now = [100.0]
     monkeypatch.setattr(ardusub_relay.time, "monotonic", lambda: now[0])
     g = Gate(states=1)
+    g.bridge_pid = os.getpid()                 # a bridge that runs (this test): never asleep
     monkeypatch.setattr(g, "_signal", sent.append)
     for _ in range(5):
         g.on_state()
@@ -410,8 +435,39 @@ def test_the_gate_holds_the_firmware_while_the_bridge_lags(monkeypatch):
     assert g.poll() is None and sent[-1] == signal.SIGSTOP      # kept until opened
     g.open()
     assert sent[-1] == signal.SIGCONT and g.held_at is None
+    # the default: every state waits for its answer (a lockstep through the relay); a state
+    # the bridge skips costs one quiet period, then the count starts again (no pid: by its
+    # silence)
+    g, sent[:] = Gate(), []
+    monkeypatch.setattr(g, "_signal", sent.append)
+    g.pid = 1
+    g.on_command()
+    g.on_state()
+    assert sent == [signal.SIGSTOP]
+    g.on_command()
+    g.poll()
+    assert sent == [signal.SIGSTOP, signal.SIGCONT]
+    g.on_state()
+    now[0] += 2 * ardusub_relay.GATE_QUIET_NO_PID_S   # skipped: quiet since its last command
+    g.poll()
+    assert sent[-1] == signal.SIGCONT and g.lag() == 0
+    # with the bridge's pid: held while it runs (starved or computing), let go once it sleeps
+    sleeper = subprocess.Popen(["sleep", "30"])
+    try:
+        g.bridge_pid = os.getpid()             # this test, running
+        g.on_state()
+        now[0] += 10 * ardusub_relay.GATE_QUIET_S
+        g.poll()
+        assert sent[-1] == signal.SIGSTOP
+        g.bridge_pid = sleeper.pid
+        time.sleep(0.05)
+        g.poll()
+        assert sent[-1] == signal.SIGCONT and g.lag() == 0
+    finally:
+        sleeper.kill()
+        sleeper.wait()
     with pytest.raises(ValueError, match="states"):
-        Gate(states=0)
+        Gate(states=-1)
 
 
 def _ok(res: dict) -> None:

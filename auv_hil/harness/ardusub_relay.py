@@ -9,11 +9,16 @@ cannot keep up with the datagrams works through an ever older queue of states (i
 end seconds before the plant does: issue 19). The bridge answers each state (one per
 LOCAL_POSITION_NED, which ArduSub streams at about 37 Hz when asked for 50: slower than the
 control period) with one MANUAL_CONTROL; once it commands, the gate counts the states passed to
-it against the commands received, and when the bridge is more than ``states`` behind it stops
-the firmware (SIGSTOP: its lockstep physics waits with it). The bridge then works off its queue;
-the firmware goes on (SIGCONT) when the bridge is at most one state behind, or has answered and
-gone quiet for ``GATE_QUIET_S`` of wall time (its queue is empty, and a state it skipped no
-longer counts). So a run holds at the speed the machine reaches. A hold longer than
+it against the commands received, and when the bridge is more than ``states`` behind (0 by
+default: each state waits for its answer) it stops the firmware (SIGSTOP: its lockstep physics
+waits with it). The bridge then works off its queue; the firmware goes on (SIGCONT) when the
+bridge is no more than ``states`` behind, or when the bridge sleeps with states unanswered
+(Linux's /proc/PID/stat says "S" after ``GATE_QUIET_S``: it skipped them, as it skips a state
+that comes within a control period of the last one, or it is not commanding; the count starts
+again). A bridge that is runnable but starved keeps the firmware held. So a run holds at the
+speed the machine reaches, and the bridge's own time costs the loop no vehicle time: at 0 it is
+a lockstep through the relay. Without the bridge's pid, quiet for ``GATE_QUIET_NO_PID_S``
+since its last command stands for asleep. A hold longer than
 ``GATE_MAX_HOLD_S`` lets go until the next command (a bridge that stopped commanding must not
 freeze the vehicle).
 """
@@ -57,18 +62,20 @@ def _sysid(frame: bytes) -> int:
 
 GATE_MAX_HOLD_S = 2.0      # wall s: a hold this long lets the firmware go (under the bridge's
                            # 3 s heartbeat timeout)
-GATE_QUIET_S = 0.1         # wall s: a held bridge this long without a command has caught up
+GATE_QUIET_S = 0.003       # wall s: a hold this old asks whether the bridge sleeps
+GATE_QUIET_NO_PID_S = 0.03  # wall s: without its pid, a bridge this long quiet sleeps
 
 
 class Gate:
     """Holds the firmware (``pid``) while the bridge is more than ``states`` states behind
     (module docstring). Not thread-safe: the relay calls it under its lock."""
 
-    def __init__(self, states: int = 1) -> None:
-        if not states >= 1:
-            raise ValueError(f"gate: states must be >= 1, got {states}")
+    def __init__(self, states: int = 0) -> None:
+        if not states >= 0:
+            raise ValueError(f"gate: states must be >= 0, got {states}")
         self.states = states
         self.pid: int | None = None
+        self.bridge_pid: int | None = None   # the bridge flying now (to see it sleep)
         self.armed = False             # counting (a command came since the gate was opened)
         self._states = 0               # states passed to the bridge since the count's start
         self._cmds = 0                 # commands since then
@@ -118,9 +125,9 @@ class Gate:
         if self.held_at is None or self.pinned:
             return None
         now = time.monotonic()
-        if self.lag() <= 1:
+        if self.lag() <= self.states:
             self._release()
-        elif self._answered and now - self._last_cmd_wall > GATE_QUIET_S:
+        elif now - self.held_at >= GATE_QUIET_S and self._bridge_asleep(now):
             self._restart_count()
             self._release()
         elif now - self.held_at > GATE_MAX_HOLD_S:
@@ -144,6 +151,16 @@ class Gate:
             self._signal(signal.SIGCONT)
             self.counts["gate_held_wall_s"] += time.monotonic() - self.held_at
             self.held_at = None
+
+    def _bridge_asleep(self, now: float) -> bool:
+        if self.bridge_pid is None:
+            return now - self._last_cmd_wall > GATE_QUIET_NO_PID_S
+        try:
+            with open(f"/proc/{self.bridge_pid}/stat", "rb") as fh:
+                state = fh.read().rsplit(b")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            return True                 # gone: nothing will answer
+        return state in (b"S", b"I")
 
     def _signal(self, sig: int) -> None:
         try:
@@ -229,7 +246,7 @@ class Relay(threading.Thread):
         while not self.stop.is_set():
             held = self.gate is not None and self.gate.held_at is not None
             ready, _, _ = select.select([self.fw, self.br], [], [],
-                                        GATE_QUIET_S / 4 if held else 0.2)
+                                        GATE_QUIET_S / 3 if held else 0.2)
             if held:
                 with self.lock:
                     if (why := self.gate.poll()) is not None:

@@ -85,7 +85,7 @@ class ArduSubSitlOptions:
     keep_dir: str | None = None              # write the run directory here (else a temp dir)
     bridge_args: list[str] = field(default_factory=list)   # more flags for the bridge
     json_tap: bool = False                   # record the JSON physics link (Session.tap)
-    gate_states: int | None = 1              # hold the firmware while the bridge is more than
+    gate_states: int | None = 0              # hold the firmware while the bridge is more than
                                              # this many states behind (None: never; the Gate)
 
 
@@ -204,6 +204,8 @@ class Session:
             *self.opt.bridge_args),
             self.bridge_cpu, notify=True)
         self.notify.wait_ready(p, tag, 180)
+        if self.relay.gate is not None:
+            self.relay.gate.bridge_pid = p.pid
         return p
 
     def start(self) -> None:
