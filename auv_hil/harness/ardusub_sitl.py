@@ -293,7 +293,10 @@ class Session:
             self.relay.disable_gate()            # a held firmware would not see its SIGTERM
         for name in ("bridge2", "bridge"):       # the bridge first: it disarms on exit
             end_process(self.procs.get(name), 20.0)
-        end_process(self.procs.get("firmware"), 5.0)
+        fw = self.procs.get("firmware")
+        if fw is not None and fw.poll() is None:  # SIGKILL: it has nothing to save (its eeprom
+            fw.kill()                             # is wiped at the next start), and SIGTERM
+            fw.wait(timeout=5)                    # took it 3-5 s
         end_process(self.procs.get("plant"), 5.0)
         if self.relay is not None:
             self.relay.close()
