@@ -42,6 +42,9 @@ needs_firmware = pytest.mark.skipif(
     reason="ArduSub SITL firmware not given: set AUV_HIL_ARDUSUB_SITL to an ardusub binary "
     "(./waf configure --board sitl && ./waf sub in ArduPilot)")
 AXES_STICK = {"x": 0, "y": 0, "z": 500, "r": 0, "s": 0, "t": 0}
+# the firmware runs' speed-up target: the gate holds the firmware until the bridge answers each
+# state, so the loop does not depend on it; the machine sets what is reached (2-3x when loaded)
+FW_SPEEDUP = 10.0
 
 
 def _fixture() -> list[dict]:
@@ -500,7 +503,7 @@ def test_firmware_docks_the_bluerov2(tmp_path):
     from auv_hil.harness.ardusub_sitl import ArduSubSitlOptions, run_ardusub_sitl
     tlog = str(tmp_path / "fw.tlog")
     res = run_ardusub_sitl(ArduSubSitlOptions(FIRMWARE, "mpc1-robust", "bluerov2-docking",
-                                              tlog=tlog))
+                                              speedup=FW_SPEEDUP, tlog=tlog))
     _ok(res)
     ps, bs = res["services"]["plant"], res["services"]["bridge"]
     assert ps["refused"] == 0 and ps["restarts"] == 0 and ps["frames_recorded"] == 2000
@@ -545,7 +548,8 @@ def test_firmware_reaches_depths_above_and_below_its_start(tmp_path, case):
     from auv_hil.harness.ardusub_sitl import ArduSubSitlOptions, run_ardusub_sitl
     eta0, ref, duration = VERTICAL[case]
     sc = _variant(tmp_path, case, eta0, ref, [0.16, 0.12, 0.0], duration)
-    res = run_ardusub_sitl(ArduSubSitlOptions(FIRMWARE, "mpc1-robust", str(sc)))
+    res = run_ardusub_sitl(ArduSubSitlOptions(FIRMWARE, "mpc1-robust", str(sc),
+                                              speedup=FW_SPEEDUP))
     _ok(res)
     assert res["min_depth_m"] > min(eta0[2], ref[2]) - 0.3      # never near the surface
     # the depth sensor reads from the surface: no re-zeroing, so the estimate follows the rise
@@ -557,8 +561,8 @@ def test_a_killed_bridge_leaves_ardusub_in_its_failsafe_and_a_new_one_docks():
     from auv_hil.harness.ardusub_sitl import ArduSubSitlOptions, run_ardusub_sitl
     # (the firmware is held while the new bridge loads: it docks from about 20 s on)
     res = run_ardusub_sitl(ArduSubSitlOptions(FIRMWARE, "mpc1-robust", "bluerov2-docking",
-                                              duration=55.0, kill_bridge_at=10.0,
-                                              restart_bridge_after=2.0))
+                                              speedup=FW_SPEEDUP, duration=55.0,
+                                              kill_bridge_at=10.0, restart_bridge_after=2.0))
     fs = res["failsafe"]
     # the firmware's own failsafe disarmed it 5 s (FS_GCS_TIMEOUT) after the last command
     assert 3.0 <= fs["disarmed_at_vehicle_s"] - fs["killed_at_vehicle_s"] <= 8.0, fs
