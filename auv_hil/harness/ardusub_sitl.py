@@ -8,14 +8,15 @@ Every process is started here, on 127.0.0.1, in a run directory of its own, and 
 even when one dies:
 
 * the plant, ``auv-hil plant --profile ardupilot-json`` on the firmware's JSON port
-  (9002 + 10 I for instance I), with ``--home-depth`` keeping the scenario at least 1 m below
-  the surface (``home_depth``), and the firmware, ``--model JSON``, pinned to one CPU together
+  (9002 + 10 I for instance I; the scenario's NED is the firmware's: z is depth below the sea
+  surface for both), and the firmware, ``--model JSON``, pinned to one CPU together
   (lockstep hand-overs on one core cost no cross-core wake-up: the README beside the firmware
   measured 5x on two CPUs against 36-40x on one);
 * the firmware with its sea-level home, ``-w``, a defaults file written here (the vehicle's
-  FRAME_CONFIG, the EKF warm-up parameters ``WARMUP``, the depth sensor's noise ``SENSORS``,
-  the gyro filter ``CONTROL``, then ``--ardusub-param`` overrides), ``--serial0 udpclient:`` to
-  the relay and its other serial ports off (``none``: no TCP listener on 0.0.0.0);
+  FRAME_CONFIG, the EKF warm-up parameters ``WARMUP``, the depth sensor's noise ``SENSORS``
+  and its surface ``DEPTH``, the gyro filter ``CONTROL``, then ``--ardusub-param``
+  overrides), ``--serial0 udpclient:`` to the relay and its other serial ports off
+  (``none``: no TCP listener on 0.0.0.0);
 * the relay (a thread here): SITL's ``udpclient`` sends to a UDP address, and the bridge, a
   client, sends to one; the relay joins the two as ``mavlink-router`` does on a BlueROV2's
   companion computer, and records the firmware's link (``--tlog``);
@@ -25,8 +26,10 @@ even when one dies:
 The run ends when the plant has run the scenario (it starts at the first thrust after arming).
 The report is that of ``auv-hil sitl`` (RMSE, final error from the plant's truth) plus
 ``estimator_error``: ArduSub's estimate (as the bridge received it) against the truth, mean
-|estimate - truth| over the last 5 s, same keys as ``final_error``. Vehicle time is the JSON
-physics time (the firmware's clock follows our timestamps; measured within 12 ms).
+|estimate - truth| over the last 5 s, same keys as ``final_error`` (all None when no estimate
+fell there, and ``estimator_missing`` says why); ``broached``: the truth reached the surface
+(z <= SURFACE_Z_M) while no reference was there, which counts as ``diverged``. Vehicle time is
+the JSON physics time (the firmware's clock follows our timestamps; measured within 12 ms).
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ from auv_hil.harness.ardusub_firmware import (
     firmware_params,
     free_instance,
 )
-from auv_hil.harness.ardusub_relay import JsonTap, Relay
+from auv_hil.harness.ardusub_relay import Gate, JsonTap, Relay
 from auv_hil.harness.procs import service_cmd, service_env
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
@@ -61,8 +64,8 @@ from auv_hil.offline.closed_loop import AXES, RunLog, metrics
 
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
-MIN_DEPTH_M = 1.0      # the scenario is kept this far below the surface (the pressure sensor)
 DIVERGED_POS_M = 2.0
+SURFACE_Z_M = 0.0      # m, NED: a body origin this shallow (or above) is at the surface
 
 
 @dataclass
@@ -82,6 +85,8 @@ class ArduSubSitlOptions:
     keep_dir: str | None = None              # write the run directory here (else a temp dir)
     bridge_args: list[str] = field(default_factory=list)   # more flags for the bridge
     json_tap: bool = False                   # record the JSON physics link (Session.tap)
+    gate_states: int | None = 0              # hold the firmware while the bridge is more than
+                                             # this many states behind (None: never; the Gate)
 
 
 def _cpus() -> tuple[int, int]:
@@ -168,7 +173,6 @@ class Session:
                               "PWM cannot be mapped to a wrench")
         self.fw_path = check_firmware(opt.firmware)
         self.physics_cpu, self.bridge_cpu = _cpus()
-        self.home_depth = home_depth(self.sc)
         self.procs: dict[str, subprocess.Popen] = {}
         self.relay: Relay | None = None
         self.tap: JsonTap | None = None
@@ -200,6 +204,8 @@ class Session:
             *self.opt.bridge_args),
             self.bridge_cpu, notify=True)
         self.notify.wait_ready(p, tag, 180)
+        if self.relay.gate is not None:
+            self.relay.gate.bridge_pid = p.pid
         return p
 
     def start(self) -> None:
@@ -215,18 +221,21 @@ class Session:
             "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
             f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
             str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
-            "--duration", str(sc.duration_s), "--home-depth", f"{self.home_depth:g}", "-v"),
+            "--duration", str(sc.duration_s), "-v"),
             self.physics_cpu, notify=True)
         self.notify.wait_ready(plant, "plant", 180)
-        self.relay = Relay(opt.tlog)
+        self.relay = Relay(opt.tlog, None if opt.gate_states is None
+                           else Gate(opt.gate_states))
         self.relay.start()
         self.start_bridge("bridge")
         defaults = defaults_file(self.dir, self.veh.thrusters.frame_config, opt.extra_params)
-        self._spawn("firmware", [str(self.fw_path), "--model", "JSON:127.0.0.1", "--speedup",
-                                 f"{opt.speedup:g}", "--home", HOME, "--defaults",
-                                 str(defaults), "-I", str(inst), "-w", "--serial0",
-                                 f"udpclient:127.0.0.1:{self.relay.fw_port}", "--serial1",
-                                 "none", "--serial2", "none"], self.physics_cpu, cwd=self.dir)
+        fw = self._spawn("firmware", [
+            str(self.fw_path), "--model", "JSON:127.0.0.1", "--speedup", f"{opt.speedup:g}",
+            "--home", HOME, "--defaults", str(defaults), "-I", str(inst), "-w", "--serial0",
+            f"udpclient:127.0.0.1:{self.relay.fw_port}", "--serial1", "none", "--serial2",
+            "none"], self.physics_cpu, cwd=self.dir)
+        if self.relay.gate is not None:
+            self.relay.gate.pid = fw.pid
 
     def supervise(self) -> None:
         """Until the plant has run the scenario; the bridge kill and restart when asked."""
@@ -246,6 +255,7 @@ class Session:
                     and relay.vehicle_s >= relay.first_manual_s + opt.kill_bridge_at):
                 self.procs["bridge"].kill()           # no disarm, no goodbye
                 self.procs["bridge"].wait()
+                relay.open_gate()                     # the firmware runs on alone
                 bridge = None
                 fs["killed_at_vehicle_s"] = relay.vehicle_s
             if bridge is None:
@@ -255,7 +265,14 @@ class Session:
                 if dis is not None and relay.vehicle_s >= dis + opt.restart_bridge_after:
                     fs["restarted_at_vehicle_s"] = relay.vehicle_s
                     bridge = "bridge2"
-                    self.start_bridge(bridge)
+                    w0 = time.monotonic()
+                    relay.hold_firmware()       # its start-up (imports, kernels) is no vehicle
+                    try:                        # time: on a busy machine it took ~10 s of wall
+                        self.start_bridge(bridge)
+                    finally:
+                        relay.open_gate()
+                    fs["bridge_ready_wall_s"] = time.monotonic() - w0
+                    fs["bridge_ready_at_vehicle_s"] = relay.vehicle_s
             time.sleep(0.05)
         if self.procs["plant"].returncode != 0:
             raise ServiceError(f"ardusub sitl: the plant exited with "
@@ -272,9 +289,14 @@ class Session:
                 f"{[e for _, e in r.events[-4:]]}")
 
     def close(self) -> None:
+        if self.relay is not None:
+            self.relay.disable_gate()            # a held firmware would not see its SIGTERM
         for name in ("bridge2", "bridge"):       # the bridge first: it disarms on exit
             end_process(self.procs.get(name), 20.0)
-        end_process(self.procs.get("firmware"), 5.0)
+        fw = self.procs.get("firmware")
+        if fw is not None and fw.poll() is None:  # SIGKILL: it has nothing to save (its eeprom
+            fw.kill()                             # is wiped at the next start), and SIGTERM
+            fw.wait(timeout=5)                    # took it 3-5 s
         end_process(self.procs.get("plant"), 5.0)
         if self.relay is not None:
             self.relay.close()
@@ -283,23 +305,24 @@ class Session:
         self.notify.close()
 
 
-def home_depth(sc) -> float:
-    """How far below the surface the scenario's z = 0 goes so that its initial state and every
-    reference are at least MIN_DEPTH_M deep (0 when they are already): near the surface the
-    firmware's pressure sensor reads air (about 12 Pa a metre against 10 kPa in water)."""
-    shallowest = min(float(sc.eta0[2]), float(np.min(sc.ref_etas[:, 2])))
-    return max(0.0, MIN_DEPTH_M - shallowest)
-
-
 def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
-                    est_eta: np.ndarray, t_end: float, window: float = FINAL_WINDOW_S) -> dict:
-    """Mean |estimate - truth| over the estimates in the last ``window`` s before ``t_end``
-    (vehicle time), truth interpolated at the estimates' times; keys of ``final_error``."""
+                    est_eta: np.ndarray, t_end: float,
+                    window: float = FINAL_WINDOW_S) -> tuple[dict, str | None]:
+    """Mean |estimate - truth| (mm, mrad) over the estimates in the last ``window`` s before
+    ``t_end`` (vehicle time, s), truth interpolated at the estimates' times; keys of
+    ``final_error``. Returns (errors, None), or (all None, why no estimate fell there)."""
+    none = dict.fromkeys(AXES)
     ok = np.isfinite(truth_t)
+    if not ok.any():
+        return none, "the plant recorded no truth"
+    if len(est_t) == 0:
+        return none, "the bridge recorded no estimate: it never commanded"
     tt, tx = truth_t[ok], truth_x[ok, :6]
     sel = (est_t >= t_end - window) & (est_t <= t_end) & (est_t >= tt[0])
     if not sel.any():
-        return {k: None for k in AXES}
+        return none, (f"no estimate in the last {window:g} s before the end (t = {t_end:.1f} s "
+                      f"of vehicle time): the bridge's {len(est_t)} estimates span "
+                      f"{est_t[0]:.1f}-{est_t[-1]:.1f} s")
     out = {}
     for i, k in enumerate(AXES):
         truth = np.interp(est_t[sel], tt, np.unwrap(tx[:, i]) if i >= 3 else tx[:, i])
@@ -307,7 +330,15 @@ def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
         if i >= 3:
             e = np.angle(np.exp(1j * e))
         out[k] = float(np.mean(np.abs(e)) * 1000.0)
-    return out
+    return out, None
+
+
+def broached(truth_z: np.ndarray, ref_z: np.ndarray, surface_z: float = SURFACE_Z_M) -> bool:
+    """Whether the truth's depth (m, NED z) reached the surface (``<= surface_z``) at an instant
+    whose reference depth was below it: the vehicle left the water uncommanded."""
+    z, r = np.asarray(truth_z, float), np.asarray(ref_z, float)
+    ok = np.isfinite(z) & np.isfinite(r)
+    return bool(np.any((z[ok] <= surface_z) & (r[ok] > surface_z)))
 
 
 def run_ardusub_sitl(opt: ArduSubSitlOptions) -> dict:
@@ -351,19 +382,29 @@ def _report(s: Session, wall: float) -> dict:
         from auv_hil.offline.compare import plot
         plot({s.opt.controller: log}, f"ArduSub SITL in the loop: {sc.name}", s.opt.plot)
     br = np.load(d_ / f"{bname}.npz")
+    # the bridge's times count from its t0, which it sets again when it resumes commanding
+    # (after a lost heartbeat, say); only the rows since the last resume are on the final t0
     t0v = bs.get("t0_vehicle_s") or 0.0
-    est = estimator_error(rec["sitl_t"], rec["x"], br["t"] + t0v, br["eta"],
-                          float(np.nanmax(rec["sitl_t"])))
+    back = np.flatnonzero(np.diff(br["t"]) < 0)
+    first = int(back[-1]) + 1 if back.size else 0
+    est, est_missing = estimator_error(rec["sitl_t"], rec["x"], br["t"][first:] + t0v,
+                                       br["eta"][first:], float(np.nanmax(rec["sitl_t"])))
+    if est_missing is not None and s.failsafe.get("bridge_ready_wall_s") is not None:
+        est_missing += (f"; the new bridge took {s.failsafe['bridge_ready_wall_s']:.1f} s of "
+                        "wall time to start")
     err = rec["x"][:, :3] - rec["ref"][:, :3]
-    diverged = bool(not np.all(np.isfinite(rec["x"])) or np.abs(err).max() > DIVERGED_POS_M)
+    broach = broached(rec["x"][:, 2], rec["ref"][:, 2])
+    diverged = bool(not np.all(np.isfinite(rec["x"])) or np.abs(err).max() > DIVERGED_POS_M
+                    or broach)
     relay = s.relay.counts
     arming = [(t, e) for t, e in s.relay.events if e in ("ARMED", "DISARMED")]
     texts = [(t, e) for t, e in s.relay.events if e not in ("ARMED", "DISARMED")][-30:]
     fw_events = [(round(t, 3), e) for t, e in sorted(arming + texts)]
     return {"transport": "udp", "clock": "lockstep (firmware frames)",
             "controller": s.opt.controller, "autopilot": "ardusub-sitl",
-            "scenario": sc.name, "vehicle": sc.vehicle, "home_depth_m": s.home_depth,
-            **m, "estimator_error": est,
+            "scenario": sc.name, "vehicle": sc.vehicle,
+            **m, "estimator_error": est, "estimator_missing": est_missing,
+            "broached": broach, "min_depth_m": float(np.nanmin(rec["x"][:, 2])),
             "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
             "firmware_params": firmware_params(s.veh.thrusters.frame_config,
                                                s.opt.extra_params),
@@ -375,21 +416,37 @@ def _report(s: Session, wall: float) -> dict:
             "manual_control_sysids": {str(k): v for k, v in
                                       relay["manual_control_sysids"].items()},
             "failsafe": s.failsafe, "firmware_events": fw_events,
+            "gate": None if s.relay.gate is None else {"states": s.opt.gate_states,
+                                                       **s.relay.gate.counts},
             "services": {"plant": ps, "bridge": bs, "relay": relay}}
 
 
+def _mm(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2f}"
+
+
 def print_table(results: list[dict]) -> None:
-    """Markdown table of firmware-in-the-loop results."""
+    """Markdown table of firmware-in-the-loop results: the truth's final errors beside the
+    estimator's (its depth error next to the truth's), the broach flag and why an estimator
+    error is missing, if it is."""
     print("| controller | scenario | x / y / z RMSE mm | final pos. error mm | estimator pos. "
-          "error mm | final / estimator psi mrad | speed-up | wall s | states | cmds |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "error mm | final / estimator depth mm | final / estimator psi mrad | broached | "
+          "diverged | speed-up | wall s | states | cmds |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         rm, fe, ee = r["rmse"], r["final_error"], r["estimator_error"]
         fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
-        epos = (max(ee["x_mm"], ee["y_mm"], ee["z_mm"]) if ee["x_mm"] is not None
-                else float("nan"))
+        epos = None if ee["x_mm"] is None else max(ee["x_mm"], ee["y_mm"], ee["z_mm"])
         print(f"| {r['controller']} | {r['scenario']} (ardusub-sitl) | {rm['x_mm']:.2f} / "
-              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {epos:.2f} | "
-              f"{fe['psi_mrad']:.2f} / {ee['psi_mrad'] or float('nan'):.2f} | "
+              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {_mm(epos)} | "
+              f"{fe['z_mm']:.2f} / {_mm(ee['z_mm'])} | "
+              f"{fe['psi_mrad']:.2f} / {_mm(ee['psi_mrad'])} | "
+              f"{'yes' if r['broached'] else 'no'} | {'yes' if r['diverged'] else 'no'} | "
               f"{r['real_time_factor']:.1f} | {r['session_wall_s']:.1f} | {r['state_msgs']} | "
               f"{r['cmd_msgs']} |")
+    for r in results:
+        if r.get("estimator_missing"):
+            print(f"{r['scenario']}: no estimator error: {r['estimator_missing']}")
+        if r["broached"]:
+            print(f"{r['scenario']}: BROACHED: the vehicle reached the surface (min depth "
+                  f"{r['min_depth_m']:.2f} m) where no reference was")
