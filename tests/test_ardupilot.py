@@ -389,12 +389,22 @@ def test_a_missing_estimate_is_a_stated_reason():
     assert set(err.values()) == {None} and "never commanded" in why
 
 
-def test_a_broach_is_the_surface_reached_where_no_reference_was():
-    from auv_hil.harness.ardusub_sitl import broached
-    ref = np.full(5, 1.3)
-    assert not broached(np.array([1.6, 1.4, 1.3, 1.3, 1.3]), ref)
-    assert broached(np.array([1.6, 0.8, 0.0, -12.9, np.nan]), ref)      # issue 19's flight
-    assert not broached(np.array([0.5, 0.2, 0.0, 0.0, 0.0]), np.zeros(5))   # asked to surface
+def test_a_broach_is_the_hull_coming_up_through_the_surface_to_a_deep_target():
+    """The report's broach is the metrics' (``broached_at``): the BlueROV2's 254 mm hull breaks
+    the surface when its CB is shallower than 0.127 m."""
+    from auv_hil.offline.metrics import broached_at
+
+    def rows(z):
+        x = np.zeros((len(z), 12))
+        x[:, 2] = z
+        return x
+
+    ref = np.zeros((5, 6))
+    ref[:, 2] = 1.3
+    top = 0.127
+    assert broached_at(rows([1.6, 1.4, 1.3, 1.3, 1.3]), ref, top) is None
+    assert broached_at(rows([1.6, 0.8, 0.1, -12.9, np.nan]), ref, top) == 2   # issue 19's flight
+    assert broached_at(rows([0.5, 0.2, 0.0, 0.0, 0.0]), np.zeros((5, 6)), top) is None  # asked
 
 
 def test_the_gate_holds_the_firmware_while_the_bridge_lags(monkeypatch):

@@ -27,8 +27,9 @@ The run ends when the plant has run the scenario (it starts at the first thrust 
 The report is that of ``auv-hil sitl`` (RMSE, final error from the plant's truth) plus
 ``estimator_error``: ArduSub's estimate (as the bridge received it) against the truth, mean
 |estimate - truth| over the last 5 s, same keys as ``final_error`` (all None when no estimate
-fell there, and ``estimator_missing`` says why); ``broached``: the truth reached the surface
-(z <= SURFACE_Z_M) while no reference was there, which counts as ``diverged``. Vehicle time is
+fell there, and ``estimator_missing`` says why); ``broached``: the hull came up through the
+surface while its target was under water (``offline.metrics.broached_at``, with the plant's
+``broach_z``), which counts as ``diverged``; ``surface_s`` the plant's time at the surface. Vehicle time is
 the JSON physics time (the firmware's clock follows our timestamps; measured within 12 ms).
 """
 
@@ -61,11 +62,11 @@ from auv_hil.harness.procs import service_cmd, service_env
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.offline.closed_loop import AXES, RunLog, metrics
+from auv_hil.offline.metrics import broached_at
 
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
 DIVERGED_POS_M = 2.0
-SURFACE_Z_M = 0.0      # m, NED: a body origin this shallow (or above) is at the surface
 
 
 @dataclass
@@ -333,14 +334,6 @@ def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
     return out, None
 
 
-def broached(truth_z: np.ndarray, ref_z: np.ndarray, surface_z: float = SURFACE_Z_M) -> bool:
-    """Whether the truth's depth (m, NED z) reached the surface (``<= surface_z``) at an instant
-    whose reference depth was below it: the vehicle left the water uncommanded."""
-    z, r = np.asarray(truth_z, float), np.asarray(ref_z, float)
-    ok = np.isfinite(z) & np.isfinite(r)
-    return bool(np.any((z[ok] <= surface_z) & (r[ok] > surface_z)))
-
-
 def run_ardusub_sitl(opt: ArduSubSitlOptions) -> dict:
     """Run one session (see the module docstring); the report dict."""
     t0 = time.monotonic()
@@ -393,7 +386,7 @@ def _report(s: Session, wall: float) -> dict:
         est_missing += (f"; the new bridge took {s.failsafe['bridge_ready_wall_s']:.1f} s of "
                         "wall time to start")
     err = rec["x"][:, :3] - rec["ref"][:, :3]
-    broach = broached(rec["x"][:, 2], rec["ref"][:, 2])
+    broach = broached_at(rec["x"], rec["ref"], ps["broach_z"]) is not None
     diverged = bool(not np.all(np.isfinite(rec["x"])) or np.abs(err).max() > DIVERGED_POS_M
                     or broach)
     relay = s.relay.counts
@@ -405,6 +398,7 @@ def _report(s: Session, wall: float) -> dict:
             "scenario": sc.name, "vehicle": sc.vehicle,
             **m, "estimator_error": est, "estimator_missing": est_missing,
             "broached": broach, "min_depth_m": float(np.nanmin(rec["x"][:, 2])),
+            "surface_s": ps.get("surface_s", 0.0),
             "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
             "firmware_params": firmware_params(s.veh.thrusters.frame_config,
                                                s.opt.extra_params),

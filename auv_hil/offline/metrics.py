@@ -83,10 +83,9 @@ def divergence(t: np.ndarray, x: np.ndarray, ref: np.ndarray, failed: bool = Fal
     over = tilt(x) > ROLLOVER_TILT_RAD
     if over.any():
         first["roll-over"] = int(np.argmax(over))
-    out = x[:, 2] < broach_z
-    broached = out[1:] & ~out[:-1] & (ref[1:, 2] >= broach_z)   # it came up to a deep target
-    if broached.any():
-        first["broached"] = 1 + int(np.argmax(broached))
+    k = broached_at(x, ref, broach_z)
+    if k is not None:
+        first["broached"] = k
     starts = segments(ref)
     for j, k0 in enumerate(starts):
         k1 = starts[j + 1] if j + 1 < len(starts) else len(t)
@@ -99,6 +98,17 @@ def divergence(t: np.ndarray, x: np.ndarray, ref: np.ndarray, failed: bool = Fal
         return None, None
     reason = min(first, key=lambda r: (first[r], REASONS.index(r)))
     return reason, float(t[first[reason]])
+
+
+def broached_at(x: np.ndarray, ref: np.ndarray, broach_z: float) -> int | None:
+    """The first instant the hull came up through the surface (its CB shallower than
+    ``broach_z``, NED z m) while the target was under water, or None; rows not finite are
+    skipped."""
+    x, ref = np.asarray(x, float), np.asarray(ref, float)
+    ok = np.flatnonzero(np.isfinite(x[:, 2]) & np.isfinite(ref[:, 2]))
+    out = x[ok, 2] < broach_z
+    came_up = out[1:] & ~out[:-1] & (ref[ok[1:], 2] >= broach_z)
+    return int(ok[1 + int(np.argmax(came_up))]) if came_up.any() else None
 
 
 def settle_time(t: np.ndarray, x: np.ndarray, ref: np.ndarray) -> float | None:
