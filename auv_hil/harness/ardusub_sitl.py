@@ -29,8 +29,9 @@ The report is that of ``auv-hil sitl`` (RMSE, final error from the plant's truth
 |estimate - truth| over the last 5 s, same keys as ``final_error`` (all None when no estimate
 fell there, and ``estimator_missing`` says why); ``broached``: the hull came up through the
 surface while its target was under water (``offline.metrics.broached_at``, with the plant's
-``broach_z``), which counts as ``diverged``; ``surface_s`` the plant's time at the surface. Vehicle time is
-the JSON physics time (the firmware's clock follows our timestamps; measured within 12 ms).
+``broach_z``), which counts as ``diverged``; ``surface_s`` the plant's time at the surface.
+Vehicle time is the JSON physics time (the firmware's clock follows our timestamps; measured
+within 12 ms).
 """
 
 from __future__ import annotations
