@@ -62,12 +62,18 @@ def _compare(sub) -> None:
     p.add_argument("--seed", type=int, help="INS noise seed (default: the scenario's)")
     p.add_argument("--json", metavar="FILE", help="write the report as JSON")
     p.add_argument("--plot", metavar="PNG", help="write outputs and wrenches per controller")
+    p.add_argument("--record", metavar="PREFIX", help="write each controller's run as "
+                   "PREFIX<controller>.npz (t, x, ref, tau: the plant's --record keys)")
+    p.add_argument("--target-velocity", action="store_true", help="hand the scenario's target "
+                   "velocity ([[motion]]) to the controllers that follow targets, as an "
+                   "operator's velocity fields would (default: estimated from the poses)")
     p.set_defaults(func=_run_compare)
 
 
 def _run_compare(args: argparse.Namespace) -> int:
     from auv_hil.offline.compare import compare, markdown_table, plot
-    report, logs = compare(args.scenario, args.controllers, args.qp, args.seed)
+    report, logs = compare(args.scenario, args.controllers, args.qp, args.seed, args.record,
+                           args.target_velocity)
     print(markdown_table(report))
     if args.json:
         write_json(args.json, report)

@@ -17,13 +17,14 @@ from auv_hil.sim.plant import Plant
 
 
 def run_one(sc: Scenario, model: Model, name: str, qp: str | None = None,
-            seed: int | None = None) -> tuple[dict, RunLog]:
-    """One controller on one scenario: the JSON entry of ``compare`` and the log."""
+            seed: int | None = None, give_velocity: bool = False) -> tuple[dict, RunLog]:
+    """One controller on one scenario: the JSON entry of ``compare`` and the log
+    (``give_velocity``: the scenario's target velocity handed to a following controller)."""
     ctrl = make_controller(name, model, sc.Ts, qp=qp)
     # load the compiled kernels first, so wall_s is the run itself (as the services do)
     ctrl.step(0.0, sc.eta0, sc.nu0, sc.eta_ref(0.0))
     Plant.for_scenario(sc, model).step(np.zeros(6))
-    log = run_closed_loop(sc, model, ctrl, seed)   # resets the controller
+    log = run_closed_loop(sc, model, ctrl, seed, give_velocity=give_velocity)   # resets it
     entry = metrics(log)
     entry["step_us"] = {"median": float(np.median(log.step_us)),
                         "p99": float(np.percentile(log.step_us, 99))}
@@ -34,15 +35,24 @@ def run_one(sc: Scenario, model: Model, name: str, qp: str | None = None,
 
 
 def compare(scenario: str, controllers: list[str], qp: str | None = None,
-            seed: int | None = None) -> tuple[dict, dict[str, RunLog]]:
-    """Run each controller in-process against the plant; returns (report dict, logs)."""
+            seed: int | None = None, record: str | None = None,
+            give_velocity: bool = False) -> tuple[dict, dict[str, RunLog]]:
+    """Run each controller in-process against the plant; returns (report dict, logs).
+
+    ``record``: a path prefix; each controller's run is written as ``<record><name>.npz`` as
+    soon as it ends, with the plant's ``--record`` keys: ``t`` (s), ``x`` (the true state, eta
+    then nu; NED m, rad; body m/s, rad/s), ``ref`` (the target as given, not the plan) and
+    ``tau`` (N, N m)."""
     sc = load_scenario(scenario)
     model = Model.from_vehicle(load_vehicle(sc.vehicle))
     out = {"scenario": sc.name, "vehicle": sc.vehicle, "Ts": sc.Ts, "duration_s": sc.duration_s,
            "seed": sc.seed if seed is None else seed, "controllers": {}}
     logs = {}
     for name in controllers:
-        out["controllers"][name], logs[name] = run_one(sc, model, name, qp, seed)
+        out["controllers"][name], logs[name] = run_one(sc, model, name, qp, seed, give_velocity)
+        if record is not None:
+            log = logs[name]
+            np.savez(f"{record}{name}.npz", t=log.t, x=log.x, ref=log.ref, tau=log.tau)
     return out, logs
 
 
