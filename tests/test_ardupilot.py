@@ -189,18 +189,23 @@ def test_json_packets_round_trip_against_a_recorded_sitl_exchange(tmp_path):
         sens = [*rep["imu"]["gyro"], *rep["imu"]["accel_body"], *rep["velocity"],
                 *rep["quaternion"]]
         assert encode_reply(rep["timestamp"], sens, rep["position"]).decode() == r["reply"]
-    # the plant, given the firmware's packets again, answers what it answered then (moored)
+    # the plant, given the firmware's packets again, answers what it answered then: moored
+    # while the firmware boots, then moving under its thrust, every frame of it
     svc = JsonPhysicsService(PlantConfig(scenario="bluerov2-docking",
                                          listen=f"udp://127.0.0.1:{free_port()}",
-                                         release="never"))
+                                         release="thrust"))
     try:
         for r in rows:
-            assert svc.handle(bytes.fromhex(r["servo"])).decode() == r["reply"]
+            assert svc.handle(bytes.fromhex(r["servo"])).decode() == r["reply"], r["label"]
     finally:
         svc.close()
     still = json.loads(rows[0]["reply"])
     assert still["imu"]["accel_body"] == pytest.approx([0, 0, -GRAVITY])
     assert still["position"] == pytest.approx([0, 0, 1.0])
+    moving = [json.loads(r["reply"]) for r in rows if r["label"].startswith("moving")]
+    assert len(moving) >= 400
+    speeds = [np.linalg.norm(m["velocity"]) for m in moving]
+    assert speeds[0] == 0.0 and max(speeds) > 1e-3        # released, then it moves
 
 
 def test_servo_packet_checks():

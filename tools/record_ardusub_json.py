@@ -3,11 +3,13 @@ for ``tests/data/ardusub_json_exchange.json`` (the round-trip fixture of tests/t
 
     python tools/record_ardusub_json.py /path/to/ardusub tests/data/ardusub_json_exchange.json
 
-It runs the plant (bluerov2-heavy, moored at 1 m for good: a bench test) behind a tap on the
-firmware's JSON port and plays a ground station itself (sysid 255): it waits for the EKF's
-position, arms in MANUAL and holds each MANUAL_CONTROL axis step for 0.5 s of vehicle time.
-Kept: the first exchanges after boot, one a second while it boots, and one exchange 0.4 s into
-each step (the mixer's settled output), labelled with the ground station's command.
+It runs the plant (bluerov2-heavy at 1 m, moored until its thrusters first run, then free)
+behind a tap on the firmware's JSON port and plays a ground station itself (sysid 255): it
+waits for the EKF's position, arms in MANUAL and holds each MANUAL_CONTROL axis step for 0.5 s
+of vehicle time. Kept: the first exchanges after boot and one a second while it boots (moored:
+one still reply), and every exchange of the ``MOVING_FRAMES`` from the frame before the
+release on (the vehicle moving under the firmware's thrust), so that a plant given the same
+packets again must answer every one of them the same.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ STEPS = [("neutral", {}), ("x+500", {"x": 500}), ("x-500", {"x": -500}), ("y+500
          ("s+200", {"s": 200}), ("t+200", {"t": 200}), ("x+400,r+400", {"x": 400, "r": 400}),
          ("z1000,t+1000", {"z": 1000, "t": 1000})]
 HOLD_S, PICK_S = 0.5, 0.4      # vehicle s per step; the exchange kept, into the step
+MOVING_FRAMES = 480            # 0.4 s at 1200 Hz, contiguous from the release
 
 
 def main(firmware: str, out: str, speedup: float = 2.0) -> None:
@@ -53,7 +56,7 @@ def main(firmware: str, out: str, speedup: float = 2.0) -> None:
         try:
             procs.append(subprocess.Popen(service_cmd(
                 "plant", "--profile", "ardupilot-json", "--scenario", "bluerov2-docking",
-                "--listen", f"udp://127.0.0.1:{plant_port}", "--release", "never"),
+                "--listen", f"udp://127.0.0.1:{plant_port}", "--release", "thrust"),
                 env=service_env()))
             time.sleep(8)    # the plant loads its kernel
             defaults = fw.defaults_file(run, 2)
@@ -69,18 +72,32 @@ def main(firmware: str, out: str, speedup: float = 2.0) -> None:
                 end_process(p)
             tap.close()
     ex = tap.exchanges
+    first = _release_index(ex)
     keep = {i: "boot" for i in range(5)}
-    keep.update({i: "booting" for i in range(0, len(ex), 1200)})
+    keep.update({i: "booting" for i in range(0, first - 1, 1200)})
+    for i in range(first - 1, min(first - 1 + MOVING_FRAMES, len(ex))):
+        keep[i] = "moving"
     for label, idx in labels:
-        keep[idx] = label
+        if idx in keep and keep[idx] == "moving":
+            keep[idx] = f"moving, {label}"
     rows = [{"label": keep[i], "servo": ex[i][0].hex(), "reply": ex[i][1].decode()}
             for i in sorted(keep) if i < len(ex)]
     Path(out).write_text(json.dumps({
         "about": "ArduSub SITL (ArduPilot 90700977c553, V4.7.0-dev, FRAME_CONFIG 2, JS gain "
-                 "0.5) <-> auv-hil plant --profile ardupilot-json (bluerov2-heavy moored at "
-                 "1 m, --release never); recorded by tools/record_ardusub_json.py",
+                 "0.5) <-> auv-hil plant --profile ardupilot-json (bluerov2-heavy at 1 m, "
+                 "--release thrust: moored while the firmware boots, then moving under its "
+                 "thrust); recorded by tools/record_ardusub_json.py",
         "exchanges": rows}, indent=1) + "\n")
     print(f"{len(rows)} exchanges of {len(ex)} written to {out}")
+
+
+def _release_index(ex: list[tuple[bytes, bytes]]) -> int:
+    """The first exchange whose reply is no longer the moored one (the vehicle moves)."""
+    still = ex[5][1].split(b'"imu"')[1]
+    for i in range(5, len(ex)):
+        if ex[i][1].split(b'"imu"')[1] != still:
+            return i
+    raise SystemExit("the vehicle never moved: no thrust reached the plant")
 
 
 def _fly(gcs: socket.socket, codec: Codec, tap) -> list[tuple[str, int]]:
