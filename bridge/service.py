@@ -31,12 +31,14 @@ import numpy as np
 from auv_hil.controllers import make_controller
 from auv_hil.controllers.warmup import warm_up
 from auv_hil.link.endpoint import Endpoint, EndpointSpec
+from auv_hil.link.records import RecordStream, save_npz_atomic
 from auv_hil.link.screen import FrameScreen
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
+from auv_hil.service.histogram import DurationHistogram
 from auv_hil.service.runtime import StopFlag, write_stats
 from auv_hil.service.sdnotify import Notifier
 from bridge.autopilot import ArduSubLink, NativeLink
@@ -105,12 +107,16 @@ class BridgeService:
         self.stop = stop if stop is not None else StopFlag()
         self.notify = notifier if notifier is not None else Notifier()
         self.warn = self.ep.warn
-        self.step_us: list[float] = []
-        self.rec: list[np.ndarray] = []   # per step: t, eta (6), nu (6), tau (6), applied (6)
+        # bounded whatever the run's length (streaming histograms, s)
+        self.step_s = DurationHistogram()   # one controller step, prediction included
+        self.delays = DurationHistogram()   # the delay predicted over, when predicting
+        # --record, streamed: per step t, eta (6), nu (6) as received, tau (6) of the
+        # controller and applied (6) as the vehicle decodes it
+        self.rec = (RecordStream(cfg.record, {"t": 1, "eta": 6, "nu": 6, "tau": 6,
+                                              "applied": 6}) if cfg.record else None)
         self._applied = np.zeros(6)        # the wrench the vehicle holds (what we last sent)
         self._last_t: int | None = None
         self._cached: bytes | None = None
-        self.delays: list[float] = []
 
     def reference(self, t: float) -> np.ndarray:
         """The target at vehicle time t (s): the scenario's schedule, or the operator's."""
@@ -179,10 +185,10 @@ class BridgeService:
         eta, nu = st.eta, st.nu
         if delay > 0:
             eta, nu = self.predict(eta, nu, self._applied, delay)
-            self.delays.append(delay)
+            self.delays.record(delay)
         tau = self.ctrl.step(t + delay, eta, nu, self.reference(t + delay),
                              tau_applied=self._applied)
-        self.step_us.append((time.perf_counter() - t0) * 1e6)
+        self.step_s.record(time.perf_counter() - t0)
         flags = (msg.WRENCH_FALLBACK if self.ctrl.info.fallback else 0) | (
             msg.WRENCH_SATURATED if self.ctrl.info.saturated else 0)
         self.stats.fallbacks += self.ctrl.info.fallback
@@ -190,8 +196,8 @@ class BridgeService:
         frame = int(round(t / self.sc.Ts))
         m, applied = self.link.command(st, frame, tau, flags)
         self._applied = applied = np.asarray(applied, float)
-        if self.cfg.record:
-            self.rec.append(np.concatenate(([t], st.eta, st.nu, tau, applied)))
+        if self.rec is not None:
+            self.rec.append(t, st.eta, st.nu, tau, applied)
         return self.ep.codec.pack(m)
 
     def _accept(self, st: msg.State) -> str:
@@ -292,10 +298,10 @@ class BridgeService:
             self.notify.stopping(self.status_line())
             out = self.summary()
             write_stats(self.cfg.stats_json, out)
-            if self.cfg.record:
-                r = np.array(self.rec).reshape(-1, 25)
-                np.savez(self.cfg.record, t=r[:, 0], eta=r[:, 1:7], nu=r[:, 7:13],
-                         tau=r[:, 13:19], applied=r[:, 19:25])
+            if self.rec is not None:   # the stream becomes the npz of before
+                r = self.rec.close()
+                save_npz_atomic(self.cfg.record, **{k: r[k] for k in
+                                                    ("t", "eta", "nu", "tau", "applied")})
             self.ep.close()
             if self.operator is not None:
                 self.operator.close()
@@ -315,8 +321,7 @@ class BridgeService:
 
     def summary(self) -> dict:
         s = asdict(self.stats)
-        a = np.asarray(self.step_us) if self.step_us else np.zeros(1)
-        s["step_us"] = {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
+        s["step_us"] = self.step_s.summary(1e6)
         s["controller"] = self.cfg.controller
         s["autopilot"] = self.cfg.autopilot
         s.update(self.link.counters())
@@ -333,7 +338,5 @@ class BridgeService:
         s["impair_sent"] = getattr(tr, "sent", 0)
         if self.operator is not None:
             s.update(self.operator.counters())
-        s["predicted_delay_ms"] = ({"median": float(np.median(self.delays)) * 1e3,
-                                    "p99": float(np.percentile(self.delays, 99)) * 1e3}
-                                   if self.delays else None)
+        s["predicted_delay_ms"] = self.delays.summary() if len(self.delays) else None
         return s

@@ -27,15 +27,19 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from auv_hil.errors import NumericalError
+from auv_hil.link.records import RecordStream, save_npz_atomic
 from auv_hil.model.dynamics import Model
 from auv_hil.model.kinematics import Rzyx
 from auv_hil.model.vehicle import load_vehicle
-from auv_hil.service.runtime import StopFlag, percentiles_ms, write_stats
+from auv_hil.service.histogram import DurationHistogram
+from auv_hil.service.runtime import StopFlag, write_stats
 from auv_hil.service.sdnotify import Notifier
 from plant_sim.config import PlantConfig
 from plant_sim.link import Command, PlantLink
@@ -45,6 +49,9 @@ log = logging.getLogger("plant_sim.plant")
 # Lockstep: refused answers to one frame (non-finite, beyond the limits) after which the plant
 # applies its failsafe wrench for that period and goes on, rather than wait for ever.
 LOCKSTEP_REFUSALS = 3
+# Failsafe periods kept for the stats (the newest; all of them are counted): a unit that runs
+# for weeks must not keep a list that grows with every outage.
+MAX_FAILSAFE_PERIODS = 100
 
 
 class _Held:
@@ -58,6 +65,62 @@ class _Held:
     def take(self, c: Command, sim_s: float) -> None:
         self.tau, self.t_usec = c.tau, c.t_usec
         self.wall, self.sim_s = time.monotonic(), sim_s
+
+
+class _Trajectory:
+    """The plant's ``--record``: at each control instant k, the true state x_k (NED / body,
+    m, rad, m/s, rad/s), the reference eta_ref(k Ts) and the wrench held over [k, k+1) (N, N m),
+    streamed to disk as they come (``auv_hil.link.records``: a killed run leaves a file that
+    loads). On a clean end the stream becomes the npz of before: ``t`` and ``x``, ``ref`` of
+    n + 1 instants, ``tau`` of n, NaN where nothing was recorded, and ``frames``. Without a
+    path nothing is kept."""
+
+    COLUMNS = {"t": 1, "x": 12, "ref": 6, "tau": 6}
+
+    def __init__(self, path: str | None, n: int, Ts: float) -> None:
+        self.path, self.n, self.Ts = path, n, Ts
+        self.stream = (RecordStream(path, self.COLUMNS, {"n_control": n, "Ts": Ts})
+                       if path else None)
+        self._pending: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._written = -1   # the last instant written
+
+    def state(self, k: int, x: np.ndarray, ref: np.ndarray) -> None:
+        """The state and reference of instant k (written with its wrench)."""
+        if self.stream is not None and k > self._written:
+            self._pending = (k, np.array(x, float), np.asarray(ref, float))
+
+    def wrench(self, tau: np.ndarray) -> None:
+        """The wrench held from the pending instant on: its row goes to disk."""
+        if self.stream is not None and self._pending is not None:
+            k, x, ref = self._pending
+            self.stream.append(k * self.Ts, x, ref, tau)
+            self._written, self._pending = k, None
+
+    def finish(self, frames: int) -> None:
+        """Write the last instant (no wrench: NaN) and turn the stream into the npz."""
+        if self.stream is None:
+            return
+        self.wrench(np.full(6, np.nan))
+        cols = self.stream.close()
+        n = self.n
+        k = np.rint(np.asarray(cols["t"]) / self.Ts).astype(int)
+        x, ref, tau = np.full((n + 1, 12), np.nan), np.full((n + 1, 6), np.nan), np.full(
+            (n + 1, 6), np.nan)
+        x[k], ref[k], tau[k] = cols["x"], cols["ref"], cols["tau"]
+        save_npz_atomic(self.path, t=np.arange(n + 1) * self.Ts, x=x, ref=ref, tau=tau[:n],
+                        frames=frames)
+
+
+@dataclass
+class _Lockstep:
+    """Where a lockstep run is: the frame k waited for, its measurement and when it was sent
+    (monotonic s), the refusals of it so far, and the wrench applied over the last period."""
+
+    k: int
+    meas: np.ndarray
+    applied: np.ndarray
+    sent_at: float = -1e9
+    refusals: int = 0
 
 
 class PlantService:
@@ -77,13 +140,12 @@ class PlantService:
         self.failsafe = False
         self.failure: str | None = None   # why the run ended early (a numerical failure)
         self.delay_steps = int(round(cfg.compute_delay_ms / 1e3 / self.sc.dt))
-        n = self.sc.n_control
-        self.rec_x = np.full((n + 1, 12), np.nan)
-        self.rec_ref = np.full((n + 1, 6), np.nan)
-        self.rec_tau = np.full((n, 6), np.nan)
-        self.latencies: list[float] = []
-        self.rx_latencies: list[float] = []
-        self.failsafe_periods: list[dict] = []
+        self.trajectory = _Trajectory(cfg.record, self.sc.n_control, self.sc.Ts)
+        # bounded whatever the run's length (a streaming histogram each, s)
+        self.latencies = DurationHistogram()     # stamp of the state -> wrench applied
+        self.rx_latencies = DurationHistogram()  # stamp of the state -> wrench received
+        # the last MAX_FAILSAFE_PERIODS periods (their count is link.stats.failsafe_events)
+        self.failsafe_periods: deque[dict] = deque(maxlen=MAX_FAILSAFE_PERIODS)
         self.frames_done = 0
         self.wall_s = 0.0
         self._t_first: float | None = None   # wall time the controller first answered
@@ -94,8 +156,7 @@ class PlantService:
 
     # -- helpers ------------------------------------------------------------------------------
     def _record(self, k: int) -> None:
-        self.rec_x[k] = self.plant.x
-        self.rec_ref[k] = self.sc.eta_ref(k * self.sc.Ts)
+        self.trajectory.state(k, self.plant.x, self.sc.eta_ref(k * self.sc.Ts))
 
     def _gcs(self) -> None:
         x = self.plant.x
@@ -103,71 +164,92 @@ class PlantService:
 
     # -- lockstep -----------------------------------------------------------------------------
     def run_lockstep(self) -> None:
-        sc, link = self.sc, self.link
-        n, Ts = sc.n_control, sc.Ts
-        gcs_every = max(1, int(round(1.0 / (self.cfg.gcs_rate_hz * Ts))))
-        applied = np.zeros(6)
-        k = refusals = 0
+        """Frame by frame: the state of frame k out, the wrench for frame k in, one period on."""
+        n, link = self.sc.n_control, self.link
+        ls = _Lockstep(0, self.ins.measure(self.plant.x), np.zeros(6))
         self._record(0)
-        meas = self.ins.measure(self.plant.x)
-        sent_at = -1e9
-        while k < n and not self.stop:
+        while ls.k < n and not self.stop:
             self.notify.tick(self.status_line)
             link.send_heartbeat()
-            now = time.monotonic()
-            if now - sent_at >= self.cfg.resend_timeout:
-                if link.has_peer:
-                    link.send_state(k * Ts, meas, resend=sent_at > -1e9)
-                    sent_at = now
-                else:  # UDP: no controller has written to us yet
-                    link.poll(0.1)
-                    continue
-            for c in link.poll(max(0.0, sent_at + self.cfg.resend_timeout - time.monotonic()),
-                               k * Ts):
-                if c.frame == k and c.t_usec == round(k * Ts * 1e6):
-                    if self._t_first is None:
-                        self._t_first = time.monotonic()
-                    tau = c.tau
-                    if c.refused:
-                        refusals += 1
-                        if refusals < LOCKSTEP_REFUSALS:   # ask again at once
-                            link.send_state(k * Ts, meas, resend=True)
-                            sent_at = time.monotonic()
-                            continue
-                        # the controller insists: the vehicle never applies such a wrench,
-                        # its failsafe holds for the period instead
-                        tau = np.array(self.cfg.failsafe_wrench, float)
-                        link.stats.failsafe_events += 1
-                        link.stats.failsafe_s += Ts
-                        link.warn.warn("failsafe", f"plant: the wrench for frame {k} was "
-                                       f"refused {refusals} times: failsafe wrench for that "
-                                       "period")
-                    else:
-                        link.stats.cmds_accepted += 1
-                    refusals = 0
-                    hold_and_step(self.plant, applied, tau, sc.substeps, self.delay_steps)
-                    self.rec_tau[k] = applied = tau
-                    self.latencies.append(self.delay_steps * sc.dt)
-                    k += 1
-                    self._record(k)
-                    if k % gcs_every == 0:
-                        self._gcs()
-                    if k < n:
-                        meas = self.ins.measure(self.plant.x)
-                        link.send_state(k * Ts, meas)
-                        sent_at = time.monotonic()
-                elif c.frame < k:
-                    link.stats.cmds_duplicate += 1
-                    link.warn.warn("dup", f"plant: duplicate wrench for frame {c.frame} "
-                                   f"(at frame {k}); re-sending state")
-                    link.send_state(k * Ts, meas, resend=True)
-                    sent_at = time.monotonic()
-                else:
-                    link.stats.frames_gap += c.frame - k
-                    link.warn.warn("gap", f"plant: missed {c.frame - k} input frame(s) "
-                                   f"(got {c.frame}, at {k})")
-        self.frames_done = k
+            if not self._lockstep_resend(ls):
+                continue
+            wait = max(0.0, ls.sent_at + self.cfg.resend_timeout - time.monotonic())
+            for c in link.poll(wait, ls.k * self.sc.Ts):
+                self._lockstep_take(ls, c)
+        self.frames_done = ls.k
         self._t_last = time.monotonic()
+
+    def _lockstep_send(self, ls: _Lockstep, resend: bool = False) -> None:
+        self.link.send_state(ls.k * self.sc.Ts, ls.meas, resend=resend)
+        ls.sent_at = time.monotonic()
+
+    def _lockstep_resend(self, ls: _Lockstep) -> bool:
+        """Send frame k's state if nothing came for ``resend_timeout``; False while no
+        controller has written to us yet (UDP), after a short wait for one."""
+        if time.monotonic() - ls.sent_at < self.cfg.resend_timeout:
+            return True
+        if not self.link.has_peer:
+            self.link.poll(0.1)
+            return False
+        self._lockstep_send(ls, resend=ls.sent_at > -1e9)
+        return True
+
+    def _lockstep_take(self, ls: _Lockstep, c: Command) -> None:
+        """One wrench: frame k's advances the plant (or is refused); an older one is a
+        duplicate, a later one a gap."""
+        link, k = self.link, ls.k
+        if c.frame == k and c.t_usec == round(k * self.sc.Ts * 1e6):
+            if self._t_first is None:
+                self._t_first = time.monotonic()
+            tau = self._lockstep_wrench(ls, c)
+            if tau is not None:
+                self._lockstep_advance(ls, tau)
+        elif c.frame < k:
+            link.stats.cmds_duplicate += 1
+            link.warn.warn("dup", f"plant: duplicate wrench for frame {c.frame} "
+                           f"(at frame {k}); re-sending state")
+            self._lockstep_send(ls, resend=True)
+        else:
+            link.stats.frames_gap += c.frame - k
+            link.warn.warn("gap", f"plant: missed {c.frame - k} input frame(s) "
+                           f"(got {c.frame}, at {k})")
+
+    def _lockstep_wrench(self, ls: _Lockstep, c: Command) -> np.ndarray | None:
+        """The wrench to apply for frame k: the command's, or after ``LOCKSTEP_REFUSALS``
+        refused answers the failsafe wrench; None when the state was asked for again."""
+        link = self.link
+        if not c.refused:
+            link.stats.cmds_accepted += 1
+            ls.refusals = 0
+            return c.tau
+        ls.refusals += 1
+        if ls.refusals < LOCKSTEP_REFUSALS:   # ask again at once
+            self._lockstep_send(ls, resend=True)
+            return None
+        # the controller insists: the vehicle never applies such a wrench, its failsafe
+        # holds for the period instead
+        link.stats.failsafe_events += 1
+        link.stats.failsafe_s += self.sc.Ts
+        link.warn.warn("failsafe", f"plant: the wrench for frame {ls.k} was refused "
+                       f"{ls.refusals} times: failsafe wrench for that period")
+        ls.refusals = 0
+        return np.array(self.cfg.failsafe_wrench, float)
+
+    def _lockstep_advance(self, ls: _Lockstep, tau: np.ndarray) -> None:
+        """Apply frame k's wrench over one period (after the modelled compute delay), record,
+        and send frame k + 1's state."""
+        sc = self.sc
+        hold_and_step(self.plant, ls.applied, tau, sc.substeps, self.delay_steps)
+        self.trajectory.wrench(tau)
+        ls.applied = tau
+        self.latencies.record(self.delay_steps * sc.dt)
+        ls.k += 1
+        self._record(ls.k)
+        if ls.k % max(1, int(round(1.0 / (self.cfg.gcs_rate_hz * sc.Ts)))) == 0:
+            self._gcs()
+        if ls.k < sc.n_control:
+            ls.meas = self.ins.measure(self.plant.x)
+            self._lockstep_send(ls)
 
     # -- real time ----------------------------------------------------------------------------
     def _wait_for_controller(self) -> Command | None:
@@ -203,9 +285,9 @@ class PlantService:
                     held.take(c, time.monotonic() - t0)
                     link.stats.cmds_accepted += 1
                     if c.stamped:  # over accepted commands only: a replayed one is no sample
-                        self.rx_latencies.append(held.sim_s - c.t_usec / 1e6)
+                        self.rx_latencies.record(held.sim_s - c.t_usec / 1e6)
                         # applied at the next physics step, at sim time s * dt
-                        self.latencies.append(max(0.0, s * dt - c.t_usec / 1e6))
+                        self.latencies.record(max(0.0, s * dt - c.t_usec / 1e6))
                 elif c.t_usec == held.t_usec:
                     link.stats.cmds_duplicate += 1
                 else:
@@ -258,9 +340,8 @@ class PlantService:
             applied = failsafe_tau if self.failsafe else held.tau
             link.stats.failsafe_s += dt if self.failsafe else 0.0
             if s % sc.substeps == 0:
-                k = s // sc.substeps
-                self._record(k)
-                self.rec_tau[k] = applied
+                self._record(s // sc.substeps)
+                self.trajectory.wrench(applied)
             self.plant.step(applied)
             s += 1
         self._t_last = time.monotonic()
@@ -286,10 +367,7 @@ class PlantService:
             self.notify.stopping(self.status_line())
             stats = self.stats()
             write_stats(self.cfg.stats_json, stats)
-            if self.cfg.record:
-                np.savez(self.cfg.record, t=np.arange(len(self.rec_x)) * self.sc.Ts,
-                         x=self.rec_x, ref=self.rec_ref, tau=self.rec_tau,
-                         frames=self.frames_done)
+            self.trajectory.finish(self.frames_done)
             self.link.close()
             self.notify.close()
         return stats
@@ -319,7 +397,7 @@ class PlantService:
         out.update({"clock": self.cfg.clock, "frames": self.frames_done, "sim_s": sim,
                     "wall_s": self.wall_s, "loop_wall_s": loop,
                     "real_time_factor": sim / loop if loop > 0 else None,
-                    "latency_ms": percentiles_ms(self.latencies),
-                    "rx_latency_ms": percentiles_ms(self.rx_latencies),
-                    "failsafe_periods": self.failsafe_periods, "plant_failure": self.failure})
+                    "latency_ms": self.latencies.summary(),
+                    "rx_latency_ms": self.rx_latencies.summary(),
+                    "failsafe_periods": list(self.failsafe_periods), "plant_failure": self.failure})
         return out
