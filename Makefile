@@ -26,6 +26,7 @@ $(BIN)/python:
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m auv_hil.link.wire.pymavlink_dialect   # tlogs readable in mavlogdump.py
 	$(BIN)/auv-hil warm-cache
 	touch $(STAMP)
 
