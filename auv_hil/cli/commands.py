@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from auv_hil.harness.progress import add_quiet_flag, wanted_by
 from auv_hil.service.flags import floats, positive
 
 
@@ -145,6 +146,7 @@ def _campaign(sub) -> None:
                    help="also write the report without its per-run list (small enough to keep)")
     p.add_argument("--plot", metavar="PNG", help="with --vary: RMSE and divergence rate "
                    "against the first varied key; with --envelope: the divergence map")
+    add_quiet_flag(p)
     p.set_defaults(func=_run_campaign)
 
 
@@ -165,7 +167,7 @@ def _run_campaign(args: argparse.Namespace) -> int:
         envelope = {"n": args.envelope, "seed": args.envelope_seed, "sampler": args.sampler}
     seeds = args.seeds if args.seeds is not None else (1 if envelope else 5)
     rep = campaign(args.scenario, args.controllers, seeds, vary, args.workers,
-                   args.dask_scheduler, envelope, args.duration)
+                   args.dask_scheduler, envelope, args.duration, progress=wanted_by(args))
     write_json(args.json, rep)
     if args.summary_json:
         write_json(args.summary_json, {k: v for k, v in rep.items() if k != "runs"})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from auv_hil.harness.progress import add_quiet_flag, wanted_by
 from auv_hil.service.flags import (
     add_impairment_args,
     add_service_args,
@@ -209,6 +210,7 @@ def _sitl(sub) -> None:
                    metavar="NAME=VALUE", help="with --ardusub-sitl: a firmware parameter for its "
                    "defaults file (repeatable; wins over ours, e.g. INS_GYRO_FILTER=20)")
     add_impairment_args(p)
+    add_quiet_flag(p)
     p.set_defaults(func=_run_sitl)
 
 
@@ -234,7 +236,8 @@ def _run_sitl(args) -> int:
         res = run_sitl(SitlOptions(autopilot="ardusub", ardusub_sitl=fw, speedup=args.speedup,
                                    controller=args.controller, scenario=args.scenario,
                                    tlog=args.tlog, plot=args.plot,
-                                   ardusub_params=dict(args.ardusub_param)))
+                                   ardusub_params=dict(args.ardusub_param),
+                                   progress=wanted_by(args)))
         ardusub_sitl.print_table([res])
         if args.json:
             write_json(args.json, res)
@@ -263,13 +266,15 @@ def _bench(sub) -> None:
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
     p.add_argument("--no-sitl", action="store_true", help="skip the networked runs")
     p.add_argument("--no-flood", action="store_true", help="skip the flooded docking runs")
+    add_quiet_flag(p)
     p.set_defaults(func=_run_bench)
 
 
 def _run_bench(args) -> int:
     from auv_hil.harness.bench import print_report, run_bench
     from auv_hil.service.runtime import write_json
-    res = run_bench(with_sitl=not args.no_sitl, with_flood=not args.no_flood)
+    res = run_bench(with_sitl=not args.no_sitl, with_flood=not args.no_flood,
+                    progress=wanted_by(args))
     if args.json:   # first: a report that fails to print loses no measurement
         write_json(args.json, res)
     print_report(res)
@@ -289,13 +294,14 @@ def _fuzz(sub) -> None:
                    help="ardusub: MANUAL_CONTROL to a plant --profile ardusub and ArduSub "
                    "telemetry to a bridge --autopilot ardusub (both real time)")
     p.add_argument("--json", metavar="FILE")
+    add_quiet_flag(p)
     p.set_defaults(func=_run_fuzz)
 
 
 def _run_fuzz(args) -> int:
     from auv_hil.harness.fuzz import run_fuzz
     from auv_hil.service.runtime import write_json
-    r = run_fuzz(args.cases, args.seed, args.profile)
+    r = run_fuzz(args.cases, args.seed, args.profile, progress=wanted_by(args))
     p, b = r["plant"], r["bridge"]
     ps, bs = p["stats"], b["stats"]
     print(f"plant : {args.cases} cases in {r['plant_wall_s']:.1f} s, alive {p['alive_during']}, "
@@ -353,6 +359,7 @@ def _soak(sub) -> None:
                    "miss, a lost command or a failsafe; report the largest healthy count and "
                    "what ran out first (CPU, memory or the router)")
     p.add_argument("--json", metavar="FILE")
+    add_quiet_flag(p)
     p.set_defaults(func=_run_soak)
 
 
@@ -360,7 +367,7 @@ def _run_soak(args) -> int:
     from auv_hil.harness.soak import find_max_pairs, memory_growth, run_soak
     from auv_hil.service.runtime import write_json
     if args.find_max:
-        m = find_max_pairs(args.duration)
+        m = find_max_pairs(args.duration, progress=wanted_by(args))
         print("| pairs | healthy | deadline misses | lost | failsafes | services CPU | "
               "router core | services RSS MiB | RAM free min MiB |")
         print("|---|---|---|---|---|---|---|---|---|")
@@ -378,7 +385,7 @@ def _run_soak(args) -> int:
         if args.json:
             write_json(args.json, m)
         return 0
-    r = run_soak(args.pairs, args.duration, args.router_restart_at)
+    r = run_soak(args.pairs, args.duration, args.router_restart_at, progress=wanted_by(args))
     print("| sysid | sent | received | lost | latency p50 / p99 ms | deadline misses | "
           "failsafes | plant RSS MiB start/end | bridge RSS MiB start/end |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -441,12 +448,13 @@ def _warm_cache(sub) -> None:
         "preset's compiled kernels, so that a service's first start loads them instead of "
         "compiling for many seconds. Run by 'make install' and 'make install-systemd' (there "
         "with NUMBA_CACHE_DIR set to each unit's CacheDirectory).")
+    add_quiet_flag(p)
     p.set_defaults(func=_run_warm_cache)
 
 
 def _run_warm_cache(args) -> int:
     from auv_hil.harness.warm import warm_cache
-    r = warm_cache()
+    r = warm_cache(progress=wanted_by(args))
     total = sum(r["seconds"].values())
     print(f"compiled-kernel cache warm in {r['cache_dir']}: {total:.1f} s "
           + ", ".join(f"{k} {v:.1f} s" for k, v in r["seconds"].items()))

@@ -39,6 +39,7 @@ import subprocess
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -82,6 +83,7 @@ class ArduSubSitlOptions:
     keep_dir: str | None = None              # write the run directory here (else a temp dir)
     bridge_args: list[str] = field(default_factory=list)   # more flags for the bridge
     json_tap: bool = False                   # record the JSON physics link (Session.tap)
+    on_tick: Callable[[float], None] | None = None   # scenario s so far, ~20 Hz (progress)
 
 
 def _cpus() -> tuple[int, int]:
@@ -256,6 +258,8 @@ class Session:
                     fs["restarted_at_vehicle_s"] = relay.vehicle_s
                     bridge = "bridge2"
                     self.start_bridge(bridge)
+            if opt.on_tick is not None and relay.first_manual_s is not None:
+                opt.on_tick(relay.vehicle_s - relay.first_manual_s)
             time.sleep(0.05)
         if self.procs["plant"].returncode != 0:
             raise ServiceError(f"ardusub sitl: the plant exited with "

@@ -20,6 +20,7 @@ from auv_hil.controllers import make_controller
 from auv_hil.controllers.mpc1 import MPC1
 from auv_hil.controllers.qp import make_qp
 from auv_hil.controllers.warmup import warm_up
+from auv_hil.harness.progress import bar
 from auv_hil.model.current import Current
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import load_scenario
@@ -204,18 +205,28 @@ def flood(rate: float = 20000.0) -> dict:
     return out
 
 
-def run_bench(with_sitl: bool = True, with_flood: bool = True) -> dict:
-    sc = load_scenario("max-current")
-    model = Model.from_vehicle(load_vehicle(sc.vehicle))
-    res = controllers(sc, model)
-    res["qp"] = qp_backends(sc, model)
-    res["plant"] = plant_step(sc, model)
-    res["service"] = {s: service_weight(s) for s in ("bridge", "plant")}
-    if with_sitl:
-        res["sitl"] = {mode: sitl(res["mpc1"]["wall_s"], us)
-                       for mode, us in (("sleep", 0.0), ("busy_poll", BUSY_POLL_US))}
-    if with_flood:
-        res["flood"] = flood()
+def run_bench(with_sitl: bool = True, with_flood: bool = True, progress: bool = False) -> dict:
+    """Every measurement of the module docstring; ``progress``: a bar of the parts done, with
+    its ETA, on stderr (the parts differ in length: the ETA is a rough one)."""
+    parts = 4 + 2 * with_sitl + with_flood
+    with bar(parts, "bench", "part", progress) as done:
+        def part(name: str, fn, *args):
+            done.set_postfix_str(name)
+            out = fn(*args)
+            done.update(1)
+            return out
+        sc = load_scenario("max-current")
+        model = Model.from_vehicle(load_vehicle(sc.vehicle))
+        res = part("controllers", controllers, sc, model)
+        res["qp"] = part("qp", qp_backends, sc, model)
+        res["plant"] = part("plant", plant_step, sc, model)
+        res["service"] = part("services", lambda: {s: service_weight(s)
+                                                   for s in ("bridge", "plant")})
+        if with_sitl:
+            res["sitl"] = {mode: part(f"sitl {mode}", sitl, res["mpc1"]["wall_s"], us)
+                           for mode, us in (("sleep", 0.0), ("busy_poll", BUSY_POLL_US))}
+        if with_flood:
+            res["flood"] = part("flood", flood)
     return res
 
 

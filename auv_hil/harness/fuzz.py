@@ -20,16 +20,21 @@ import socket
 import subprocess
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from auv_hil.errors import ServiceError
 from auv_hil.harness.procs import free_port, hello_plant, service_cmd, service_env
+from auv_hil.harness.progress import bar
 from auv_hil.link import ardusub as ardusub_state
 from auv_hil.link.wire import ardusub
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as M
 from auv_hil.link.wire.codec import Codec
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 KINDS = ("random", "truncate", "bitflip", "crc", "length", "unknown_id", "nonfinite", "range",
          "target", "replay", "multi")
@@ -160,9 +165,10 @@ def _state_factory(codec: Codec):
     return make
 
 
-def fuzz_plant(n: int, seed: int, workdir: Path, profile: str = "auv-hil") -> dict:
+def fuzz_plant(n: int, seed: int, workdir: Path, profile: str = "auv-hil",
+               done: tqdm | None = None) -> dict:
     """Throw n cases at a running plant (lockstep; real time with the ardusub profile) as its
-    controller; returns its stats."""
+    controller; returns its stats. ``done``: a progress bar, advanced by the cases sent."""
     port = free_port()
     stats, rec = workdir / "plant.json", workdir / "rec.npz"
     plant = subprocess.Popen(service_cmd("plant", "--scenario", "no-current", "--listen",
@@ -184,6 +190,8 @@ def fuzz_plant(n: int, seed: int, workdir: Path, profile: str = "auv-hil") -> di
         for i in range(n):
             sock.sendto(mut.case(), ("127.0.0.1", port))
             if i % 200 == 0:
+                if done is not None and i:
+                    done.update(200)
                 time.sleep(0.002)   # let the plant drain its socket buffer
                 try:
                     while sock.recv(65535):
@@ -253,9 +261,11 @@ def _ardusub_ready(sock: socket.socket, peer, codec: Codec, watch: _CommandWatch
         watch.drain()
 
 
-def fuzz_bridge(n: int, seed: int, workdir: Path, autopilot: str = "auv-hil") -> dict:
+def fuzz_bridge(n: int, seed: int, workdir: Path, autopilot: str = "auv-hil",
+                done: tqdm | None = None) -> dict:
     """Act as the vehicle for a running bridge (lockstep; real time for an ArduSub) and throw n
-    state cases at it. Every command it sends must be finite (and, for ArduSub, in range)."""
+    state cases at it. Every command it sends must be finite (and, for ArduSub, in range).
+    ``done``: a progress bar, advanced by the cases sent."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
@@ -283,6 +293,8 @@ def fuzz_bridge(n: int, seed: int, workdir: Path, autopilot: str = "auv-hil") ->
                 sock.sendto(codec.pack(_ARMED_MANUAL), peer)   # it stays armed in MANUAL
             sock.sendto(mut.case(), peer)
             if i % 20 == 0:   # paced so the bridge's socket buffer never overflows
+                if done is not None and i:
+                    done.update(20)
                 time.sleep(0.002)
                 watch.drain()
         time.sleep(1.0)
@@ -297,14 +309,19 @@ def fuzz_bridge(n: int, seed: int, workdir: Path, autopilot: str = "auv-hil") ->
             "wrenches_nonfinite": watch.nonfinite}
 
 
-def run_fuzz(cases: int, seed: int, profile: str = "auv-hil") -> dict:
-    """Both harnesses, ``cases`` datagrams each, in a scratch directory."""
+def run_fuzz(cases: int, seed: int, profile: str = "auv-hil", progress: bool = False) -> dict:
+    """Both harnesses, ``cases`` datagrams each, in a scratch directory. ``progress``: a bar of
+    the cases sent (both services) with its ETA on stderr."""
     import tempfile
-    with tempfile.TemporaryDirectory(prefix="auv-hil-fuzz-") as tmp:
+    with (tempfile.TemporaryDirectory(prefix="auv-hil-fuzz-") as tmp,
+          bar(2 * cases, "fuzz", "case", progress) as done):
         t0 = time.monotonic()
-        plant = fuzz_plant(cases, seed, Path(tmp), profile)
+        done.set_postfix_str("plant")
+        plant = fuzz_plant(cases, seed, Path(tmp), profile, done)
+        done.update(cases - done.n)
         t1 = time.monotonic()
-        bridge = fuzz_bridge(cases, seed + 1, Path(tmp), profile)
+        done.set_postfix_str("bridge")
+        bridge = fuzz_bridge(cases, seed + 1, Path(tmp), profile, done)
         t2 = time.monotonic()
     return {"cases_each": cases, "seed": seed, "profile": profile, "plant": plant,
             "bridge": bridge,

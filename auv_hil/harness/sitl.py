@@ -39,6 +39,7 @@ class SitlOptions:
     ardusub_sitl: str | None = None   # ArduSub SITL firmware: fly it (auv_hil.harness.ardusub_sitl)
     speedup: float | None = None      # with ardusub_sitl: the firmware's --speedup
     ardusub_params: dict = field(default_factory=dict)   # with ardusub_sitl: firmware defaults
+    progress: bool = False   # with ardusub_sitl: a bar of the scenario's seconds on stderr
 
 
 def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
@@ -110,10 +111,14 @@ def run_sitl(opt: SitlOptions) -> dict:
     (``auv_hil.harness.ardusub_sitl``)."""
     if opt.autopilot == "ardusub" and opt.ardusub_sitl:
         from auv_hil.harness import ardusub_sitl as fw
-        return fw.run_ardusub_sitl(fw.ArduSubSitlOptions(
-            opt.ardusub_sitl, opt.controller, opt.scenario,
-            speedup=opt.speedup or fw.DEFAULT_SPEEDUP, tlog=opt.tlog, plot=opt.plot,
-            extra_params=dict(opt.ardusub_params)))
+        from auv_hil.harness.progress import bar
+        total = load_scenario(opt.scenario).duration_s
+        with bar(total, "ardusub sitl", "s", opt.progress) as done:
+            return fw.run_ardusub_sitl(fw.ArduSubSitlOptions(
+                opt.ardusub_sitl, opt.controller, opt.scenario,
+                speedup=opt.speedup or fw.DEFAULT_SPEEDUP, tlog=opt.tlog, plot=opt.plot,
+                extra_params=dict(opt.ardusub_params),
+                on_tick=lambda t: done.update(min(max(t, 0.0), total) - done.n)))
     sc = load_scenario(opt.scenario)
     port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)
     url = f"{opt.transport}://127.0.0.1:{port}"

@@ -17,9 +17,14 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from auv_hil.errors import ServiceError
 from auv_hil.harness.procs import free_port, service_cmd, service_env
+from auv_hil.harness.progress import bar
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 
 def rss_kib(pid: int) -> int | None:
@@ -71,111 +76,164 @@ class _Procs(list):
 
 
 def run_soak(pairs: int = 8, duration: float = 20.0, router_restart_at: float | None = None,
-             controller: str = "mpc1-robust", scenario: str = "max-current") -> dict:
-    """Run the soak; returns the report (see module docstring)."""
+             controller: str = "mpc1-robust", scenario: str = "max-current",
+             progress: bool = False) -> dict:
+    """Run the soak; returns the report (see module docstring). ``progress``: a bar of the
+    vehicles' seconds run, with its ETA, on stderr."""
     rport = free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{rport}"
     url = f"zenoh://127.0.0.1:{rport}"
     live = _Procs()
-    with tempfile.TemporaryDirectory(prefix="auv-hil-soak-") as tmp:
+    with (tempfile.TemporaryDirectory(prefix="auv-hil-soak-") as tmp,
+          bar(duration, f"soak {pairs} pairs", "s", progress) as done):
         try:
-            return _soak(Path(tmp), live, pairs, duration, router_restart_at, controller,
-                         scenario, endpoint, url)
+            return _soak(_Fleet(Path(tmp), live, endpoint, url), pairs, duration,
+                         router_restart_at, controller, scenario, done)
         finally:
             live.end_all()
 
 
-def _soak(d: Path, live: _Procs, pairs: int, duration: float, router_restart_at: float | None,
-          controller: str, scenario: str, endpoint: str, url: str) -> dict:
-    router = live.spawn("zenoh-router", "--listen", endpoint)
-    time.sleep(1.0)
-    plants, bridges = [], []
-    for i in range(pairs):
-        sysid = str(i + 1)
-        plants.append(live.spawn(
-            "plant", "--scenario", scenario, "--clock", "realtime", "--listen", url,
-            "--zenoh-connect", endpoint, "--sysid", sysid, "--duration", str(duration),
-            "--stats-json", str(d / f"plant{i}.json"), "--ready-file", str(d / f"ready{i}")))
-        bridges.append(live.spawn(
-            "bridge", "--controller", controller, "--connect", url, "--zenoh-connect", endpoint,
-            "--target-system", sysid, "--scenario", scenario, "--clock", "realtime",
-            "--stats-json", str(d / f"bridge{i}.json")))
-    deadline = time.monotonic() + 120.0
-    while not all((d / f"ready{i}").exists() for i in range(pairs)):
-        if time.monotonic() > deadline or any(p.poll() is not None for p in plants):
-            raise ServiceError("soak: not every pair started")
-        time.sleep(0.1)
+class _Fleet:
+    """The soak's router and pairs: where their files go, how they are started and stopped."""
+
+    def __init__(self, d: Path, live: _Procs, endpoint: str, url: str) -> None:
+        self.d, self.live, self.endpoint, self.url = d, live, endpoint, url
+        self.router = live.spawn("zenoh-router", "--listen", endpoint)
+        self.plants: list[subprocess.Popen] = []
+        self.bridges: list[subprocess.Popen] = []
+
+    def start_pairs(self, pairs: int, duration: float, controller: str, scenario: str) -> None:
+        """Pair i: vehicle sysid i + 1 and its controller, real time, clients of the router;
+        returns once every vehicle's clock runs (ServiceError if one never starts)."""
+        d, url, endpoint = self.d, self.url, self.endpoint
+        for i in range(pairs):
+            sysid = str(i + 1)
+            self.plants.append(self.live.spawn(
+                "plant", "--scenario", scenario, "--clock", "realtime", "--listen", url,
+                "--zenoh-connect", endpoint, "--sysid", sysid, "--duration", str(duration),
+                "--stats-json", str(d / f"plant{i}.json"), "--ready-file", str(d / f"ready{i}")))
+            self.bridges.append(self.live.spawn(
+                "bridge", "--controller", controller, "--connect", url, "--zenoh-connect",
+                endpoint, "--target-system", sysid, "--scenario", scenario, "--clock", "realtime",
+                "--stats-json", str(d / f"bridge{i}.json")))
+        deadline = time.monotonic() + 120.0
+        while not all((d / f"ready{i}").exists() for i in range(pairs)):
+            if time.monotonic() > deadline or any(p.poll() is not None for p in self.plants):
+                raise ServiceError("soak: not every pair started")
+            time.sleep(0.1)
+
+    @property
+    def services(self) -> list[subprocess.Popen]:
+        """plant 0, bridge 0, plant 1, bridge 1, ..."""
+        return [q for pair in zip(self.plants, self.bridges, strict=True) for q in pair]
+
+    def restart_router(self) -> None:
+        """Kill the router (SIGKILL) and start a new one on the same endpoint 1 s later."""
+        self.router.send_signal(signal.SIGKILL)
+        self.router.wait()
+        time.sleep(1.0)
+        self.router = self.live.spawn("zenoh-router", "--listen", self.endpoint)
+
+    def stop(self, duration: float) -> tuple[list[int], int]:
+        """Wait for the vehicles, then stop the controllers and the router; the vehicles' exit
+        codes and how many controllers had to be killed."""
+        codes = [p.wait(timeout=duration + 120) for p in self.plants]
+        for b in self.bridges:
+            b.send_signal(signal.SIGTERM)
+        hung = 0
+        for b in self.bridges:   # stats are written before the link closes; a hang still ends
+            try:
+                b.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                b.kill()
+                b.wait()
+                hung += 1
+        self.router.send_signal(signal.SIGTERM)
+        self.router.wait(timeout=30)
+        return codes, hung
+
+
+class _Load:
+    """Each service's resident memory and CPU time at the first probe and at its last reading
+    before it stopped, the router's CPU time, and the machine's least free memory."""
+
+    def __init__(self, procs: list[subprocess.Popen], router: subprocess.Popen) -> None:
+        self.procs = procs
+        self.mem0 = [rss_kib(q.pid) for q in procs]
+        self.mem1 = list(self.mem0)
+        self.cpu0 = [cpu_s(q.pid) for q in procs]
+        self.cpu1 = list(self.cpu0)
+        self.router_cpu = [cpu_s(router.pid), cpu_s(router.pid)]
+        self.t_cpu0 = self.t_cpu1 = time.monotonic()
+        self.mem_free_min = mem_available_mib()
+
+    def sample(self, router: subprocess.Popen | None) -> None:
+        """One probe of every running service (and of the router, unless None: restarted)."""
+        for j, q in enumerate(self.procs):
+            if q.poll() is None and (r := rss_kib(q.pid)) is not None:
+                self.mem1[j] = r
+            if q.poll() is None and (c := cpu_s(q.pid)) is not None:
+                self.cpu1[j], self.t_cpu1 = c, time.monotonic()
+        if router is not None and (c := cpu_s(router.pid)) is not None:
+            self.router_cpu[1] = c
+        self.mem_free_min = min(self.mem_free_min, mem_available_mib())
+
+    def rss(self, j: int) -> list[int | None]:
+        return [self.mem0[j], self.mem1[j]]
+
+    def report(self) -> dict:
+        span = max(self.t_cpu1 - self.t_cpu0, 1e-9)
+        ncpu = len(os.sched_getaffinity(0))
+        services = sum((b or 0.0) - (a or 0.0) for a, b in zip(self.cpu0, self.cpu1, strict=True))
+        return {"cpus": ncpu, "services_cpu_share": services / span / ncpu,
+                "router_core_share": ((self.router_cpu[1] or 0) - (self.router_cpu[0] or 0))
+                / span,
+                "services_rss_mib": sum(m or 0 for m in self.mem1) / 1024,
+                "mem_available_min_mib": self.mem_free_min}
+
+
+def _pair_report(d: Path, i: int, code: int, load: _Load) -> dict:
+    """Pair i's line of the report, from the stats both services wrote."""
+    if not ((d / f"plant{i}.json").exists() and (d / f"bridge{i}.json").exists()):
+        return {"sysid": i + 1, "plant_exit": code, "cmds_sent": 0, "cmds_received": 0,
+                "cmds_lost": 0, "latency_ms": None, "deadline_misses": 0,
+                "failsafe_events": 0, "failsafe_periods": [], "rss_kib": {},
+                "error": "no stats written"}
+    ps = json.loads((d / f"plant{i}.json").read_text())
+    bs = json.loads((d / f"bridge{i}.json").read_text())
+    sent = bs["cmds_sent"]
+    return {"sysid": i + 1, "plant_exit": code, "cmds_sent": sent,
+            "cmds_received": ps["cmds_received"],
+            "cmds_lost": max(0, sent - ps["cmds_received"]),
+            "latency_ms": ps["rx_latency_ms"], "deadline_misses": bs["deadline_misses"],
+            "failsafe_events": ps["failsafe_events"],
+            "failsafe_periods": ps["failsafe_periods"],
+            "rss_kib": {"plant": load.rss(2 * i), "bridge": load.rss(2 * i + 1)}}
+
+
+def _soak(fleet: _Fleet, pairs: int, duration: float, router_restart_at: float | None,
+          controller: str, scenario: str, done: tqdm) -> dict:
+    time.sleep(1.0)   # the router is up
+    fleet.start_pairs(pairs, duration, controller, scenario)
     t0 = time.monotonic()                              # every vehicle's clock runs
     time.sleep(min(3.0, duration / 4))
-    procs = [q for pair in zip(plants, bridges, strict=True) for q in pair]
-    mem0 = [rss_kib(q.pid) for q in procs]
-    mem1 = list(mem0)          # the last reading of each service before it stopped
-    cpu0 = [cpu_s(q.pid) for q in procs]
-    cpu1 = list(cpu0)
-    router_cpu = [cpu_s(router.pid), cpu_s(router.pid)]
-    t_cpu0 = t_cpu1 = time.monotonic()
-    mem_free_min = mem_available_mib()
+    load = _Load(fleet.services, fleet.router)
     restarted = False
-    while any(p.poll() is None for p in plants):
-        if time.monotonic() - t0 > duration + 120:
+    while any(p.poll() is None for p in fleet.plants):
+        elapsed = time.monotonic() - t0
+        if elapsed > duration + 120:
             raise ServiceError("soak: the vehicles did not finish")
-        if (router_restart_at is not None and not restarted
-                and time.monotonic() - t0 >= router_restart_at):
-            router.send_signal(signal.SIGKILL)
-            router.wait()
-            time.sleep(1.0)
-            router = live.spawn("zenoh-router", "--listen", endpoint)
+        if router_restart_at is not None and not restarted and elapsed >= router_restart_at:
+            fleet.restart_router()
             restarted = True
-        for j, q in enumerate(procs):
-            if q.poll() is None and (r := rss_kib(q.pid)) is not None:
-                mem1[j] = r
-            if q.poll() is None and (c := cpu_s(q.pid)) is not None:
-                cpu1[j], t_cpu1 = c, time.monotonic()
-        if not restarted and (c := cpu_s(router.pid)) is not None:
-            router_cpu[1] = c
-        mem_free_min = min(mem_free_min, mem_available_mib())
+        load.sample(None if restarted else fleet.router)
+        done.update(min(elapsed, duration) - done.n)
         time.sleep(0.2)
-    codes = [p.wait(timeout=duration + 120) for p in plants]
-    for b in bridges:
-        b.send_signal(signal.SIGTERM)
-    hung = 0
-    for b in bridges:   # stats are written before the link closes; a hang still ends
-        try:
-            b.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            b.kill()
-            b.wait()
-            hung += 1
-    router.send_signal(signal.SIGTERM)
-    router.wait(timeout=30)
-    out = []
-    for i in range(pairs):
-        if not ((d / f"plant{i}.json").exists() and (d / f"bridge{i}.json").exists()):
-            out.append({"sysid": i + 1, "plant_exit": codes[i], "cmds_sent": 0,
-                        "cmds_received": 0, "cmds_lost": 0, "latency_ms": None,
-                        "deadline_misses": 0, "failsafe_events": 0, "failsafe_periods": [],
-                        "rss_kib": {}, "error": "no stats written"})
-            continue
-        ps = json.loads((d / f"plant{i}.json").read_text())
-        bs = json.loads((d / f"bridge{i}.json").read_text())
-        sent = bs["cmds_sent"]
-        out.append({"sysid": i + 1, "plant_exit": codes[i], "cmds_sent": sent,
-                    "cmds_received": ps["cmds_received"],
-                    "cmds_lost": max(0, sent - ps["cmds_received"]),
-                    "latency_ms": ps["rx_latency_ms"], "deadline_misses":
-                    bs["deadline_misses"], "failsafe_events": ps["failsafe_events"],
-                    "failsafe_periods": ps["failsafe_periods"],
-                    "rss_kib": {"plant": [mem0[2 * i], mem1[2 * i]],
-                                "bridge": [mem0[2 * i + 1], mem1[2 * i + 1]]}})
-    span = max(t_cpu1 - t_cpu0, 1e-9)
-    ncpu = len(os.sched_getaffinity(0))
-    services_cpu = sum((b or 0.0) - (a or 0.0) for a, b in zip(cpu0, cpu1, strict=True))
+    codes, hung = fleet.stop(duration)
     return {"pairs": pairs, "duration_s": duration, "router_restart_at": router_restart_at,
-        "controller": controller, "bridges_hung_on_exit": hung, "per_pair": out,
-        "load": {"cpus": ncpu, "services_cpu_share": services_cpu / span / ncpu,
-                 "router_core_share": ((router_cpu[1] or 0) - (router_cpu[0] or 0)) / span,
-                 "services_rss_mib": sum(m or 0 for m in mem1) / 1024,
-                 "mem_available_min_mib": mem_free_min}}
+            "controller": controller, "bridges_hung_on_exit": hung,
+            "per_pair": [_pair_report(fleet.d, i, codes[i], load) for i in range(pairs)],
+            "load": load.report()}
 
 
 def healthy(report: dict) -> bool:
@@ -198,13 +256,14 @@ def limiting_factor(report: dict) -> str:
 
 
 def find_max_pairs(duration: float = 60.0, start: int = 2, step: int = 2,
-                   limit: int = 64) -> dict:
+                   limit: int = 64, progress: bool = False) -> dict:
     """Soak runs of ``start``, ``start + step``, ... pairs until one is not :func:`healthy`;
-    the largest healthy count, what limited the first failing run, and every run's load."""
+    the largest healthy count, what limited the first failing run, and every run's load.
+    ``progress``: each run's bar on stderr."""
     runs, best = [], 0
     for n in range(start, limit + 1, step):
         try:
-            r = run_soak(n, duration)
+            r = run_soak(n, duration, progress=progress)
         except ServiceError as exc:
             runs.append({"pairs": n, "healthy": False, "error": str(exc)})
             break

@@ -24,7 +24,6 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -149,36 +148,29 @@ def build_cases(scenarios: list[str], controllers: list[str], seeds: int,
             for j, pt in enumerate(pts) for s in range(seeds)]
 
 
-def _progress(done: int, total: int) -> None:
-    if sys.stderr.isatty() or os.environ.get("AUV_HIL_PROGRESS"):
-        w = 30
-        k = int(w * done / total)
-        sys.stderr.write(f"\r[{'#' * k}{'.' * (w - k)}] {done}/{total} runs")
-        if done == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-
 def execute(cases: list[Case], workers: int | None = None,
-            dask_scheduler: str | None = None) -> list[dict]:
-    """Run the cases in parallel (local processes, or a Dask cluster); order preserved."""
+            dask_scheduler: str | None = None, progress: bool = False) -> list[dict]:
+    """Run the cases in parallel (local processes, or a Dask cluster); order preserved. With
+    ``progress``, a bar of runs done with its ETA on stderr (``auv_hil.harness.progress``)."""
+    from auv_hil.harness.progress import bar
     results: list[dict | None] = [None] * len(cases)
-    if dask_scheduler:
-        from dask.distributed import Client, as_completed
-        with Client(dask_scheduler, timeout=30) as client:
-            futs = client.map(run_case, cases, pure=False)
-            index = {f.key: i for i, f in enumerate(futs)}
-            for n, fut in enumerate(as_completed(futs), 1):
-                results[index[fut.key]] = fut.result()
-                _progress(n, len(cases))
-    else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-        workers = workers or os.cpu_count() or 1
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(run_case, c): i for i, c in enumerate(cases)}
-            for n, fut in enumerate(as_completed(futs), 1):
-                results[futs[fut]] = fut.result()
-                _progress(n, len(cases))
+    with bar(len(cases), "campaign", "run", progress) as done:
+        if dask_scheduler:
+            from dask.distributed import Client, as_completed
+            with Client(dask_scheduler, timeout=30) as client:
+                futs = client.map(run_case, cases, pure=False)
+                index = {f.key: i for i, f in enumerate(futs)}
+                for fut in as_completed(futs):
+                    results[index[fut.key]] = fut.result()
+                    done.update(1)
+        else:
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+            workers = workers or os.cpu_count() or 1
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futs = {pool.submit(run_case, c): i for i, c in enumerate(cases)}
+                for fut in as_completed(futs):
+                    results[futs[fut]] = fut.result()
+                    done.update(1)
     return [r for r in results if r is not None]
 
 
@@ -277,10 +269,11 @@ def plot(report: dict, path: str) -> None:
 def campaign(scenario: str | list[str], controllers: list[str], seeds: int,
              vary: list[tuple[str, list[float]]], workers: int | None = None,
              dask_scheduler: str | None = None, envelope: dict | None = None,
-             duration_s: float | None = None) -> dict:
+             duration_s: float | None = None, progress: bool = False) -> dict:
     """Run a campaign and return the report: runs, summary, the noise margin if noise is
     varied, and the envelope table if ``envelope`` (``{"n", "seed", "sampler"}``) is given.
-    ``scenario``: one name or path, or several (each run on every one)."""
+    ``scenario``: one name or path, or several (each run on every one). ``progress``: a bar
+    with the ETA on stderr."""
     from auv_hil.model.scenario import load_scenario
     from auv_hil.offline import envelope as env
     from auv_hil.offline import metrics as mt
@@ -300,7 +293,7 @@ def campaign(scenario: str | list[str], controllers: list[str], seeds: int,
         points = env.sample(envelope["n"], envelope.get("seed", 0),
                             envelope.get("sampler", "sobol"))
     cases = build_cases(scenarios, controllers, seeds, vary, points, duration_s)
-    runs = execute(cases, workers, dask_scheduler)
+    runs = execute(cases, workers, dask_scheduler, progress)
     report = {"scenario": ",".join(scenarios), "scenarios": scenarios,
               "controllers": controllers, "seeds": seeds, "duration_s": duration_s,
               "vary": {k: v for k, v in vary},
