@@ -48,11 +48,13 @@ from auv_hil.model.compiled import pack_current, pack_model
 from auv_hil.model.dynamics import Model
 from auv_hil.model.kinematics import Rzyx
 from auv_hil.model.vehicle import require_thrusters
-from auv_hil.service.runtime import StopFlag, percentiles_ms, write_stats
+from auv_hil.service.histogram import DurationHistogram
+from auv_hil.service.runtime import StopFlag, write_stats
 from auv_hil.service.sdnotify import Notifier
 from plant_sim.config import PlantConfig
 from plant_sim.json_kernel import SENSORS, frame_step, linear_damping, still_sensors
 from plant_sim.json_protocol import BadPacket, ServoPacket, check_pwm, encode_reply, parse_servo
+from plant_sim.record import Trajectory
 
 log = logging.getLogger("plant_sim.json")
 MAX_DATAGRAM = 2048
@@ -88,15 +90,12 @@ class JsonPhysicsService:
         self.gcs = UdpSender(cfg.gcs) if cfg.gcs else None
         self.codec = Codec(cfg.sysid, cfg.compid)
         self.tlog = Tlog(cfg.tlog)
-        n = self.sc.n_control
-        self.rec_x = np.full((n + 1, 12), np.nan)
-        self.rec_ref = np.full((n + 1, 6), np.nan)
-        self.rec_tau = np.full((n + 1, 6), np.nan)
-        self.rec_sitl_t = np.full(n + 1, np.nan)
+        # --record, streamed; sitl_t: the firmware's clock at each instant (s)
+        self.trajectory = Trajectory(cfg.record, self.sc.n_control, self.sc.Ts, {"sitl_t": 1})
         self.counts = {"packets": 0, "frames": 0, "resends": 0, "frames_gap": 0,
                        "restarts": 0, "refused": 0, "gcs_msgs_sent": 0}
         self.refused_by_kind: dict[str, int] = {}
-        self.frame_us: list[float] = []
+        self.frame_s = DurationHistogram()   # to serve one frame (bounded, s)
         self.frame_rate: int | None = None
         self.wall_s = 0.0
         self._t_first: float | None = None
@@ -121,10 +120,7 @@ class JsonPhysicsService:
         self.tau = np.zeros(6)
         self.sens = still_sensors(self.x)
         self._gcs_next = 0.0
-        self.rec_x[:] = np.nan
-        self.rec_ref[:] = np.nan
-        self.rec_tau[:] = np.nan
-        self.rec_sitl_t[:] = np.nan
+        self.trajectory.restart()
 
     @property
     def done(self) -> bool:
@@ -200,10 +196,8 @@ class JsonPhysicsService:
             self._send_truth(self.last_fc / rate)
 
     def _record(self, k: int, fc: int, rate: int) -> None:
-        self.rec_x[k] = self.x
-        self.rec_ref[k] = self.sc.eta_ref(k * self.sc.Ts)
-        self.rec_tau[k] = self.tau
-        self.rec_sitl_t[k] = fc / rate
+        self.trajectory.state(k, self.x, self.sc.eta_ref(k * self.sc.Ts))
+        self.trajectory.wrench(self.tau, fc / rate)
         self.k = k + 1
 
     def _send_truth(self, t_sitl: float) -> None:
@@ -244,8 +238,7 @@ class JsonPhysicsService:
                     send(reply, addr)
                     if self._t_first is None and not self.moored:
                         self._t_first = time.monotonic()
-                    if len(self.frame_us) < 2_000_000:
-                        self.frame_us.append((time.perf_counter() - t1) * 1e6)
+                    self.frame_s.record(time.perf_counter() - t1)
             self._t_last = time.monotonic()
         finally:
             if gc_was:
@@ -255,10 +248,7 @@ class JsonPhysicsService:
             self.notify.stopping(self.status_line())
             stats = self.stats()
             write_stats(self.cfg.stats_json, stats)
-            if self.cfg.record:
-                np.savez(self.cfg.record, t=np.arange(len(self.rec_x)) * self.sc.Ts,
-                         x=self.rec_x, ref=self.rec_ref, tau=self.rec_tau[:-1],
-                         sitl_t=self.rec_sitl_t, frames=max(self.k - 1, 0))
+            self.trajectory.finish(max(self.k - 1, 0))
             self.close()
         return stats
 
@@ -284,11 +274,10 @@ class JsonPhysicsService:
         sim = (self.last_fc - self.release_fc) / rate if self.release_fc is not None and rate \
             else 0.0
         loop = (self._t_last - self._t_first) if self._t_first and self._t_last else 0.0
-        fu = percentiles_ms([u / 1e6 for u in self.frame_us])
         return {"profile": "ardupilot-json", **self.counts,
                 "refused_by_kind": dict(self.refused_by_kind), "frame_rate": rate,
                 "released_at_s": (self.release_fc / rate if self.release_fc is not None
                                   and rate else None),
                 "sim_s": sim, "frames_recorded": max(self.k - 1, 0), "wall_s": self.wall_s,
                 "loop_wall_s": loop, "real_time_factor": sim / loop if loop > 0 else None,
-                "frame_us": {k: (None if v is None else v * 1e3) for k, v in fu.items()}}
+                "frame_us": self.frame_s.summary(1e6)}

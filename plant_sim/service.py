@@ -34,7 +34,6 @@ from pathlib import Path
 import numpy as np
 
 from auv_hil.errors import NumericalError
-from auv_hil.link.records import RecordStream, save_npz_atomic
 from auv_hil.model.dynamics import Model
 from auv_hil.model.kinematics import Rzyx
 from auv_hil.model.vehicle import load_vehicle
@@ -44,6 +43,7 @@ from auv_hil.service.sdnotify import Notifier
 from plant_sim.config import PlantConfig
 from plant_sim.link import Command, PlantLink
 from plant_sim.plant import INS, Plant, hold_and_step
+from plant_sim.record import Trajectory
 
 log = logging.getLogger("plant_sim.plant")
 # Lockstep: refused answers to one frame (non-finite, beyond the limits) after which the plant
@@ -65,50 +65,6 @@ class _Held:
     def take(self, c: Command, sim_s: float) -> None:
         self.tau, self.t_usec = c.tau, c.t_usec
         self.wall, self.sim_s = time.monotonic(), sim_s
-
-
-class _Trajectory:
-    """The plant's ``--record``: at each control instant k, the true state x_k (NED / body,
-    m, rad, m/s, rad/s), the reference eta_ref(k Ts) and the wrench held over [k, k+1) (N, N m),
-    streamed to disk as they come (``auv_hil.link.records``: a killed run leaves a file that
-    loads). On a clean end the stream becomes the npz of before: ``t`` and ``x``, ``ref`` of
-    n + 1 instants, ``tau`` of n, NaN where nothing was recorded, and ``frames``. Without a
-    path nothing is kept."""
-
-    COLUMNS = {"t": 1, "x": 12, "ref": 6, "tau": 6}
-
-    def __init__(self, path: str | None, n: int, Ts: float) -> None:
-        self.path, self.n, self.Ts = path, n, Ts
-        self.stream = (RecordStream(path, self.COLUMNS, {"n_control": n, "Ts": Ts})
-                       if path else None)
-        self._pending: tuple[int, np.ndarray, np.ndarray] | None = None
-        self._written = -1   # the last instant written
-
-    def state(self, k: int, x: np.ndarray, ref: np.ndarray) -> None:
-        """The state and reference of instant k (written with its wrench)."""
-        if self.stream is not None and k > self._written:
-            self._pending = (k, np.array(x, float), np.asarray(ref, float))
-
-    def wrench(self, tau: np.ndarray) -> None:
-        """The wrench held from the pending instant on: its row goes to disk."""
-        if self.stream is not None and self._pending is not None:
-            k, x, ref = self._pending
-            self.stream.append(k * self.Ts, x, ref, tau)
-            self._written, self._pending = k, None
-
-    def finish(self, frames: int) -> None:
-        """Write the last instant (no wrench: NaN) and turn the stream into the npz."""
-        if self.stream is None:
-            return
-        self.wrench(np.full(6, np.nan))
-        cols = self.stream.close()
-        n = self.n
-        k = np.rint(np.asarray(cols["t"]) / self.Ts).astype(int)
-        x, ref, tau = np.full((n + 1, 12), np.nan), np.full((n + 1, 6), np.nan), np.full(
-            (n + 1, 6), np.nan)
-        x[k], ref[k], tau[k] = cols["x"], cols["ref"], cols["tau"]
-        save_npz_atomic(self.path, t=np.arange(n + 1) * self.Ts, x=x, ref=ref, tau=tau[:n],
-                        frames=frames)
 
 
 @dataclass
@@ -140,7 +96,7 @@ class PlantService:
         self.failsafe = False
         self.failure: str | None = None   # why the run ended early (a numerical failure)
         self.delay_steps = int(round(cfg.compute_delay_ms / 1e3 / self.sc.dt))
-        self.trajectory = _Trajectory(cfg.record, self.sc.n_control, self.sc.Ts)
+        self.trajectory = Trajectory(cfg.record, self.sc.n_control, self.sc.Ts)
         # bounded whatever the run's length (a streaming histogram each, s)
         self.latencies = DurationHistogram()     # stamp of the state -> wrench applied
         self.rx_latencies = DurationHistogram()  # stamp of the state -> wrench received

@@ -47,15 +47,6 @@ def write_stats(path: str | None, stats: dict) -> None:
     tmp.replace(p)
 
 
-def percentiles_ms(values_s: list[float]) -> dict[str, float | None]:
-    """median and p99 in ms of a list of seconds (None when empty)."""
-    if not values_s:
-        return {"median": None, "p99": None}
-    import numpy as np
-    a = np.asarray(values_s) * 1e3
-    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
-
-
 def setup_logging(verbose: bool = False) -> None:
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
