@@ -83,3 +83,41 @@ def test_wanted_needs_a_terminal_and_no_quiet():
     with bar(10, "x", enabled=False) as b:   # a disabled bar takes updates and draws nothing
         b.update(10)
     assert silent.getvalue() == ""
+
+
+def test_the_firmware_sitl_reports_scenario_seconds_to_its_bar(monkeypatch):
+    """sitl --ardusub-sitl: the session's on_tick (scenario seconds since the first
+    MANUAL_CONTROL) moves a bar of the scenario's duration, never past it."""
+    from auv_hil.harness import ardusub_sitl, progress
+    from auv_hil.harness.sitl import SitlOptions, run_sitl
+
+    class Bar:
+        n = 0.0
+
+        def __init__(self, total, desc, unit, enabled):
+            self.total, self.enabled = total, enabled
+            Bar.made = self
+
+        def update(self, dn):
+            self.n += dn
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    seen = []
+
+    def fake_session(opt):
+        for t in (-1.0, 10.0, 25.0, 99.0):
+            opt.on_tick(t)
+            seen.append(Bar.made.n)
+        return {"ok": True}
+
+    monkeypatch.setattr(progress, "bar", Bar)
+    monkeypatch.setattr(ardusub_sitl, "run_ardusub_sitl", fake_session)
+    res = run_sitl(SitlOptions(autopilot="ardusub", ardusub_sitl="/nonexistent",
+                               scenario="bluerov2-docking", progress=True))
+    assert res == {"ok": True} and Bar.made.enabled and Bar.made.total == 40.0
+    assert seen == [0.0, 10.0, 25.0, 40.0]
