@@ -14,7 +14,7 @@ import termios
 import pytest
 
 from auv_hil.harness.procs import service_cmd, service_env
-from auv_hil.harness.progress import bar, wanted
+from auv_hil.service.progress import bar, wanted
 
 CAMPAIGN = ("campaign", "--scenario", "no-current", "--controllers", "mpc1", "--seeds", "3",
             "--duration", "3", "--workers", "1")
@@ -88,7 +88,8 @@ def test_wanted_needs_a_terminal_and_no_quiet():
 def test_the_firmware_sitl_reports_scenario_seconds_to_its_bar(monkeypatch):
     """sitl --ardusub-sitl: the session's on_tick (scenario seconds since the first
     MANUAL_CONTROL) moves a bar of the scenario's duration, never past it."""
-    from auv_hil.harness import ardusub_sitl, progress
+    from auv_hil.harness import ardusub_sitl
+    from auv_hil.service import progress
     from auv_hil.harness.sitl import SitlOptions, run_sitl
 
     class Bar:

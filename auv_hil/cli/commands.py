@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from auv_hil.harness.progress import add_quiet_flag, wanted_by
 from auv_hil.service.flags import floats, positive
+from auv_hil.service.progress import add_quiet_flag, wanted_by
 
 
 def _simulate(sub) -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from auv_hil.harness.progress import add_quiet_flag, wanted_by
 from auv_hil.service.flags import (
     add_impairment_args,
     add_service_args,
@@ -15,6 +14,7 @@ from auv_hil.service.flags import (
     serve,
     start_service,
 )
+from auv_hil.service.progress import add_quiet_flag, wanted_by
 
 
 def _plant(sub) -> None:

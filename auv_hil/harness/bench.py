@@ -20,12 +20,12 @@ from auv_hil.controllers import make_controller
 from auv_hil.controllers.mpc1 import MPC1
 from auv_hil.controllers.qp import make_qp
 from auv_hil.controllers.warmup import warm_up
-from auv_hil.harness.progress import bar
 from auv_hil.model.current import Current
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.offline.closed_loop import run_closed_loop
+from auv_hil.service.progress import bar
 from plant_sim.plant import Plant
 
 

@@ -26,12 +26,12 @@ import numpy as np
 
 from auv_hil.errors import ServiceError
 from auv_hil.harness.procs import free_port, hello_plant, service_cmd, service_env
-from auv_hil.harness.progress import bar
 from auv_hil.link import ardusub as ardusub_state
 from auv_hil.link.wire import ardusub
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as M
 from auv_hil.link.wire.codec import Codec
+from auv_hil.service.progress import bar
 
 if TYPE_CHECKING:
     from tqdm import tqdm

@@ -111,7 +111,7 @@ def run_sitl(opt: SitlOptions) -> dict:
     (``auv_hil.harness.ardusub_sitl``)."""
     if opt.autopilot == "ardusub" and opt.ardusub_sitl:
         from auv_hil.harness import ardusub_sitl as fw
-        from auv_hil.harness.progress import bar
+        from auv_hil.service.progress import bar
         total = load_scenario(opt.scenario).duration_s
         with bar(total, "ardusub sitl", "s", opt.progress) as done:
             return fw.run_ardusub_sitl(fw.ArduSubSitlOptions(

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 from auv_hil.errors import ServiceError
 from auv_hil.harness.procs import free_port, service_cmd, service_env
-from auv_hil.harness.progress import bar
+from auv_hil.service.progress import bar
 
 if TYPE_CHECKING:
     from tqdm import tqdm

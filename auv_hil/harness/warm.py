@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from auv_hil.harness.progress import bar
+from auv_hil.service.progress import bar
 
 
 def warm_cache(scenario: str = "max-current", progress: bool = False) -> dict:

@@ -151,8 +151,8 @@ def build_cases(scenarios: list[str], controllers: list[str], seeds: int,
 def execute(cases: list[Case], workers: int | None = None,
             dask_scheduler: str | None = None, progress: bool = False) -> list[dict]:
     """Run the cases in parallel (local processes, or a Dask cluster); order preserved. With
-    ``progress``, a bar of runs done with its ETA on stderr (``auv_hil.harness.progress``)."""
-    from auv_hil.harness.progress import bar
+    ``progress``, a bar of runs done with its ETA on stderr (``auv_hil.service.progress``)."""
+    from auv_hil.service.progress import bar
     results: list[dict | None] = [None] * len(cases)
     with bar(len(cases), "campaign", "run", progress) as done:
         if dask_scheduler:
