@@ -89,8 +89,8 @@ def test_the_firmware_sitl_reports_scenario_seconds_to_its_bar(monkeypatch):
     """sitl --ardusub-sitl: the session's on_tick (scenario seconds since the first
     MANUAL_CONTROL) moves a bar of the scenario's duration, never past it."""
     from auv_hil.harness import ardusub_sitl
-    from auv_hil.service import progress
     from auv_hil.harness.sitl import SitlOptions, run_sitl
+    from auv_hil.service import progress
 
     class Bar:
         n = 0.0
