@@ -74,7 +74,7 @@ def _plant_after(frames: int, monkeypatch):
     from plant_sim.service import PlantService
     Ts = 0.1   # no-current's control period
     svc = PlantService(PlantConfig(scenario="no-current", listen=f"udp://127.0.0.1:{free_port()}",
-                                   duration=frames * Ts))
+                                   duration=frames * Ts, compute_delay_ms=20.0))
     assert svc.sc.Ts == Ts
     monkeypatch.setattr(PlantLink, "has_peer", property(lambda self: True))
     monkeypatch.setattr(svc.link, "poll", lambda timeout, sim_time=None: [
@@ -90,6 +90,10 @@ def test_plant_holds_nothing_that_grows_with_the_periods(monkeypatch):
     short, long = _plant_after(200, monkeypatch), _plant_after(5000, monkeypatch)
     assert (short.frames_done, long.frames_done) == (200, 5000)
     assert (len(short.latencies), len(long.latencies)) == (200, 5000)   # every period sampled
+    # and the statistic means what it did: the modelled compute delay, in ms
+    lat = long.stats()["latency_ms"]
+    assert lat["median"] == lat["max"] == pytest.approx(long.delay_steps * long.sc.dt * 1e3)
+    assert long.delay_steps > 0
     grown = {k: (v, _sizes(long)[k]) for k, v in _sizes(short).items()
              if _sizes(long).get(k) != v}
     assert not grown, f"containers that grew with the run: {grown}"
