@@ -3,7 +3,7 @@ firmware SITL (``sitl --ardusub-sitl``).
 
 The bar is tqdm's. Why tqdm (and not rich): it is well kept (maintained since 2015, regular
 releases), small, pure Python with no dependency of its own, and does exactly this: a count, a
-rate and an ETA, redrawn on one line of stderr at most ~10 times a second. rich would bring a
+rate and an ETA, redrawn on one line of stderr at most 5 times a second. rich would bring a
 whole rendering engine (and its own dependencies) for one bar.
 
 A bar is shown only when asked for (``enabled``) -- the commands ask with :func:`wanted`: stderr
