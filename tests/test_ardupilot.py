@@ -53,8 +53,8 @@ def _fixture() -> list[dict]:
 
 def _labelled() -> dict[str, tuple[int, ...]]:
     """Label -> the thrusters' PWM the firmware sent for that MANUAL_CONTROL (armed, settled)."""
-    return {r["label"]: parse_servo(bytes.fromhex(r["servo"])).pwm[:8] for r in _fixture()
-            if r["label"] not in ("boot", "booting")}
+    return {r["label"].removeprefix("moving, "): parse_servo(bytes.fromhex(r["servo"])).pwm[:8]
+            for r in _fixture() if r["label"] not in ("boot", "booting", "moving")}
 
 
 def _stick(label: str) -> dict[str, int]:
@@ -194,8 +194,10 @@ def test_json_packets_round_trip_against_a_recorded_sitl_exchange(tmp_path):
     svc = JsonPhysicsService(PlantConfig(scenario="bluerov2-docking",
                                          listen=f"udp://127.0.0.1:{free_port()}",
                                          release="thrust"))
+    replayed = [r for r in rows if r["label"] in ("boot", "booting")
+                or r["label"].startswith("moving")]      # the other step picks come after a gap
     try:
-        for r in rows:
+        for r in replayed:
             assert svc.handle(bytes.fromhex(r["servo"])).decode() == r["reply"], r["label"]
     finally:
         svc.close()

@@ -70,7 +70,7 @@ def _fake_soaks(monkeypatch, first_bad: int, error: bool = False) -> list[int]:
     from auv_hil.harness import soak
     calls = []
 
-    def fake(pairs, duration, router_restart_at=None):
+    def fake(pairs, duration, router_restart_at=None, progress=False):
         calls.append(pairs)
         if pairs >= first_bad and error:
             raise ServiceError("soak: not every pair started")

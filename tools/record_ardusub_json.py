@@ -9,7 +9,8 @@ waits for the EKF's position, arms in MANUAL and holds each MANUAL_CONTROL axis 
 of vehicle time. Kept: the first exchanges after boot and one a second while it boots (moored:
 one still reply), and every exchange of the ``MOVING_FRAMES`` from the frame before the
 release on (the vehicle moving under the firmware's thrust), so that a plant given the same
-packets again must answer every one of them the same.
+packets again must answer every one of them the same; and one exchange 0.4 s into each step
+(the mixer's settled output), labelled with the ground station's command.
 """
 
 from __future__ import annotations
@@ -77,9 +78,8 @@ def main(firmware: str, out: str, speedup: float = 2.0) -> None:
     keep.update({i: "booting" for i in range(0, first - 1, 1200)})
     for i in range(first - 1, min(first - 1 + MOVING_FRAMES, len(ex))):
         keep[i] = "moving"
-    for label, idx in labels:
-        if idx in keep and keep[idx] == "moving":
-            keep[idx] = f"moving, {label}"
+    for label, idx in labels:     # the mixer's settled output of each step (its PWMs)
+        keep[idx] = f"moving, {label}" if keep.get(idx) == "moving" else label
     rows = [{"label": keep[i], "servo": ex[i][0].hex(), "reply": ex[i][1].decode()}
             for i in sorted(keep) if i < len(ex)]
     Path(out).write_text(json.dumps({

@@ -44,6 +44,7 @@ import subprocess
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -89,6 +90,7 @@ class ArduSubSitlOptions:
     json_tap: bool = False                   # record the JSON physics link (Session.tap)
     gate_states: int | None = 0              # hold the firmware while the bridge is more than
                                              # this many states behind (None: never; the Gate)
+    on_tick: Callable[[float], None] | None = None   # scenario s so far, ~20 Hz (progress)
 
 
 def _cpus() -> tuple[int, int]:
@@ -275,6 +277,8 @@ class Session:
                         relay.open_gate()
                     fs["bridge_ready_wall_s"] = time.monotonic() - w0
                     fs["bridge_ready_at_vehicle_s"] = relay.vehicle_s
+            if opt.on_tick is not None and relay.first_manual_s is not None:
+                opt.on_tick(relay.vehicle_s - relay.first_manual_s)
             time.sleep(0.05)
         if self.procs["plant"].returncode != 0:
             raise ServiceError(f"ardusub sitl: the plant exited with "

@@ -10,8 +10,6 @@ import signal
 import threading
 from pathlib import Path
 
-import numpy as np
-
 from auv_hil.errors import ConfigError
 
 log = logging.getLogger("auv_hil")
@@ -48,14 +46,6 @@ def write_stats(path: str | None, stats: dict) -> None:
     tmp = p.with_suffix(p.suffix + ".tmp")
     tmp.write_text(json.dumps(stats, indent=2) + "\n")
     tmp.replace(p)
-
-
-def percentiles_ms(values_s: list[float]) -> dict[str, float | None]:
-    """median and p99 in ms of a list of seconds (None when empty)."""
-    if not values_s:
-        return {"median": None, "p99": None}
-    a = np.asarray(values_s) * 1e3
-    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
 
 
 def setup_logging(verbose: bool = False) -> None:
