@@ -207,3 +207,17 @@ def test_tracking_campaign_runs_and_judges_on_the_true_motion():
     rows = tr.summarise(runs)
     assert {(s["mode"], s["n"]) for s in rows} == {("given", 3), ("positions", 3)}
     assert "| max-current | given | mpc1-robust | 3 |" in tr.table(rows)
+
+
+def test_a_clock_that_jumps_ahead_puts_the_reference_on_the_target_at_once():
+    """A state stamped a day later (a fuzzed or restarted vehicle clock) is one jump, not a
+    day of control periods (the fuzzed bridge hung in that loop)."""
+    from auv_hil.controllers.follow import MAX_GAP_S
+
+    f = Follower(0.0, np.zeros(6), np.zeros(6), SPEED, ACCEL, TS)
+    f.set_target(0.0, np.array([1.0, 0, 0, 0, 0, 0]), np.array([0.1, 0, 0, 0, 0, 0]))
+    f.advance(86400.0)
+    assert f.t == 86400.0
+    assert f.r[0] == pytest.approx(1.0 + 0.1 * 86400.0) and not f.rel.any()
+    f.advance(86400.0 + MAX_GAP_S / 2)                # a normal gap is stepped through
+    assert f.r[0] == pytest.approx(1.0 + 0.1 * (86400.0 + MAX_GAP_S / 2), abs=1e-6)

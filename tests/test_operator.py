@@ -83,6 +83,16 @@ def test_offset_and_body_frames_are_taken_from_the_pose_at_arrival():
     assert t[5] == pytest.approx(math.remainder(3.5, 2 * math.pi))
 
 
+def test_mavproxys_setpos_is_an_offset_along_the_heading():
+    """MAVProxy's ``setpos 1 0.5 0.2 30`` sends BODY_OFFSET_NED, type_mask 0b1111101111111000
+    (x, y, z, yaw), z = -dZ and yaw in radians: 1 m ahead, 0.5 m right, 0.2 m up, 30 deg right."""
+    m = _set(1.0, 0.5, -0.2, math.radians(30), mask=0b1111101111111000,
+             frame=d.MAV_FRAME_BODY_OFFSET_NED)
+    pose = np.array([2.0, 0.0, 3.0, 0.0, 0.0, 0.0])              # facing north
+    t = target_from(m, CURRENT, 1, 191, Envelope(), pose)
+    assert np.allclose(t[[0, 1, 2, 5]], [3.0, 0.5, 2.8, math.radians(30)])
+
+
 def test_the_velocity_fields_are_the_targets_velocity_when_the_mask_uses_them():
     use_vel = POS_YAW & ~(d.POSITION_TARGET_TYPEMASK_VX_IGNORE
                           | d.POSITION_TARGET_TYPEMASK_VY_IGNORE

@@ -34,6 +34,11 @@ horizon, does not predict, and a curved preview made it cut inside a circle (2.3
 11.6 mm RMS, 0.3 m at 0.12 Hz)."""
 
 
+MAX_GAP_S = 60.0
+"""The longest time the reference is stepped through in one go (s, 600 control periods at
+Ts = 0.1 s)."""
+
+
 class Follower:
     """The reference state (pose ``r``, velocity ``rd``; 6 each) at time ``t`` (s), following
     a target under per-axis ``speed`` and ``accel`` limits on its motion relative to the target,
@@ -76,7 +81,14 @@ class Follower:
         return r + (vg + rel) * dt, rel
 
     def advance(self, t: float) -> None:
-        """Step the reference on to time t (whole control periods; a shorter last step)."""
+        """Step the reference on to time t (whole control periods; a shorter last step). A gap
+        longer than ``MAX_GAP_S`` (a clock that jumped) is not stepped through: the reference
+        is put on the target, as the catching up would have left it long before."""
+        if t - self.t > MAX_GAP_S:
+            self.r = self.g + (self.vg + 0.5 * self.ag * (t - self.tg)) * (t - self.tg)
+            self.rel[:] = 0.0
+            self.t = float(t)
+            return
         while t - self.t > 1e-9:
             dt = min(self.Ts, t - self.t)
             self.r, self.rel = self._step(self.r, self.rel, self.t, dt, self.ag)
