@@ -1,24 +1,21 @@
 """The operator's target over ``bridge --gcs``: SET_POSITION_TARGET_LOCAL_NED per type_mask,
-refused and counted when not finite, outside the envelope, for another system or frame, or
-unsigned on a signed link; and in real time, a target sent with pymavlink docked to 5 mm while
-a NaN target after it is refused and the vehicle holds the first."""
+refused and counted when not finite, outside the envelope, for another system or frame, from a
+second station, faster than the rate limit, or unsigned on a signed link; the offset and body
+frames and the velocity fields. The live run over the real-time services (a streamed target
+followed and docked, a NaN target refused) is tests/test_stream.py."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import signal
 import socket
-import subprocess
 import time
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 
 from auv_hil.errors import ConfigError
-from auv_hil.harness.procs import free_port, service_cmd, service_env
+from auv_hil.harness.procs import free_port
 from auv_hil.link.endpoint import EndpointSpec
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as M
@@ -252,101 +249,3 @@ def test_signed_operator_link_refuses_unsigned_targets(tmp_path):
     finally:
         op.close()
         gcs.close()
-
-
-SCENARIO = """
-name = "operator-test"
-vehicle = "naminow-d"
-duration_s = 14.0
-Ts = 0.1
-physics_rate_hz = 100.0
-origin_depth = 10.0     # m: deep water, as the paper's scenarios
-seed = 3
-
-[[reference]]
-t = 0.0
-eta = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-
-[current]
-kind = "paper"
-V_c = 0.2
-beta_c = 0.471238898038469
-d_c = 0.2
-
-[ins]
-sigma = [1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4]
-"""
-
-
-def _wait_vehicle_time(gcs, t_ms: float, deadline: float) -> mavutil.mavlink.MAVLink_message:
-    """The first POSITION_TARGET_LOCAL_NED from the bridge stamped at or after t_ms."""
-    while time.monotonic() < deadline:
-        m = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=1.0)
-        if m is not None and m.time_boot_ms >= t_ms:
-            return m
-    raise AssertionError(f"no POSITION_TARGET_LOCAL_NED at vehicle time {t_ms} ms")
-
-
-@pytest.mark.slow
-def test_operator_target_is_docked_and_a_nan_target_refused(tmp_path, monkeypatch):
-    monkeypatch.setenv("MAVLINK20", "1")
-    sc = tmp_path / "operator.toml"
-    sc.write_text(SCENARIO)
-    gcs_port = free_port()
-    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="common",
-                                     source_system=255, source_component=190)
-    url = f"udp://127.0.0.1:{free_port()}"
-    pstats, bstats, rec = tmp_path / "plant.json", tmp_path / "bridge.json", tmp_path / "p.npz"
-    env = service_env()
-    plant = subprocess.Popen(service_cmd("plant", "--scenario", str(sc), "--clock", "realtime",
-                                         "--listen", url, "--stats-json", str(pstats),
-                                         "--record", str(rec)), env=env,
-                             stderr=subprocess.DEVNULL)
-    bridge = subprocess.Popen(service_cmd("bridge", "--controller", "mpc1-robust", "--connect",
-                                          url, "--scenario", str(sc), "--clock", "realtime",
-                                          "--gcs", f"udp://127.0.0.1:{gcs_port}",
-                                          "--stats-json", str(bstats)), env=env,
-                              stderr=subprocess.DEVNULL)
-    target = [0.6, -0.4, 0.3, 0.2]
-    try:
-        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=120)
-        assert hb is not None and hb.get_srcSystem() == 254
-        gcs.mav.heartbeat_send(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0)  # as QGC does
-        deadline = time.monotonic() + 120
-        last = _wait_vehicle_time(gcs, 1000, deadline)     # a report: the 1 Hz timer restarts
-        gcs.mav.set_position_target_local_ned_send(0, 1, 0, d.MAV_FRAME_LOCAL_NED, POS_YAW,
-                                                   target[0], target[1], target[2], 0, 0, 0,
-                                                   0, 0, 0, target[3], 0)
-        echo = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=3)
-        while echo is not None and abs(echo.x - target[0]) > 1e-6:
-            echo = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=3)
-        # on change, not at 1 Hz: a periodic report goes a whole period (1 s of wall clock)
-        # after the one before; its stamp is the newest state's vehicle time, which lags by
-        # less than one pass of the control loop (Ts = 100 ms). Stamped sooner than 1000 - 100
-        # ms after that report, the echo was sent because the target changed.
-        assert echo is not None and echo.time_boot_ms - last.time_boot_ms < 1000 - 100
-        assert (echo.y, echo.z, echo.yaw) == pytest.approx(target[1:], abs=1e-6)
-        _wait_vehicle_time(gcs, 8000, deadline)
-        gcs.mav.set_position_target_local_ned_send(0, 1, 0, d.MAV_FRAME_LOCAL_NED, POS_YAW,
-                                                   NAN, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0.0, 0)
-        assert plant.wait(timeout=60) == 0
-    finally:
-        bridge.send_signal(signal.SIGTERM)
-        bridge.wait(timeout=20)
-        plant.kill()
-        gcs.close()
-    b = json.loads(bstats.read_text())
-    assert b["operator_targets_accepted"] == 1
-    assert b["operator_targets_refused"] == 1
-    assert b["operator_refused_by_reason"] == {"non_finite": 1}
-    assert b["operator_target"] == pytest.approx([*target[:3], 0.0, 0.0, target[3]])
-    assert b["operator_heartbeats"] >= 1
-    r = np.load(rec)
-    t, x = r["t"], r["x"]
-    want = np.array([*target[:3], 0.0, 0.0, target[3]])
-    tail = t >= t[-1] - 3.0                  # the NaN target came at 8 s: the vehicle held
-    err = np.abs(x[tail, :6] - want).mean(axis=0)
-    print("final error vs the operator's target (m, rad):", err)
-    assert err[:3].max() < 5e-3 and err[3:].max() < 5e-3, err
-    assert np.abs(x[:, 3:5]).max() < 0.1
-    assert json.loads(pstats.read_text())["failsafe_events"] == 0

@@ -50,9 +50,12 @@ sigma = [1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4]
 def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
                follow_from_s: float = 15.0, settle_s: float = 8.0,
                controller: str = "mpc1-robust", give_velocity: bool = False,
-               workdir: str | Path | None = None) -> dict:
+               workdir: str | Path | None = None, nan_after: bool = False) -> dict:
     """Stream the dock (from the origin at ``velocity`` m/s NED for ``move_s`` s, then still)
-    at ``rate_hz`` to a real-time plant and bridge; the judgement and the bridge's counters."""
+    at ``rate_hz`` to a real-time plant and bridge; the judgement and the bridge's counters.
+    ``nan_after``: one target with a NaN x after the stream, which must be refused while the
+    vehicle holds the dock. Also counted: the target reports (POSITION_TARGET_LOCAL_NED) the
+    station got back, and the bridge's system id from its heartbeat."""
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
@@ -82,8 +85,10 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
         "realtime", "--gcs", f"udp://127.0.0.1:{gport}", "--stats-json",
         str(wd / "bridge.json")), env=env, stderr=subprocess.DEVNULL)
     offsets: list[float] = []
+    echoes = 0
     try:
-        if gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=180) is None:
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=180)
+        if hb is None:
             raise ServiceError("stream: the bridge never sent its heartbeat")
         gcs.mav.heartbeat_send(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         while len(offsets) < 20:
@@ -98,12 +103,17 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
             gcs.mav.set_position_target_local_ned_send(
                 0, 1, 0, d.MAV_FRAME_LOCAL_NED, ignore, *p, *vel, 0, 0, 0, 0.0, 0.0)
             k += 1
-            while gcs.recv_match(blocking=False) is not None:
-                pass
+            while (e := gcs.recv_match(blocking=False)) is not None:
+                echoes += e.get_type() == "POSITION_TARGET_LOCAL_NED"
             while (o := truth.recv_match(blocking=False)) is not None:
                 if o.get_type() == "ODOMETRY":
                     offsets.append(time.monotonic() - o.time_usec / 1e6)
             time.sleep(max(0.0, w0 + k / rate_hz - time.monotonic()))
+        if nan_after:
+            p = v * move_s
+            gcs.mav.set_position_target_local_ned_send(
+                0, 1, 0, d.MAV_FRAME_LOCAL_NED, ignore, float("nan"), p[1], p[2], 0, 0, 0, 0, 0,
+                0, 0.0, 0.0)
         if plant.wait(timeout=120) != 0:
             raise ServiceError("stream: the plant failed")
     finally:
@@ -127,6 +137,8 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
     still = t - t0 >= move_s + settle_s - 3.0
     b = json.loads((wd / "bridge.json").read_text())
     out = {"rate_hz": rate_hz, "velocity_given": give_velocity, "targets_sent": k,
+           "target_reports": echoes, "bridge_sysid": hb.get_srcSystem(),
+           "failsafe_events": json.loads((wd / "plant.json").read_text())["failsafe_events"],
            "rms_pos_mm": float(np.sqrt(np.mean(err[following] ** 2)) * 1e3),
            "peak_pos_mm": float(err.max() * 1e3),
            "still_pos_mm": float(err[still].mean() * 1e3) if still.any() else None,
