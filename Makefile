@@ -32,13 +32,15 @@ $(STAMP): pyproject.toml | $(BIN)/python
 
 install: $(STAMP)
 
-# everything: what CI runs (.ci/run)
+# everything: what CI runs (.ci/run). Two workers (pytest-xdist), a test file to each: the
+# real-time tests mostly wait on the clock, so two at once halve the wall time on 2 cores
+PYTEST := $(BIN)/python -m pytest -n 2 --dist loadfile
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(PYTEST)
 
 # the fast tier (tests not marked slow): every area, no real-time scenarios or campaigns
 check: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow"
+	$(PYTEST) -m "not slow"
 
 sitl: $(STAMP)
 	$(BIN)/auv-hil demo
