@@ -32,8 +32,9 @@ $(STAMP): pyproject.toml | $(BIN)/python
 
 install: $(STAMP)
 
-# everything: what CI runs (.ci/run). Two workers (pytest-xdist), a test file to each: the
-# real-time tests mostly wait on the clock, so two at once halve the wall time on 2 cores
+# everything: what CI runs (.ci/run). Two workers (pytest-xdist), a test file to each as they
+# free up: the real-time tests mostly wait on the clock, so two at once halve the wall time on
+# 2 cores (worksteal, test by test, measured 20 s slower)
 PYTEST := $(BIN)/python -m pytest -n 2 --dist loadfile
 test: $(STAMP)
 	$(PYTEST)

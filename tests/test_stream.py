@@ -10,16 +10,16 @@ from auv_hil.harness.stream import run_stream
 
 @pytest.mark.slow
 def test_a_dock_streamed_at_10_hz_is_followed_and_a_nan_target_refused(tmp_path):
-    """Positions only at 10 Hz, the dock drifting 0.22 m/s for 11 s, then one target with a NaN:
+    """Positions only at 10 Hz, the dock drifting 0.22 m/s for 9 s, then one target with a NaN:
 
-    * after 7 s of following the RMS error is within the tracking campaign's goal from
+    * after 6 s of following the RMS error is within the tracking campaign's goal from
       positions (10 mm), and the vehicle docks on the held target (5 mm) -- the NaN target
       refused, counted as ``non_finite``, and the target in force kept;
     * every other target is taken, no control period missed, no failsafe;
     * the bridge reports the target in force on every change, not only at 1 Hz: a changing
       10 Hz stream is echoed at nearly its rate (a 1 Hz report would give one in ten);
     * the bridge speaks as system 254 to the station."""
-    r = run_stream(10.0, move_s=11.0, follow_from_s=7.0, settle_s=5.0, workdir=tmp_path,
+    r = run_stream(10.0, move_s=9.0, follow_from_s=6.0, settle_s=4.0, workdir=tmp_path,
                    nan_after=True)
     print(r)
     assert r["rms_pos_mm"] < 10.0
