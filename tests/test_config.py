@@ -84,7 +84,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=120)
 
 
-@pytest.mark.parametrize("args, needle", [
+BAD_INPUT = [
     (["simulate", "--wrench", "1,2,3", "--out", "x.csv"], "--wrench"),
     (["simulate", "--wrench", "1,2,3,4,5,nan", "--out", "x.csv"], "finite"),
     (["simulate", "--duration", "-3", "--out", "x.csv"], "--duration"),
@@ -100,13 +100,22 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
       "udp://127.0.0.1:1", "--cpu", "4096"], "may only use CPUs"),
     (["plant", "--scenario", "no-current", "--listen", "udp://127.0.0.1:1", "--cpu", "a"],
      "--cpu must be"),
-])
-def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, needle):
-    r = _cli(*args)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1, r.stderr
-    assert needle in lines[0]
+]
+
+
+def test_cli_bad_input_is_one_line_exit_2():
+    """Each bad command line, run as a user runs it (a fresh interpreter), exits 2 with one
+    line on stderr naming the problem. All at once: the time is each interpreter's start-up."""
+    procs = [(args, needle, subprocess.Popen([sys.executable, "-m", "auv_hil.cli", *args],
+                                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                             text=True))
+             for args, needle in BAD_INPUT]
+    for args, needle, p in procs:
+        _, err = p.communicate(timeout=120)
+        assert p.returncode == 2, (args, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1, (args, err)
+        assert needle in lines[0], (args, lines[0])
 
 
 def test_simulate_writes_true_state(tmp_path):

@@ -331,9 +331,23 @@ def _warm_cache(sub) -> None:
     p.set_defaults(func=_run_warm_cache)
 
 
+def _warm_json_sensors() -> float:
+    """Compile the ardupilot-json plant's sensor kernel (a service's, so the launcher does it);
+    the seconds it took."""
+    import time
+
+    import numpy as np
+
+    from plant_sim.json_kernel import still_sensors
+    t0 = time.perf_counter()
+    still_sensors(np.array([0, 0, 1.0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0]))
+    return time.perf_counter() - t0
+
+
 def _run_warm_cache(args) -> int:
     from auv_hil.harness.warm import warm_cache
     r = warm_cache(progress=wanted_by(args))
+    r["seconds"]["ardupilot_json_sensors"] = _warm_json_sensors()
     total = sum(r["seconds"].values())
     print(f"compiled-kernel cache warm in {r['cache_dir']}: {total:.1f} s "
           + ", ".join(f"{k} {v:.1f} s" for k, v in r["seconds"].items()))
