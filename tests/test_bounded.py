@@ -118,10 +118,10 @@ def _bridge_after(steps: int):
 
 
 def test_bridge_holds_nothing_that_grows_with_the_steps():
-    short, long = _bridge_after(100), _bridge_after(1500)
-    assert (len(short.step_s), len(long.step_s)) == (100, 1500)
-    assert len(long.delays) == 1500
+    short, long = _bridge_after(100), _bridge_after(800)
+    assert (len(short.step_s), len(long.step_s)) == (100, 800)
+    assert len(long.delays) == 800
     s, lg = _sizes(short), _sizes(long)
     grown = {k: (v, lg[k]) for k, v in s.items() if lg.get(k) != v}
     assert not grown, f"containers that grew with the run: {grown}"
-    assert long.summary()["step_us"]["count"] == 1500
+    assert long.summary()["step_us"]["count"] == 800

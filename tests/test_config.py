@@ -131,14 +131,13 @@ def test_simulate_writes_true_state(tmp_path):
     assert last[7] > 0.5 and abs(last[9]) < 1e-6  # surging, heave balanced by Z = 59 N
 
 
-@pytest.mark.slow
-def test_every_subcommand_has_help():
-    from auv_hil.cli import build_parser
+def test_every_subcommand_has_help(capsys):
+    """``auv-hil NAME --help`` prints its usage and exits 0, for every subcommand (in-process:
+    the bad-input test above runs the CLI in fresh interpreters)."""
+    from auv_hil.cli import build_parser, main
     sub = next(a for a in build_parser()._actions if a.dest == "command")
-    # all at once: each is a fresh interpreter importing the CLI, the time is start-up
-    procs = {name: subprocess.Popen([sys.executable, "-m", "auv_hil.cli", name, "--help"],
-                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for name in sub.choices}
-    for name, p in procs.items():
-        out, err = p.communicate(timeout=120)
-        assert p.returncode == 0 and "usage:" in out, (name, err)
+    for name in sub.choices:
+        with pytest.raises(SystemExit) as done:
+            main([name, "--help"])
+        out = capsys.readouterr().out
+        assert done.value.code == 0 and "usage:" in out, name

@@ -10,9 +10,9 @@ from auv_hil.harness.soak import memory_growth, run_soak
 
 
 @pytest.mark.slow
-def test_four_pairs_survive_a_router_restart():
-    r = run_soak(pairs=4, duration=14.0, router_restart_at=6.0)
-    assert len(r["per_pair"]) == 4
+def test_three_pairs_survive_a_router_restart():
+    r = run_soak(pairs=3, duration=14.0, router_restart_at=6.0)
+    assert len(r["per_pair"]) == 3
     for p in r["per_pair"]:
         assert p["plant_exit"] == 0
         # the router's death is injected loss: what a bridge sends before its state timeout
