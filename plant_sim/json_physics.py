@@ -77,7 +77,7 @@ class JsonPhysicsService:
         self.model = Model.from_vehicle(veh)
         # the sea surface is the firmware's home altitude: scenario z = -home_depth
         self.rk4 = QuatRK4(self.model, self.sc.current, cfg.kernels, -cfg.home_depth)
-        self.broach_z = -cfg.home_depth + 0.5 * self.model.hull_height
+        self.broach_z = self.rk4.broach_z
         self.surface_s = 0.0
         self._lo = self.th.pwm_neutral - self.th.pwm_half_range
         self._hi = self.th.pwm_neutral + self.th.pwm_half_range

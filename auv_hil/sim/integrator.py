@@ -34,6 +34,12 @@ class QuatRK4:
             self._kernel = rk4_quat_steps
             self._p, self._c = pack_model(model), pack_current(current, self.surface_z)
 
+    @property
+    def broach_z(self) -> float:
+        """NED z (m) of the CB above which the hull's top (h/2 above the CB) is out of the
+        water (-inf without a surface)."""
+        return self.surface_z + 0.5 * self.model.hull_height
+
     def steps(self, s: np.ndarray, tau: np.ndarray, t0: float, dt: float,
               n: int) -> tuple[np.ndarray, int]:
         """(the state after the steps completed, how many): n steps of length dt (s) from time

@@ -62,9 +62,8 @@ class Plant:
 
     @property
     def broach_z(self) -> float:
-        """NED z (m) of the CB above which the hull's top (h/2 above the CB) is out of the
-        water (-inf without a surface)."""
-        return self.surface_z + 0.5 * self.model.hull_height
+        """NED z (m) of the CB above which the hull breaks the surface (``QuatRK4.broach_z``)."""
+        return self.rk4.broach_z
 
     @property
     def at_surface(self) -> bool:
