@@ -51,6 +51,7 @@ from auv_hil.errors import ConfigError
 from auv_hil.link.endpoint import Endpoint, EndpointSpec
 from auv_hil.link.screen import FrameScreen, field_offset
 from auv_hil.link.wire import dialect as d
+from bridge.station_clock import StationClock
 
 TARGET_PERIOD_S = 1.0
 MAX_RATE_HZ = 100.0       # targets per second taken from the owner; more are rate-limited
@@ -227,7 +228,8 @@ class Operator:
         self.envelope = envelope if envelope is not None else Envelope()
         self.target: np.ndarray | None = None      # None: the scenario's schedule
         self.velocity: np.ndarray | None = None    # the target's, when the station gives it
-        self.target_time: float | None = None      # vehicle time (s) the target arrived
+        self.target_time: float | None = None      # vehicle time (s) the target was sent
+        self.station_clock = StationClock()
         self.pose: np.ndarray | None = None        # the vehicle's, for offsets (set by the bridge)
         self.owner: tuple[int, int] | None = None  # (sysid, compid) of the station in control
         self._owner_seen = -math.inf
@@ -252,7 +254,7 @@ class Operator:
                     self._owner_seen = time.monotonic()
             elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
                 if self.offer(m, scheduled):
-                    self.target_time = vehicle_time
+                    self.target_time = self.station_clock.sent_at(m.time_boot_ms, vehicle_time)
 
     def offer(self, m, scheduled: np.ndarray, now: float | None = None) -> bool:
         """Take one SET_POSITION_TARGET_LOCAL_NED, or refuse and count it; True if taken.

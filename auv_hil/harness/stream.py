@@ -97,11 +97,13 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
                 raise ServiceError("stream: the plant sends no ODOMETRY to the station")
             offsets.append(time.monotonic() - o.time_usec / 1e6)
         w0, k = time.monotonic(), 0
+        boot = w0 - 1.0        # the station's boot, for time_boot_ms
         while (tw := time.monotonic() - w0) <= move_s + 1.0:
             p = v * min(tw, move_s)
             vel = v if tw < move_s else np.zeros(3)
             gcs.mav.set_position_target_local_ned_send(
-                0, 1, 0, d.MAV_FRAME_LOCAL_NED, ignore, *p, *vel, 0, 0, 0, 0.0, 0.0)
+                round((time.monotonic() - boot) * 1e3), 1, 0, d.MAV_FRAME_LOCAL_NED, ignore,
+                *p, *vel, 0, 0, 0, 0.0, 0.0)
             k += 1
             while (e := gcs.recv_match(blocking=False)) is not None:
                 echoes += e.get_type() == "POSITION_TARGET_LOCAL_NED"
@@ -112,8 +114,8 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
         if nan_after:
             p = v * move_s
             gcs.mav.set_position_target_local_ned_send(
-                0, 1, 0, d.MAV_FRAME_LOCAL_NED, ignore, float("nan"), p[1], p[2], 0, 0, 0, 0, 0,
-                0, 0.0, 0.0)
+                round((time.monotonic() - boot) * 1e3), 1, 0, d.MAV_FRAME_LOCAL_NED, ignore,
+                float("nan"), p[1], p[2], 0, 0, 0, 0, 0, 0, 0.0, 0.0)
         if plant.wait(timeout=120) != 0:
             raise ServiceError("stream: the plant failed")
     finally:

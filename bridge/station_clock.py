@@ -1,0 +1,49 @@
+"""The ground station's clock, read in the vehicle's: when a streamed target was *sent*.
+
+A target is taken when the bridge next polls its station socket, up to one loop iteration
+(tens of ms) after it arrived; a moving target stamped then is stamped late, and a dock
+followed at 0.2 m/s trails by 2-4 mm for it. SET_POSITION_TARGET_LOCAL_NED carries the
+sender's ``time_boot_ms`` (ms since the station booted, MAVLink common.xml). The offset
+between that clock and the vehicle's is the least of (vehicle time at the poll - time_boot_ms)
+over recent targets, the one that waited least; the target's time is then its time_boot_ms
+plus that offset, late only by the least wait (on loopback, well under a millisecond).
+
+The offset is the minimum over the last ``WINDOW`` targets, so a station clock that drifts
+against the vehicle's (ppm) or restarts is followed. A station that sends time_boot_ms = 0
+(many do), or a stamp that goes backwards, or one that would put the target in the future or
+more than ``MAX_AGE_S`` in the past, is stamped at its poll, as before.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+WINDOW = 64
+MAX_AGE_S = 0.5
+
+
+class StationClock:
+    """Maps a station's time_boot_ms to the vehicle's clock (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self._offsets: deque[float] = deque(maxlen=WINDOW)
+        self._last_ms: int | None = None
+
+    def sent_at(self, time_boot_ms: int, polled: float | None) -> float | None:
+        """The vehicle time (s) a target stamped ``time_boot_ms`` was sent, given the vehicle
+        time ``polled`` (s) it was taken at; ``polled`` itself where the stamp cannot be used,
+        None when neither is known."""
+        if polled is None:
+            return None
+        ms = int(time_boot_ms)
+        if ms <= 0 or (self._last_ms is not None and ms < self._last_ms):
+            self.reset()                     # no stamp, or a station that restarted
+            if ms <= 0:
+                return polled
+        self._last_ms = ms
+        self._offsets.append(polled - ms / 1e3)
+        sent = ms / 1e3 + min(self._offsets)
+        return sent if polled - MAX_AGE_S <= sent <= polled else polled
