@@ -23,16 +23,7 @@ import numpy as np
 from numba import njit
 
 from auv_hil.controllers.kernel_cache import drop_stale
-from auv_hil.model.compiled import (
-    M_A,
-    M_RB,
-    MINV,
-    acceleration,
-    coriolis_add,
-    damping_add,
-    kinematics,
-    restoring,
-)
+from auv_hil.model.compiled import M_A, M_RB, MINV, coriolis_add, damping_add, kinematics
 
 drop_stale()   # before numba loads any of the kernels below from its cache
 
@@ -282,77 +273,3 @@ def xi_build(E, F, xi, c, yref, qdiag, pT, rdiag, N, Nu, theta_max):
         _accumulate(G, e, qdiag if i < N else pq, Hq, fq)
     Hq, fq = _finish(Hq, fq, np.zeros((0, nz)), np.zeros(0), np.zeros((0, 0)), rdiag, Nu)
     return Hq, fq, thr, -theta_max - thfree, theta_max - thfree
-
-
-@njit(cache=True)
-def _accel_at(p, y, tau, out):
-    """nu_dot at y = [eta; nu; nu_c (3)] (``ins_filter``): paper eq. (2) with the current's
-    linear velocity nu_c in body FRD, the restoring forces in the Euler form."""
-    g = np.empty(6)
-    restoring(p, y[:6], g)
-    nur = y[6:12].copy()
-    nur[:3] -= y[12:15]
-    acceleration(p, tau, y[6:12].copy(), nur, g, out, 0)
-
-
-@njit(cache=True)
-def filter_model(p, y, tau):
-    """The model of ``ins_filter.DisturbanceEKF`` at y = [eta; nu; nu_c]: the acceleration
-    nu_dot (6,) and its Jacobian d(nu_dot)/dy (6, 15) by central differences (as the numpy
-    reference)."""
-    a0 = np.empty(6)
-    _accel_at(p, y, tau, a0)
-    Fa = np.empty((6, 15))
-    hi_a = np.empty(6)
-    lo_a = np.empty(6)
-    for i in range(15):
-        h = (1e-6 if i < 6 else 1e-5) * max(1.0, abs(y[i]))
-        hi = y.copy()
-        lo = y.copy()
-        hi[i] += h
-        lo[i] -= h
-        _accel_at(p, hi, tau, hi_a)
-        _accel_at(p, lo, tau, lo_a)
-        for r in range(6):
-            Fa[r, i] = (hi_a[r] - lo_a[r]) / (2.0 * h)
-    return a0, Fa
-
-
-@njit(cache=True)
-def filter_update(p, x, P, z, tau, Ts, Q, R):
-    """One predict-and-update of ``ins_filter.DisturbanceEKF`` (as its numpy reference): the
-    state x = [eta; nu; nu_c; d] (21,), its covariance P (21, 21), the measured z = [eta; nu],
-    the wrench tau applied over the period Ts (s), the noise covariances Q (21, 21) and
-    R (12, 12). Returns (x, P, ok); ok is False near the pitch singularity."""
-    nx = x.shape[0]
-    a0, Fa = filter_model(p, x[:15].copy(), tau)
-    e0, n0 = x[:6], x[6:12]
-    # the velocity step by the linearly implicit Euler rule, stable for the stiff modes
-    Wi = np.linalg.inv(np.eye(6) - Ts * Fa[:, 6:12])
-    n1 = n0 + Ts * (Wi @ (a0 + x[15:21]))
-    J0 = np.empty((6, 6))
-    if not kinematics(p, e0, J0):
-        return x, P, False
-    em = e0 + 0.5 * Ts * (J0 @ (0.5 * (n0 + n1)))
-    Jm = np.empty((6, 6))
-    if not kinematics(p, em, Jm):
-        return x, P, False
-    xp = x.copy()
-    xp[:6] = e0 + 0.5 * Ts * (Jm @ (n0 + n1))
-    xp[6:12] = n1
-    F = np.eye(nx)
-    F[6:12, :15] += Ts * (Wi @ Fa)
-    F[6:12, 15:21] = Ts * Wi
-    dn = F[6:12, :].copy()
-    for i in range(6):
-        dn[i, 6 + i] += 1.0
-    F[:6, :] += 0.5 * Ts * (Jm @ dn)
-    Pp = F @ P @ F.T + Q
-    S = Pp[:12, :12] + R
-    K = np.linalg.solve(S, Pp[:12, :]).T
-    innov = z - xp[:12]
-    xn = xp + K @ innov
-    IKH = np.eye(nx)
-    IKH[:, :12] -= K
-    Pn = IKH @ Pp @ IKH.T + K @ R @ K.T
-    return xn, Pn, True

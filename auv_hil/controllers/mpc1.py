@@ -43,7 +43,6 @@ import numpy as np
 
 from auv_hil.controllers.base import PredictiveController, reference_horizon
 from auv_hil.controllers.condense import condensed_cost
-from auv_hil.controllers.ins_filter import DisturbanceEKF
 from auv_hil.controllers.riccati import dare
 from auv_hil.controllers.tuning import MPC1_PAPER, MPCTuning
 from auv_hil.errors import ConfigError
@@ -135,9 +134,6 @@ class MPC1(PredictiveController):
         if tuning.dy_from not in ("position", "velocity"):
             raise ConfigError(f"dy_from must be 'position' (eq. 16) or 'velocity', got "
                               f"{tuning.dy_from!r}")
-        f = tuning.ins_filter
-        self.ins_filter = None if f is None else DisturbanceEKF(
-            model, Ts, f.ins_sigma, f.jerk, f.current_rate, kernels)
         nx = 18 if self.integrated else 12
         self._Qx = np.zeros((nx, nx))
         self._Qx[nx - 6:, nx - 6:] = self.Q
@@ -148,8 +144,6 @@ class MPC1(PredictiveController):
         self.eta_prev: np.ndarray | None = None
         self._P: np.ndarray | None = None   # last terminal weight (warm start of the DARE)
         self.dare_fallbacks = 0
-        if self.ins_filter is not None:
-            self.ins_filter.reset()
 
     def terminal_weight(self, A: np.ndarray, B: np.ndarray, H: np.ndarray) -> np.ndarray:
         """Terminal weight on [dnu; y - ybar] (12x12; integrated: on [dnu; dy - dybar;
@@ -242,8 +236,6 @@ class MPC1(PredictiveController):
         return Hq, fq, thr, lo_t, hi_t
 
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
-        if self.ins_filter is not None:   # the filtered state
-            eta, nu = self.ins_filter.update(eta, nu, self.tau_prev)
         build = self.qp_matrices_fast if self.kernels == "compiled" else self.qp_matrices
         Hq, fq, Ac, lo, hi = build(eta, nu, eta_ref)
         z = self._solve(self.qp, Hq, fq, Ac, lo, hi)

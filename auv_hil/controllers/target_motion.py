@@ -45,8 +45,6 @@ class TargetMotion:
         self.interval: float | None = None
         self.given: np.ndarray | None = None
         self._v_prev: np.ndarray | None = None
-        self._v_prev2: np.ndarray | None = None
-        self._gap_prev = 0.0
         self._accel = np.zeros(6)
 
     def arrive(self, t: float, pose: np.ndarray, velocity: np.ndarray | None = None) -> None:
@@ -63,20 +61,10 @@ class TargetMotion:
         self.t_last = float(t)
         v = self.velocity(t) if gap is not None and gap <= STREAM_GAP_S else None
         if v is not None and self._v_prev is not None and gap > 0:
-            if self.given is not None and self._v_prev2 is not None:
-                # given velocities are exact: the second-order backward difference is the
-                # acceleration now (exact for a velocity quadratic in time)
-                g0 = self._gap_prev
-                dv1, dv0 = (v - self._v_prev) / gap, (self._v_prev - self._v_prev2) / g0
-                self._accel = dv1 + (dv1 - dv0) * gap / (gap + g0)
-            else:
-                # the target's acceleration: the change of its velocity, smoothed over ~2
-                # samples (an estimated velocity is noisy)
-                self._accel = 0.5 * self._accel + 0.5 * (v - self._v_prev) / gap
-            self._v_prev2, self._gap_prev = self._v_prev, gap
+            # the target's acceleration: the change of its velocity, smoothed over ~2 samples
+            self._accel = 0.5 * self._accel + 0.5 * (v - self._v_prev) / gap
         else:
             self._accel = np.zeros(6)
-            self._v_prev2 = None
         self._v_prev = v
 
     def acceleration(self, t: float) -> np.ndarray:

@@ -43,20 +43,6 @@ class ApproachSettings:
 
 
 @dataclass(frozen=True)
-class FilterSettings:
-    """MPC1's Kalman filter on the INS (``auv_hil.controllers.ins_filter``): ``ins_sigma`` the
-    INS's white noise it assumes, 1 sigma of [x y z phi theta psi u v w p q r] (m, rad, m/s,
-    rad/s); ``current_rate`` the sigma of the current's rate of change (m/s^2); ``jerk`` the
-    sigma of the other unmodelled acceleration's rate of change (m/s^3, rad/s^3), a scalar for
-    all six axes."""
-
-    ins_sigma: tuple[float, ...] = (1e-3, 1e-3, 1e-3, 5e-4, 5e-4, 5e-4,
-                                    5e-3, 5e-3, 5e-3, 1e-3, 1e-3, 1e-3)
-    current_rate: float = 0.1
-    jerk: float | tuple[float, ...] = 0.003
-
-
-@dataclass(frozen=True)
 class MPCTuning:
     """Weights and horizons of one predictive controller.
 
@@ -69,8 +55,7 @@ class MPCTuning:
     ``integrated`` (dy integrates the predicted velocity increments; see ``mpc1``), ``dy_from``
     ``position`` (eq. 16: dy_k = y_k - y_{k-1}) or ``velocity`` (dy_k = H_k nu_{k-1});
     ``approach``: an approach planned in front of the MPC (None: the target is used as given,
-    as in the paper); MPC1-only ``ins_filter``: a Kalman filter on the INS in front of it (None:
-    the measurements are used as they come, as in the paper).
+    as in the paper).
     """
 
     N: int = 20
@@ -87,7 +72,6 @@ class MPCTuning:
     output_increment: str = "held"
     dy_from: str = "position"
     approach: ApproachSettings | None = None
-    ins_filter: FilterSettings | None = None
 
     def with_(self, **kw) -> MPCTuning:
         return replace(self, **kw)
@@ -134,7 +118,7 @@ MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 MPC1_ROBUST = MPC1_PAPER.with_(R=(5e-4, 1e-4, 1e-4, 0.2, 2.5e-4, 2.5e-4),
                            limits=Limits(tau_max=(800.0, 800.0, 800.0, 300.0, 300.0, 300.0)),
                            output_increment="integrated", dy_from="velocity",
-                           approach=ApproachSettings(), ins_filter=FilterSettings())
+                           approach=ApproachSettings())
 # The benchmarks with the same approach in front of them (planned reference and its preview),
 # for a fair comparison over the envelope; their own tuning is the paper's.
 MPC2_APPROACH = MPC2_PAPER.with_(approach=ApproachSettings())
