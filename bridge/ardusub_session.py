@@ -10,9 +10,10 @@ is taken only from the GCS named by ``MAV_GCS_SYSID`` (formerly ``SYSID_MYGCS``)
    and read ``JS_GAIN_DEFAULT`` and the GCS id (PARAM_REQUEST_READ; a vehicle that does not
    answer within ``PARAM_WAIT_S`` is taken as it is, with the linear MANUAL_CONTROL scale);
 2. wait for a position; then, with ``arm`` on, ask for MANUAL (MAV_CMD_DO_SET_MODE) and arm
-   (MAV_CMD_COMPONENT_ARM_DISARM), repeating once a second of vehicle time until the heartbeat
-   says armed in MANUAL;
-3. command while armed in MANUAL; disarm on exit if we armed it.
+   (MAV_CMD_COMPONENT_ARM_DISARM), then, if ``mode`` is GUIDED, ask for GUIDED, repeating
+   once a second of vehicle time until the heartbeat says armed in that mode;
+3. command while armed in it (MANUAL_CONTROL in MANUAL, the target in GUIDED); disarm on exit
+   if we armed it.
 
 :meth:`waiting_for` says why the bridge is not commanding (no heartbeat, GCS id mismatch, no
 position, parameters pending, wrong mode, not armed), the service logs it. The vehicle's clock
@@ -46,6 +47,7 @@ GAIN_PARAM = "JS_GAIN_DEFAULT"
 GYRO_FILTER_PARAM = "INS_GYRO_FILTER"   # Hz: the low-pass the reported body rates pass
 GYRO_FILTER_WARN_HZ = 60.0
 log = logging.getLogger("auv_hil.bridge")
+_MODE_NAMES = {ardusub.ARDUSUB_MODE_MANUAL: "MANUAL", ardusub.ARDUSUB_MODE_GUIDED: "GUIDED"}
 STATE_IDS = (d.MAVLINK_MSG_ID_ATTITUDE, d.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 MIN_SAMPLES = 10            # delay samples before the measured delay is used
 PENDING_S = 0.5             # vehicle s a command waits for its PWM to show, at most
@@ -56,8 +58,10 @@ class ArduSubSession:
     """The vehicle's side of the conversation (see the module docstring). ``sysid`` is ours."""
 
     def __init__(self, target: int, sysid: int, arm: bool = True, stream_hz: float = 50.0,
-                 fw_latency_s: float = 0.012, servo_hz: float = 200.0) -> None:
+                 fw_latency_s: float = 0.012, servo_hz: float = 200.0,
+                 mode: int = ardusub.ARDUSUB_MODE_MANUAL) -> None:
         self.target, self.sysid, self.arm = target, sysid, arm
+        self.want_mode = mode     # MANUAL (our sticks) or GUIDED (ArduSub flies our target)
         self.stream_hz, self.fw_latency_s, self.servo_hz = stream_hz, fw_latency_s, servo_hz
         self.intervals = {**dict.fromkeys(STATE_IDS, stream_hz),
                           d.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: servo_hz}
@@ -179,7 +183,7 @@ class ArduSubSession:
         return time.monotonic() - self.hb_wall < limit
 
     def waiting_for(self) -> str | None:
-        """Why the bridge is not commanding, or None when it may (armed in MANUAL, ready)."""
+        """Why the bridge is not commanding, or None when it may (armed in its mode, ready)."""
         if not self.heartbeat_alive():
             return (f"no heartbeat from system {self.target}" if self.hb_wall is None else
                     f"the heartbeat of system {self.target} is lost")
@@ -191,13 +195,14 @@ class ArduSubSession:
             return "no position yet: ArduSub's EKF sends no LOCAL_POSITION_NED until it has one"
         if not self.params_done:
             return f"waiting for ArduSub's parameters ({GAIN_PARAM}, MAV_GCS_SYSID)"
-        if self.mode != ardusub.ARDUSUB_MODE_MANUAL:
-            return (f"ArduSub is in mode {self.mode}, not MANUAL "
-                    f"({ardusub.ARDUSUB_MODE_MANUAL})" + (": asking for MANUAL" if self.arm
-                                                          else " (--no-arm: set it yourself)"))
+        want = _MODE_NAMES[self.want_mode]
         if not self.armed:
-            return "ArduSub is disarmed" + (": arming" if self.arm else
-                                            " (--no-arm: arm it in MANUAL yourself)")
+            return "ArduSub is disarmed" + (": arming (in MANUAL)" if self.arm else
+                                            f" (--no-arm: arm it in {want} yourself)")
+        if self.mode != self.want_mode:
+            return (f"ArduSub is in mode {self.mode}, not {want} "
+                    f"({self.want_mode})" + (f": asking for {want}" if self.arm
+                                             else " (--no-arm: set it yourself)"))
         return None
 
     def vehicle_rate(self) -> float | None:
@@ -251,12 +256,13 @@ class ArduSubSession:
                     if name not in self.params]
         why = self.waiting_for()
         if self.arm and why is not None and self.position_seen and self.params_done:
-            if self.mode != ardusub.ARDUSUB_MODE_MANUAL and self._due("mode"):
+            # arm in MANUAL (sticks neutral: nothing moves), then the mode we fly in
+            mode = ardusub.ARDUSUB_MODE_MANUAL if not self.armed else self.want_mode
+            if self.mode != mode and self._due("mode"):
                 out.append(self._command(d.MAV_CMD_DO_SET_MODE,
-                                         d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                         ardusub.ARDUSUB_MODE_MANUAL))
+                                         d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode))
                 self.mode_requests += 1
-            elif self.mode == ardusub.ARDUSUB_MODE_MANUAL and not self.armed and self._due("arm"):
+            elif self.mode == mode and not self.armed and self._due("arm"):
                 out.append(self._command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1))
                 self.arm_requests += 1
                 self.we_armed = True

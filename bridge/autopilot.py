@@ -84,6 +84,7 @@ class ArduSubOptions:
     arm: bool = True                    # set MANUAL and arm once it has a position
     origin: tuple[float, ...] = (0.0, 0.0, 0.0)   # scenario-frame NED of the EKF origin (m)
     firmware_delay_s: float = 0.012     # MANUAL_CONTROL -> thrusters, vehicle time
+    guided: bool = False                # fly in GUIDED: send the target, not the sticks
 
 
 class ArduSubLink:
@@ -100,8 +101,10 @@ class ArduSubLink:
         self.w_max = np.asarray(options.manual_max, float)
         self.thrusters, self.manual_max_given = thrusters, options.manual_max_given
         self.origin = np.asarray(options.origin, float)
+        self.guided = options.guided
+        self.mode = ardusub.ARDUSUB_MODE_GUIDED if self.guided else ardusub.ARDUSUB_MODE_MANUAL
         self.session = ArduSubSession(options.target_system, self.sysid, arm=options.arm,
-                                      fw_latency_s=options.firmware_delay_s)
+                                      fw_latency_s=options.firmware_delay_s, mode=self.mode)
         self.scale: ThrusterScale | None = None
         self._scale_chosen = False
         self._waiting: str | None = "starting"
@@ -120,7 +123,7 @@ class ArduSubLink:
                                            d.MAV_STATE_ACTIVE, 3)
 
     def state(self, m) -> State | None:
-        """A state while the vehicle may be commanded (armed in MANUAL, ready), else None;
+        """A state while the vehicle may be commanded (armed in its mode, ready), else None;
         every message also goes to the session."""
         self.session.on_message(m)
         if m.get_type() == "HEARTBEAT":
@@ -143,8 +146,8 @@ class ArduSubLink:
             if not self._scale_chosen:
                 self._choose_scale()
             if self._waiting is not None:
-                log.warning("bridge: commanding system %d (armed in MANUAL)",
-                            self.target_system)
+                log.warning("bridge: commanding system %d (armed in %s)",
+                            self.target_system, "GUIDED" if self.guided else "MANUAL")
         else:
             self.t0_us = None               # a new run (and a controller reset) when it resumes
             if why != self._waiting:
@@ -188,11 +191,18 @@ class ArduSubLink:
             return
         self.vehicle_heartbeats += 1
         armed = bool(m.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
-        if not armed or m.custom_mode != ardusub.ARDUSUB_MODE_MANUAL:
+        if not armed or m.custom_mode != self.mode:
             self.vehicle_not_manual += 1
             self.warn.warn("mode", f"bridge: ArduSub is {'armed' if armed else 'DISARMED'} in "
-                           f"mode {m.custom_mode} (MANUAL is {ardusub.ARDUSUB_MODE_MANUAL}): "
-                           "MANUAL_CONTROL reaches the thrusters only when armed in MANUAL")
+                           f"mode {m.custom_mode} (we fly in {self.mode}): our commands reach "
+                           "the thrusters only when it is armed in that mode")
+
+    def target(self, st: State, ref: np.ndarray):
+        """GUIDED: the SET_POSITION_TARGET_LOCAL_NED of the target ``ref`` (scenario NED m,
+        rad), in the vehicle's local frame (less ``origin``), stamped with the state's
+        vehicle time."""
+        t_ms = (st.t_usec + (self.t0_us or 0)) // 1000
+        return ardusub.position_target(self.target_system, t_ms, ref[:3] - self.origin, ref[5])
 
     def command(self, st: State, frame: int, tau: np.ndarray, flags: int):
         self._turnaround += 0.1 * (time.monotonic() - self._arrival - self._turnaround)
@@ -221,6 +231,7 @@ class ArduSubLink:
                 "states_skewed": self.assembler.skewed,
                 "vehicle_heartbeats": self.vehicle_heartbeats,
                 "vehicle_not_manual": self.vehicle_not_manual,
+                "flies": "GUIDED" if self.guided else "MANUAL",
                 "manual_scale": "thrusters" if self.scale is not None else "linear",
                 "manual_max_wrench": (self.scale.max_wrench if self.scale is not None
                                       else self.w_max).tolist(),

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from auv_hil.controllers import PRESETS
 from auv_hil.errors import ConfigError
 from auv_hil.link.transport.base import check_exposure, parse_url
+from auv_hil.link.wire.ardusub import GUIDED_CONTROLLER
 from auv_hil.link.wire.signing import load_key
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
@@ -29,7 +30,10 @@ class BridgeConfig(ServiceConfig):
     """Everything ``auv-hil bridge`` needs. Times in s unless the name says otherwise; wrenches
     [X Y Z K M N] in N and N m. A field with an ``option`` is a flag, a TOML key and a check."""
 
-    controller: str = option(choices=sorted(PRESETS))
+    controller: str = option(
+        choices=sorted((*PRESETS, GUIDED_CONTROLLER)),
+        help=f"one of our controllers, or {GUIDED_CONTROLLER} (with --autopilot ardusub): "
+        "ArduSub's own GUIDED mode flies, given the target as SET_POSITION_TARGET_LOCAL_NED")
     connect: str = option(metavar="URL", help="udp://HOST:PORT or zenoh://HOST:PORT of the vehicle")
     scenario: str = option(help="scenario giving the vehicle model, Ts and the reference schedule")
     # None: the default for the peer, set at construction (so a config always has its clock)
@@ -96,13 +100,17 @@ class BridgeConfig(ServiceConfig):
                               manual_max=self.manual_max,
                               manual_max_given=self.manual_max_wrench is not None, arm=self.arm,
                               origin=self.local_origin,
-                              firmware_delay_s=self.firmware_delay_ms / 1e3)
+                              firmware_delay_s=self.firmware_delay_ms / 1e3,
+                              guided=self.controller == GUIDED_CONTROLLER)
 
     def validate(self) -> None:
         """ConfigError unless every option holds what it takes and the options agree."""
         check_options(self)
         if self.autopilot == "ardusub":
             clock_for(self.clock, realtime_only=True)
+        elif self.controller == GUIDED_CONTROLLER:
+            raise ConfigError(f"controller {GUIDED_CONTROLLER} is ArduSub's own: it needs "
+                              "--autopilot ardusub")
 
     def check(self) -> str:
         """Everything start-up would refuse, without opening a socket (see PlantConfig.check)."""

@@ -35,6 +35,7 @@ from auv_hil.link.records import RecordStream, save_npz_atomic
 from auv_hil.link.screen import FrameScreen
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
+from auv_hil.link.wire.ardusub import GUIDED_CONTROLLER
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
@@ -80,12 +81,15 @@ class BridgeService:
                      if cfg.autopilot == "ardusub"
                      else NativeLink(cfg.target_system, cfg.target_component))
         self.model = model = Model.from_vehicle(veh)
-        self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp,
-                                    kernels=cfg.kernels)
+        # ardusub-guided: no controller of ours; ArduSub's GUIDED flies the target we send
+        self.guided = cfg.controller == GUIDED_CONTROLLER
+        self.ctrl = None if self.guided else make_controller(
+            cfg.controller, model, self.sc.Ts, qp=cfg.qp, kernels=cfg.kernels)
         # every kernel compiled (or loaded) before the link comes up and READY=1 is sent
-        warm_up(self.ctrl, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
+        if self.ctrl is not None:
+            warm_up(self.ctrl, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
         self._t_now = 0.0   # vehicle time of the state being served (for fault windows)
-        if cfg.inject_qp_failure:
+        if cfg.inject_qp_failure and self.ctrl is not None:
             self.ctrl.inject_qp_failure(lambda: any(
                 a <= self._t_now < a + dur for a, dur in cfg.inject_qp_failure))
         self.predict = Predictor(model, kernels=cfg.kernels, surface_z=self.sc.surface_z)
@@ -177,7 +181,17 @@ class BridgeService:
                 self.warn.warn("state", f"bridge: state refused: {exc}")
         return out
 
+    def _guided(self, st: msg.State) -> bytes:
+        """ardusub-guided: the target at the state's time, for ArduSub's GUIDED to fly."""
+        t = st.t_usec / 1e6
+        ref = self.reference(t)
+        if self.rec is not None:
+            self.rec.append(t, st.eta, st.nu, np.zeros(6), np.zeros(6))
+        return self.ep.codec.pack(self.link.target(st, ref))
+
     def _compute(self, st: msg.State, delay: float = 0.0) -> bytes:
+        if self.guided:
+            return self._guided(st)
         t = st.t_usec / 1e6
         self._t_now = t
         t0 = time.perf_counter()
@@ -223,7 +237,8 @@ class BridgeService:
             self.stats.plant_resets += 1
             log.warning("bridge: state time went back (%d -> %d us): plant restarted, "
                         "controller reset", self._last_t, st.t_usec)
-            self.ctrl.reset()
+            if self.ctrl is not None:
+                self.ctrl.reset()
             self._applied = np.zeros(6)
             kind = "reset"
         self._last_t = st.t_usec

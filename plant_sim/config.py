@@ -56,6 +56,15 @@ class PlantConfig(ServiceConfig):
         0.0, type=nonneg, metavar="M", unit="m", rule=_home_depth_ok,
         help="ardupilot-json: the scenario's z = 0 is this far below the firmware's home, the "
         "sea surface (default 0)")
+    nav_out: str | None = option(
+        None, metavar="udp://HOST:PORT",
+        help="ardupilot-json: also be the companion computer's navigation drivers: send the "
+        "scenario's DVL (VISION_POSITION_DELTA) and dock fix (VISION_POSITION_ESTIMATE) to the "
+        "firmware's MAVLink link there (the scenario needs a [navigation] table)")
+    nav_origin: tuple[float, ...] = option(
+        (33.810313, -118.393867, 0.0), type=Vector(3), metavar="LAT,LON,ALT", unit="deg, m",
+        help="with --nav-out: the estimator origin sent (SET_GPS_GLOBAL_ORIGIN; default the "
+        "harness's sea-level home)")
     listen: str = option(metavar="URL",
                          help="udp://HOST:PORT or zenoh://HOST:PORT to serve the controller on")
     gcs: str | None = option(None, metavar="udp://HOST:PORT",
@@ -101,6 +110,9 @@ class PlantConfig(ServiceConfig):
             if self.clock != "lockstep":
                 raise ConfigError("ardupilot-json is lockstep on the firmware's frame counter: "
                                   "leave clock unset (or lockstep)")
+            if self.nav_out is not None and self.run_scenario().navigation is None:
+                raise ConfigError(f"nav_out: scenario {self.scenario!r} has no [navigation] "
+                                  "table (the DVL's and the fix's figures)")
             if not self.listen.startswith("udp://"):
                 raise ConfigError(f"ardupilot-json listens on udp://HOST:PORT (SITL's JSON "
                                   f"physics port, 9002 + 10 x instance), got {self.listen}")
@@ -120,7 +132,7 @@ class PlantConfig(ServiceConfig):
         load_vehicle(scenario.vehicle)
         if self.profile == "ardupilot-json":
             require_thrusters(scenario.vehicle)
-        for url in (self.listen, self.gcs):
+        for url in (self.listen, self.gcs, self.nav_out):
             if url:
                 parse_url(url)
         check_exposure([self.listen, self.gcs, self.zenoh_connect], self.signing_key is not None,

@@ -58,6 +58,7 @@ from auv_hil.sim.integrator import QuatRK4
 from plant_sim.config import PlantConfig
 from plant_sim.json_kernel import SENSORS, sensors, still_sensors
 from plant_sim.json_protocol import BadPacket, ServoPacket, check_pwm, encode_reply, parse_servo
+from plant_sim.nav_link import NavLink
 from plant_sim.record import Trajectory
 
 log = logging.getLogger("plant_sim.json")
@@ -94,6 +95,9 @@ class JsonPhysicsService:
             self.sock.close()
             raise ConfigError(f"{cfg.listen}: cannot bind: {exc}") from None
         self.gcs = UdpSender(cfg.gcs) if cfg.gcs else None
+        # --nav-out: the companion's DVL and dock fix to the firmware (plant_sim.nav_link)
+        self.nav = (NavLink(cfg.nav_out, self.sc.navigation, self.sc.seed, self.sc.eta0[:3],
+                            cfg.nav_origin) if cfg.nav_out else None)
         self.codec = Codec(cfg.sysid, cfg.compid)
         self.tlog = Tlog(cfg.tlog)
         # --record, streamed; sitl_t: the firmware's clock at each instant (s)
@@ -175,6 +179,8 @@ class JsonPhysicsService:
         pos = self.s[:3] + self._home
         pos[2] = max(pos[2], 0.0)   # the pressure sensor at the surface: 1 atm, never less
         self.last_reply = encode_reply(fc / pkt.frame_rate, self.sens, pos)
+        if self.nav is not None:
+            self.nav.tick(fc / pkt.frame_rate, lambda: self.x)
         return self.last_reply
 
     def _step(self, pkt: ServoPacket, steps: int) -> None:
@@ -272,6 +278,8 @@ class JsonPhysicsService:
         self.sock.close()
         if self.gcs is not None:
             self.gcs.close()
+        if self.nav is not None:
+            self.nav.close()
         self.tlog.close()
         self.notify.close()
 
@@ -297,4 +305,5 @@ class JsonPhysicsService:
                 "sim_s": sim, "frames_recorded": max(self.k - 1, 0), "wall_s": self.wall_s,
                 "surface_s": self.surface_s, "broach_z": self.broach_z,
                 "loop_wall_s": loop, "real_time_factor": sim / loop if loop > 0 else None,
-                "frame_us": self.frame_s.summary(1e6)}
+                "frame_us": self.frame_s.summary(1e6),
+                "nav": None if self.nav is None else dict(self.nav.counts)}

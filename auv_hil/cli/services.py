@@ -8,6 +8,8 @@ import math
 from auv_hil.controllers import PRESETS
 from auv_hil.link.transport.base import check_exposure
 from auv_hil.link.transport.zenoh_link import run_router
+from auv_hil.link.wire.ardusub import GUIDED_CONTROLLER
+from auv_hil.model.navigation import MODES
 from auv_hil.service.clocks import clock_for
 from auv_hil.service.flags import (
     add_impairment_args,
@@ -77,8 +79,14 @@ def _sitl(sub) -> None:
     p.add_argument("--autopilot", choices=("auv-hil", "ardusub"), default="auv-hil",
                    help="ardusub: the plant plays an ArduSub (--profile ardusub), the bridge "
                    "its GCS (MANUAL_CONTROL)")
-    p.add_argument("--controller", choices=sorted(PRESETS), default="mpc1")
+    p.add_argument("--controller", choices=sorted((*PRESETS, GUIDED_CONTROLLER)),
+                   default="mpc1", help=f"{GUIDED_CONTROLLER}: with --ardusub-sitl, ArduSub's "
+                   "own GUIDED mode flies the target (SET_POSITION_TARGET_LOCAL_NED)")
     p.add_argument("--scenario", default="max-current")
+    p.add_argument("--navigation", choices=MODES,
+                   help="with --ardusub-sitl: the estimator's sensors: gps (SITL's simulated "
+                   "GPS) or dvl (a DVL and a dock fix from the plant, GPS off); default the "
+                   "scenario's [navigation] default, else gps")
     p.add_argument("--compute-delay-ms", type=nonneg, default=0.0)
     p.add_argument("--no-pin", action="store_true",
                    help="lockstep: do not put plant and bridge on one CPU (by default they share "
@@ -124,6 +132,7 @@ def _run_sitl(args) -> int:
                                    controller=args.controller, scenario=args.scenario,
                                    tlog=args.tlog, plot=args.plot,
                                    ardusub_params=dict(args.ardusub_param),
+                                   navigation=args.navigation,
                                    progress=wanted_by(args)))
         ardusub_sitl.print_table([res])
         if args.json:

@@ -37,6 +37,28 @@ DEPTH = {"BARO1_GND_PRESS": SEA_LEVEL_PA, "BARO2_GND_PRESS": SEA_LEVEL_PA,
 CONTROL = {"INS_GYRO_FILTER": 120}
 JSON_PORT, RCIN_PORT, SERIAL0_TCP = 9002, 5501, 5760   # + 10 x instance
 
+
+def nav_params(navigation: str, nav=None) -> dict:
+    """The parameters of a navigation set-up (``auv_hil.model.navigation``): none for "gps"
+    (SITL's simulated GPS); for "dvl" what a BlueROV2 with a DVL on BlueOS is given -- no GPS
+    (GPS1_TYPE 0), the visual-odometry library fed over MAVLink (VISO_TYPE 1), EKF3's
+    horizontal position and velocity from ExternalNav (EK3_SRC1_POSXY 6, EK3_SRC1_VELXY 6:
+    VISION_POSITION_ESTIMATE and VISION_POSITION_DELTA), depth from the pressure sensor
+    (EK3_SRC1_POSZ 1), no vertical velocity source (EK3_SRC1_VELZ 0) and the heading from the
+    dock fix (EK3_SRC1_YAW 6: the marker is the dock's frame) -- and the sensors' own figures
+    as the estimator's noise (``nav``, a Navigation: VISO_POS_M_NSE, VISO_YAW_M_NSE from the
+    fix; EK3_VIS_VERR_MIN from the DVL, at its documented floor of 0.05 m/s)."""
+    if navigation == "gps":
+        return {}
+    if navigation != "dvl":
+        raise ConfigError(f"navigation must be gps or dvl, got {navigation!r}")
+    if nav is None:
+        raise ConfigError("navigation dvl: the scenario has no [navigation] table")
+    return {"GPS1_TYPE": 0, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 6,
+            "EK3_SRC1_POSZ": 1, "EK3_SRC1_VELZ": 0, "EK3_SRC1_YAW": 6,
+            "VISO_POS_M_NSE": nav.fix.sigma.value, "VISO_YAW_M_NSE": nav.fix.sigma_yaw.value,
+            "EK3_VIS_VERR_MIN": max(nav.dvl.sigma.value, 0.05)}
+
 def firmware_path(flag: str | None) -> str | None:
     """The firmware given by ``--ardusub-sitl`` or ``$AUV_HIL_ARDUSUB_SITL`` (None: neither)."""
     return flag or os.environ.get(ENV) or None
@@ -52,16 +74,19 @@ def check_firmware(path: str) -> Path:
     return p.resolve()
 
 
-def firmware_params(frame_config: int, extra: dict | None = None) -> dict:
+def firmware_params(frame_config: int, extra: dict | None = None,
+                    nav: dict | None = None) -> dict:
     """The parameters our runs give the firmware: the frame, the EKF warm-up, the depth sensor's
-    noise and its surface, the gyro filter, then ``extra`` (which wins)."""
+    noise and its surface, the gyro filter, the navigation set-up's (``nav``,
+    :func:`nav_params`), then ``extra`` (which wins)."""
     return {"FRAME_CONFIG": frame_config, **WARMUP, **SENSORS, **DEPTH, **CONTROL,
-            **(extra or {})}
+            **(nav or {}), **(extra or {})}
 
 
-def defaults_file(run_dir: Path, frame_config: int, extra: dict | None = None) -> Path:
+def defaults_file(run_dir: Path, frame_config: int, extra: dict | None = None,
+                  nav: dict | None = None) -> Path:
     """The firmware's defaults file: :func:`firmware_params` as ``NAME VALUE`` lines."""
-    params = firmware_params(frame_config, extra)
+    params = firmware_params(frame_config, extra, nav)
     path = run_dir / "defaults.parm"
     path.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
     return path

@@ -60,6 +60,9 @@ def _sysid(frame: bytes) -> int:
     return frame[5] if frame[0] == 0xFD else frame[3]
 
 
+# what the bridge answers a state with: the sticks (its own controllers), or the target
+# (ardusub-guided: ArduSub's GUIDED flies)
+COMMAND_IDS = (d.MAVLINK_MSG_ID_MANUAL_CONTROL, d.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED)
 GATE_MAX_HOLD_S = 2.0      # wall s: a hold this long lets the firmware go (under the bridge's
                            # 3 s heartbeat timeout)
 GATE_QUIET_S = 0.003       # wall s: a hold this old asks whether the bridge sleeps
@@ -171,7 +174,8 @@ class Gate:
 
 class Relay(threading.Thread):
     """UDP between the firmware (``udpclient`` to ``fw_port``) and the bridge (``--connect`` to
-    ``bridge_port``), both on 127.0.0.1; records a tlog of both directions and watches the
+    ``bridge_port``), both on 127.0.0.1, and from the companion computer's drivers
+    (``nav_port``) to the firmware; records a tlog of both directions and watches the
     vehicle's heartbeat, clock and messages, and who sends MANUAL_CONTROL; with a ``gate``
     (whose ``pid`` the session sets once the firmware runs) it holds a lagging bridge's vehicle."""
 
@@ -194,8 +198,12 @@ class Relay(threading.Thread):
         self.stop = threading.Event()
         self.lock = threading.Lock()
         self.fw_addr = self.br_addr = None
-        self.counts = {"to_bridge": 0, "to_firmware": 0, "manual_control": 0,
-                       "manual_control_sysids": {}}
+        # the companion computer's side (the plant's --nav-out: DVL, dock fix), to the firmware
+        self.nav = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.nav.bind(("127.0.0.1", 0))
+        self.nav_port = self.nav.getsockname()[1]
+        self.counts = {"to_bridge": 0, "to_firmware": 0, "from_companion": 0,
+                       "manual_control": 0, "manual_control_sysids": {}, "position_targets": 0}
         self.vehicle_s = 0.0
         self.armed = False
         self.first_manual_s: float | None = None
@@ -218,11 +226,14 @@ class Relay(threading.Thread):
                 elif kind == "STATUSTEXT":
                     text = m.text if isinstance(m.text, str) else m.text.decode("replace")
                     self.events.append((self.vehicle_s, text.rstrip("\x00")))
-        elif not from_fw and mid == d.MAVLINK_MSG_ID_MANUAL_CONTROL:
-            sid = _sysid(frame)
+        elif not from_fw and mid in COMMAND_IDS:
             c = self.counts
-            c["manual_control"] += 1
-            c["manual_control_sysids"][sid] = c["manual_control_sysids"].get(sid, 0) + 1
+            if mid == d.MAVLINK_MSG_ID_MANUAL_CONTROL:
+                sid = _sysid(frame)
+                c["manual_control"] += 1
+                c["manual_control_sysids"][sid] = c["manual_control_sysids"].get(sid, 0) + 1
+            else:
+                c["position_targets"] += 1
             if self.first_manual_s is None:
                 self.first_manual_s = self.vehicle_s
             if self.gate is not None:
@@ -245,7 +256,7 @@ class Relay(threading.Thread):
         import select
         while not self.stop.is_set():
             held = self.gate is not None and self.gate.held_at is not None
-            ready, _, _ = select.select([self.fw, self.br], [], [],
+            ready, _, _ = select.select([self.fw, self.br, self.nav], [], [],
                                         GATE_QUIET_S / 3 if held else 0.2)
             if held:
                 with self.lock:
@@ -255,6 +266,9 @@ class Relay(threading.Thread):
                 try:
                     data, addr = s.recvfrom(65535)
                 except OSError:
+                    continue
+                if s is self.nav:
+                    self._companion(data)
                     continue
                 from_fw = s is self.fw
                 if from_fw:
@@ -274,6 +288,21 @@ class Relay(threading.Thread):
                     except OSError:
                         pass
 
+    def _companion(self, data: bytes) -> None:
+        """A datagram of the companion computer's drivers: to the firmware (once it has
+        spoken), into the tlog."""
+        with self.lock:
+            if self.tlog is not None:
+                stamp = int(time.time() * 1e6).to_bytes(8, "big")
+                for frame in split_frames(data):
+                    self.tlog.write(stamp + frame)
+        if self.fw_addr is not None:
+            try:
+                self.fw.sendto(data, self.fw_addr)
+                self.counts["from_companion"] += 1
+            except OSError:
+                pass
+
     def disable_gate(self) -> None:
         """Let the firmware run free for good (the run is ending: it must see its SIGTERM)."""
         if self.gate is not None:
@@ -286,6 +315,7 @@ class Relay(threading.Thread):
         self.join(timeout=2)
         self.fw.close()
         self.br.close()
+        self.nav.close()
         if self.tlog is not None:
             self.tlog.close()
 

@@ -58,6 +58,7 @@ from auv_hil.harness.ardusub_firmware import (
     defaults_file,
     firmware_params,
     free_instance,
+    nav_params,
 )
 from auv_hil.harness.ardusub_relay import Gate, JsonTap, Relay
 from auv_hil.harness.procs import service_cmd, service_env
@@ -91,6 +92,8 @@ class ArduSubSitlOptions:
     gate_states: int | None = 0              # hold the firmware while the bridge is more than
                                              # this many states behind (None: never; the Gate)
     on_tick: Callable[[float], None] | None = None   # scenario s so far, ~20 Hz (progress)
+    navigation: str | None = None            # "gps" or "dvl" (auv_hil.model.navigation);
+                                             # None: the scenario's default (else gps)
 
 
 def _cpus() -> tuple[int, int]:
@@ -176,6 +179,9 @@ class Session:
             raise ConfigError(f"vehicle {self.veh.name} has no [thrusters] table: ArduSub's "
                               "PWM cannot be mapped to a wrench")
         self.fw_path = check_firmware(opt.firmware)
+        nav = self.sc.navigation
+        self.navigation = opt.navigation or (nav.default if nav is not None else "gps")
+        self.nav_params = nav_params(self.navigation, nav)
         self.physics_cpu, self.bridge_cpu = _cpus()
         self.procs: dict[str, subprocess.Popen] = {}
         self.relay: Relay | None = None
@@ -221,18 +227,22 @@ class Session:
             plant_port = free_port()
             self.tap = JsonTap(json_port, plant_port)
             self.tap.start()
+        self.relay = Relay(opt.tlog, None if opt.gate_states is None
+                           else Gate(opt.gate_states))
+        self.relay.start()
+        lat, lon = HOME.split(",")[:2]
+        nav = (["--nav-out", f"udp://127.0.0.1:{self.relay.nav_port}", "--nav-origin",
+                f"{lat},{lon},0"] if self.navigation == "dvl" else [])
         plant = self._spawn("plant", service_cmd(
             "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
             f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
             str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
-            "--duration", str(sc.duration_s), "-v"),
+            "--duration", str(sc.duration_s), *nav, "-v"),
             self.physics_cpu, notify=True)
         self.notify.wait_ready(plant, "plant", 180)
-        self.relay = Relay(opt.tlog, None if opt.gate_states is None
-                           else Gate(opt.gate_states))
-        self.relay.start()
         self.start_bridge("bridge")
-        defaults = defaults_file(self.dir, self.veh.thrusters.frame_config, opt.extra_params)
+        defaults = defaults_file(self.dir, self.veh.thrusters.frame_config, opt.extra_params,
+                                 self.nav_params)
         fw = self._spawn("firmware", [
             str(self.fw_path), "--model", "JSON:127.0.0.1", "--speedup", f"{opt.speedup:g}",
             "--home", HOME, "--defaults", str(defaults), "-I", str(inst), "-w", "--serial0",
@@ -405,8 +415,9 @@ def _report(s: Session, wall: float) -> dict:
             "broached": broach, "min_depth_m": float(np.nanmin(rec["x"][:, 2])),
             "surface_s": ps.get("surface_s", 0.0),
             "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
+            "navigation": s.navigation,
             "firmware_params": firmware_params(s.veh.thrusters.frame_config,
-                                               s.opt.extra_params),
+                                               s.opt.extra_params, s.nav_params),
             "real_time_factor": ps["real_time_factor"], "wall_s": ps["loop_wall_s"],
             "session_wall_s": wall, "released_at_vehicle_s": ps["released_at_s"],
             "state_msgs": bs["states_received"], "cmd_msgs": bs["cmds_sent"],
@@ -436,7 +447,8 @@ def print_table(results: list[dict]) -> None:
         rm, fe, ee = r["rmse"], r["final_error"], r["estimator_error"]
         fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
         epos = None if ee["x_mm"] is None else max(ee["x_mm"], ee["y_mm"], ee["z_mm"])
-        print(f"| {r['controller']} | {r['scenario']} (ardusub-sitl) | {rm['x_mm']:.2f} / "
+        print(f"| {r['controller']} | {r['scenario']} (ardusub-sitl, {r['navigation']}) | "
+              f"{rm['x_mm']:.2f} / "
               f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {_mm(epos)} | "
               f"{fe['z_mm']:.2f} / {_mm(ee['z_mm'])} | "
               f"{fe['psi_mrad']:.2f} / {_mm(ee['psi_mrad'])} | "

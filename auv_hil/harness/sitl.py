@@ -40,6 +40,7 @@ class SitlOptions:
     speedup: float | None = None      # with ardusub_sitl: the firmware's --speedup
     ardusub_params: dict = field(default_factory=dict)   # with ardusub_sitl: firmware defaults
     progress: bool = False   # with ardusub_sitl: a bar of the scenario's seconds on stderr
+    navigation: str | None = None   # with ardusub_sitl: "gps" or "dvl" (None: the scenario's)
 
 
 def _impair_args(im: Impairment, seed_offset: int) -> list[str]:
@@ -117,7 +118,7 @@ def run_sitl(opt: SitlOptions) -> dict:
             return fw.run_ardusub_sitl(fw.ArduSubSitlOptions(
                 opt.ardusub_sitl, opt.controller, opt.scenario,
                 speedup=opt.speedup or fw.DEFAULT_SPEEDUP, tlog=opt.tlog, plot=opt.plot,
-                extra_params=dict(opt.ardusub_params),
+                extra_params=dict(opt.ardusub_params), navigation=opt.navigation,
                 on_tick=lambda t: done.update(min(max(t, 0.0), total) - done.n)))
     scenario = load_scenario(opt.scenario)
     port = free_port(socket.SOCK_DGRAM if opt.transport == "udp" else socket.SOCK_STREAM)

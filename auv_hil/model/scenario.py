@@ -14,6 +14,7 @@ import numpy as np
 
 from auv_hil.model.current import Current, current_from_section
 from auv_hil.model.motion import Motion, motion_from_section, moved, velocity
+from auv_hil.model.navigation import Navigation, navigation_from_section
 from auv_hil.model.tomlcheck import Section, builtin_names, data_file, load_toml
 
 
@@ -41,6 +42,9 @@ class Scenario:
     z = -origin_depth. 0 (the default): z is the depth."""
     motions: tuple[Motion, ...] = ()
     """The target's ``[[motion]]`` entries (``auv_hil.model.motion``)."""
+    navigation: Navigation | None = None
+    """The ``[navigation]`` table (``auv_hil.model.navigation``): the autopilot's sensors when
+    a firmware flies the scenario; None: the firmware's own (GPS)."""
 
     @property
     def surface_z(self) -> float:
@@ -122,10 +126,11 @@ def scenario_from_dict(data: dict, where: str) -> Scenario:
     noise = ins.boolean("noise", True)
     ins_rate = ins.number("rate_hz", 50.0, lo=0.0, lo_open=True)
     ins.done()
+    nav = navigation_from_section(top.section("navigation")) if top.has("navigation") else None
     top.done()
     return Scenario(name, vehicle, duration, Ts, rate, eta0, nu0, np.array(times),
                     np.array(etas), current, sigma, noise, ins_rate, seed, where, origin_depth,
-                    motions)
+                    motions, nav)
 
 
 def builtin_scenarios() -> list[str]:

@@ -34,6 +34,11 @@ from auv_hil.link.wire import dialect as d
 AXES = "XYZKMN"
 EXT_PITCH_ROLL = 0b11          # enabled_extensions: s (bit 0) and t (bit 1) carry data
 ARDUSUB_MODE_MANUAL = 19       # ArduSub custom_mode of MANUAL (pilot input to the mixer)
+ARDUSUB_MODE_GUIDED = 4        # ArduSub custom_mode of GUIDED (its own position controller)
+GUIDED_CONTROLLER = "ardusub-guided"   # the bridge's --controller that lets GUIDED fly
+# SET_POSITION_TARGET_LOCAL_NED type_mask: position and yaw used; velocity, acceleration and
+# yaw rate ignored (bits 3-5, 6-8, 11)
+TARGET_POS_YAW = 0b0000_1001_1111_1000
 DEFAULT_MANUAL_MAX = (800.0, 800.0, 800.0, 300.0, 300.0, 300.0)
 
 
@@ -86,3 +91,12 @@ def manual_control(target: int, axes: dict[str, int]) -> d.MAVLink_manual_contro
     """MANUAL_CONTROL with all six axes (pitch and roll through the extension fields)."""
     return d.MAVLink_manual_control_message(target, axes["x"], axes["y"], axes["z"], axes["r"],
                                             0, 0, EXT_PITCH_ROLL, axes["s"], axes["t"])
+
+
+def position_target(target_system: int, t_boot_ms: int, pos_ned, yaw: float):
+    """SET_POSITION_TARGET_LOCAL_NED (#84) of a fixed target: ``pos_ned`` (m, the vehicle's
+    local NED frame: relative to its EKF origin) and ``yaw`` (rad), MAV_FRAME_LOCAL_NED, as a
+    ground station sends it to GUIDED."""
+    return d.MAVLink_set_position_target_local_ned_message(
+        int(t_boot_ms) & 0xFFFFFFFF, target_system, 1, d.MAV_FRAME_LOCAL_NED, TARGET_POS_YAW,
+        *(float(v) for v in pos_ned), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(yaw), 0.0)
