@@ -51,6 +51,7 @@ from bridge.operator import Operator
 log = logging.getLogger("auv_hil.bridge")
 # A state beyond these is refused as absurd (m, m/s, rad/s): no AUV gets there.
 MAX_POSITION, MAX_SPEED, MAX_RATE = 1.0e5, 50.0, 50.0
+GUIDED_REPEAT_S = 1.0   # ardusub-guided: the same target again after this (vehicle s), as a GCS
 
 
 @dataclass
@@ -83,6 +84,7 @@ class BridgeService:
         self.model = model = Model.from_vehicle(veh)
         # ardusub-guided: no controller of ours; ArduSub's GUIDED flies the target we send
         self.guided = cfg.controller == GUIDED_CONTROLLER
+        self._guided_sent: tuple[float, np.ndarray] | None = None   # (vehicle s, target)
         self.ctrl = None if self.guided else make_controller(
             cfg.controller, model, self.sc.Ts, qp=cfg.qp, kernels=cfg.kernels)
         # every kernel compiled (or loaded) before the link comes up and READY=1 is sent
@@ -181,15 +183,23 @@ class BridgeService:
                 self.warn.warn("state", f"bridge: state refused: {exc}")
         return out
 
-    def _guided(self, st: msg.State) -> bytes:
-        """ardusub-guided: the target at the state's time, for ArduSub's GUIDED to fly."""
+    def _guided(self, st: msg.State) -> bytes | None:
+        """ardusub-guided: the target at the state's time, for ArduSub's GUIDED to fly, when it
+        changed and again each GUIDED_REPEAT_S of vehicle time (None in between: each new
+        target restarts GUIDED's path from where the vehicle is, so a 50 Hz stream of the same
+        target keeps it from ever getting going). The state is recorded either way."""
         t = st.t_usec / 1e6
         ref = self.reference(t)
         if self.rec is not None:
             self.rec.append(t, st.eta, st.nu, np.zeros(6), np.zeros(6))
+        last = self._guided_sent
+        if last is not None and np.array_equal(last[1], ref) and 0 <= t - last[0] < (
+                GUIDED_REPEAT_S):
+            return None
+        self._guided_sent = (t, ref.copy())
         return self.ep.codec.pack(self.link.target(st, ref))
 
-    def _compute(self, st: msg.State, delay: float = 0.0) -> bytes:
+    def _compute(self, st: msg.State, delay: float = 0.0) -> bytes | None:
         if self.guided:
             return self._guided(st)
         t = st.t_usec / 1e6
@@ -294,8 +304,9 @@ class BridgeService:
                 vt = self.vehicle_time()
                 if vt is not None and vt - st.t_usec / 1e6 > self.sc.Ts:
                     self.stats.stale_ticks += 1
-                self.ep.send_frame(self._compute(st, delay))
-                self.stats.cmds_sent += 1
+                if (frame := self._compute(st, delay)) is not None:
+                    self.ep.send_frame(frame)
+                    self.stats.cmds_sent += 1
                 if time.monotonic() - now > self.sc.Ts:
                     self.stats.deadline_misses += 1
             if newest is not None and time.monotonic() - newest_wall > self.cfg.state_timeout:

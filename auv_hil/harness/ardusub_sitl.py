@@ -62,6 +62,7 @@ from auv_hil.harness.ardusub_firmware import (
 )
 from auv_hil.harness.ardusub_relay import Gate, JsonTap, Relay
 from auv_hil.harness.procs import service_cmd, service_env
+from auv_hil.link.wire.ardusub import GUIDED_CONTROLLER
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.offline.closed_loop import AXES, RunLog, metrics
@@ -227,8 +228,10 @@ class Session:
             plant_port = free_port()
             self.tap = JsonTap(json_port, plant_port)
             self.tap.start()
-        self.relay = Relay(opt.tlog, None if opt.gate_states is None
-                           else Gate(opt.gate_states))
+        # no gate when ArduSub's GUIDED flies: the bridge only sends targets, and its own
+        # time costs the vehicle nothing
+        gate = opt.gate_states is not None and opt.controller != GUIDED_CONTROLLER
+        self.relay = Relay(opt.tlog, Gate(opt.gate_states) if gate else None)
         self.relay.start()
         lat, lon = HOME.split(",")[:2]
         nav = (["--nav-out", f"udp://127.0.0.1:{self.relay.nav_port}", "--nav-origin",
