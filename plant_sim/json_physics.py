@@ -96,7 +96,10 @@ class JsonPhysicsService:
             raise ConfigError(f"{cfg.listen}: cannot bind: {exc}") from None
         self.gcs = UdpSender(cfg.gcs) if cfg.gcs else None
         # --nav-out: the companion's DVL and dock fix to the firmware (plant_sim.nav_link)
-        self.nav = (NavLink(cfg.nav_out, self.sc.navigation, self.sc.seed, self.sc.eta0[:3],
+        # the fix is relative to the firmware's local frame: x, y from the start, z the depth
+        # below the surface (its estimator origin is at sea level, and its depth reads from it)
+        local = [self.sc.eta0[0], self.sc.eta0[1], -cfg.home_depth]
+        self.nav = (NavLink(cfg.nav_out, self.sc.navigation, self.sc.seed, local,
                             cfg.nav_origin) if cfg.nav_out else None)
         self.codec = Codec(cfg.sysid, cfg.compid)
         self.tlog = Tlog(cfg.tlog)

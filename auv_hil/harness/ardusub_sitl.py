@@ -204,14 +204,24 @@ class Session:
         self.procs[name] = p
         return p
 
+    def local_origin(self) -> np.ndarray:
+        """Where the firmware's local NED frame starts, in the scenario's frame (m): with GPS
+        the EKF sets its origin where the moored vehicle is (the scenario's start); with the
+        DVL set-up the companion sets it (SET_GPS_GLOBAL_ORIGIN at sea level) and the fix is
+        relative to the start, so x, y start there and z is the depth from the surface."""
+        o = np.array(self.sc.eta0[:3], float)
+        if self.navigation == "dvl":
+            o[2] = self.sc.surface_z
+        return o
+
     def start_bridge(self, tag: str) -> subprocess.Popen:
-        eta0 = self.sc.eta0
+        origin = self.local_origin()
         p = self._spawn(tag, service_cmd(
             "bridge", "--autopilot", "ardusub", "--controller", self.opt.controller,
             "--scenario", self.opt.scenario, "--connect",
             f"udp://127.0.0.1:{self.relay.bridge_port}", "--stats-json",
             str(self.dir / f"{tag}.json"), "--record", str(self.dir / f"{tag}.npz"),
-            "--local-origin", ",".join(f"{v:g}" for v in eta0[:3]), "-v",
+            "--local-origin", ",".join(f"{v:g}" for v in origin), "-v",
             *self.opt.bridge_args),
             self.bridge_cpu, notify=True)
         self.notify.wait_ready(p, tag, 180)
