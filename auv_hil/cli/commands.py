@@ -6,6 +6,7 @@ import argparse
 
 from auv_hil.controllers import PRESETS
 from auv_hil.errors import ConfigError
+from auv_hil.link.wire.ardusub import GUIDED_CONTROLLER
 from auv_hil.service.flags import floats, positive
 from auv_hil.service.progress import add_quiet_flag, wanted_by
 from auv_hil.service.runtime import write_json
@@ -43,10 +44,11 @@ def _run_simulate(args: argparse.Namespace) -> int:
 
 def _controller_list(text: str) -> list[str]:
     names = [n.strip() for n in text.split(",") if n.strip()]
-    bad = [n for n in names if n not in PRESETS]
+    bad = [n for n in names if n not in PRESETS and n != GUIDED_CONTROLLER]
     if not names or bad:
         raise argparse.ArgumentTypeError(
-            f"unknown controller {bad[0] if bad else text!r}; choose from {', '.join(PRESETS)}")
+            f"unknown controller {bad[0] if bad else text!r}; choose from "
+            f"{', '.join((*PRESETS, GUIDED_CONTROLLER))}")
     return names
 
 
@@ -145,6 +147,22 @@ def _campaign(sub) -> None:
                    "Latin hypercube")
     p.add_argument("--envelope-seed", type=int, default=0, metavar="SEED",
                    help="seed of the envelope sample (default 0)")
+    p.add_argument("--autopilot", choices=("auv-hil", "ardusub"), default="auv-hil",
+                   help="ardusub (with --ardusub-sitl or $AUV_HIL_ARDUSUB_SITL): the BlueROV2 "
+                   "envelope through ArduSub's own firmware, --envelope N cases (x, y +-3 m, "
+                   "z +-1 m never above 0.5 m depth, any heading, initial depth 0.5-5 m, "
+                   "currents <= 0.3 m/s) for each controller (ardusub-guided too) and "
+                   "--navigation set-up (auv_hil/harness/ardusub_campaign.py)")
+    p.add_argument("--ardusub-sitl", metavar="PATH",
+                   help="with --autopilot ardusub: the firmware (default $AUV_HIL_ARDUSUB_SITL)")
+    p.add_argument("-I", "--instances", type=int, default=2, metavar="N",
+                   help="with --autopilot ardusub: N firmware instances at once (ports 9002 + "
+                   "10 I, I = 1..N; default 2)")
+    p.add_argument("--navigation", type=_scenario_list, default=["gps", "dvl"],
+                   help="with --autopilot ardusub: the navigation set-ups, comma-separated "
+                   "(default gps,dvl)")
+    p.add_argument("--speedup", type=positive, metavar="N",
+                   help="with --autopilot ardusub: the firmware's --speedup (default 5)")
     p.add_argument("--tracking", type=int, metavar="N",
                    help="the tracking campaign: N moving docks (--scenario not needed)")
     p.add_argument("--tracking-seed", type=int, default=0, metavar="SEED",
@@ -183,6 +201,11 @@ def _run_campaign(args: argparse.Namespace) -> int:
             write_json(args.summary_json, {k: v for k, v in rep.items() if k != "runs"})
         print(tr.table(rep["tracking_summary"]))
         return 0
+    if args.autopilot == "ardusub":
+        return _run_firmware_campaign(args)
+    if GUIDED_CONTROLLER in args.controllers:
+        raise ConfigError(f"campaign: {GUIDED_CONTROLLER} is ArduSub's own controller: it "
+                          "needs --autopilot ardusub")
     if not args.scenario:
         raise ConfigError("campaign: give --scenario (or --tracking N)")
     vary = [parse_vary(v) for v in args.vary]
@@ -211,6 +234,44 @@ def _run_campaign(args: argparse.Namespace) -> int:
             env.divergence_map(rep, args.plot)
         else:
             plot(rep, args.plot)
+    return 0
+
+
+def _run_firmware_campaign(args: argparse.Namespace) -> int:
+    import sys
+
+    from auv_hil.harness import ardusub_campaign as fc
+    from auv_hil.harness.ardusub_firmware import check_firmware, firmware_path
+    from auv_hil.model.navigation import MODES
+    from auv_hil.service.runtime import write_json
+    fw = firmware_path(args.ardusub_sitl)
+    if not fw:
+        raise ConfigError("campaign --autopilot ardusub: give --ardusub-sitl PATH or set "
+                          "$AUV_HIL_ARDUSUB_SITL")
+    check_firmware(fw)
+    if args.envelope is None:
+        raise ConfigError("campaign --autopilot ardusub: give --envelope N (cases)")
+    bad = [n for n in args.navigation if n not in MODES]
+    if bad:
+        raise ConfigError(f"--navigation {bad[0]!r}: choose from {', '.join(MODES)}")
+    scenario = (args.scenario or ["bluerov2-docking"])[0]
+    total = args.envelope * len(args.controllers) * len(args.navigation)
+    done = [0]
+
+    def progress(row: dict) -> None:
+        done[0] += 1
+        if not args.quiet:
+            print(f"[{done[0]}/{total}] case {row['case']} {row['controller']} "
+                  f"{row['navigation']}: final {row['final_pos_mm']} mm, diverged "
+                  f"{row['diverged']}{' (' + row['error'] + ')' if row['error'] else ''}",
+                  file=sys.stderr, flush=True)
+
+    rep = fc.run_campaign(fw, scenario, args.controllers, args.navigation, args.envelope,
+                          args.envelope_seed, args.instances, args.speedup, progress)
+    write_json(args.json, rep)
+    if args.summary_json:
+        write_json(args.summary_json, {k: v for k, v in rep.items() if k != "runs"})
+    print(fc.table(rep))
     return 0
 
 

@@ -95,6 +95,8 @@ class ArduSubSitlOptions:
     on_tick: Callable[[float], None] | None = None   # scenario s so far, ~20 Hz (progress)
     navigation: str | None = None            # "gps" or "dvl" (auv_hil.model.navigation);
                                              # None: the scenario's default (else gps)
+    instance: int | None = None              # the firmware's -I (None: the first free one)
+    cpus: tuple[int, int] | None = None      # (physics', bridge's) CPU (None: _cpus())
 
 
 def _cpus() -> tuple[int, int]:
@@ -183,7 +185,7 @@ class Session:
         nav = self.sc.navigation
         self.navigation = opt.navigation or (nav.default if nav is not None else "gps")
         self.nav_params = nav_params(self.navigation, nav)
-        self.physics_cpu, self.bridge_cpu = _cpus()
+        self.physics_cpu, self.bridge_cpu = opt.cpus or _cpus()
         self.procs: dict[str, subprocess.Popen] = {}
         self.relay: Relay | None = None
         self.tap: JsonTap | None = None
@@ -231,7 +233,7 @@ class Session:
 
     def start(self) -> None:
         opt, sc = self.opt, self.sc
-        inst = free_instance()
+        inst = free_instance() if opt.instance is None else opt.instance
         json_port = JSON_PORT + 10 * inst
         if opt.json_tap:
             from auv_hil.harness.procs import free_port

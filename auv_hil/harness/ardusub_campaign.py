@@ -1,0 +1,220 @@
+"""``auv-hil campaign --autopilot ardusub --ardusub-sitl FW``: the BlueROV2 envelope flown
+through ArduSub's own firmware, several firmware instances at once.
+
+Cases (:func:`cases`, a scrambled Sobol' sample from ``scipy.stats.qmc``, seeded): from rest
+at the EKF's start (x = y = 0, heading 0) at an initial depth in [0.5, 5] m, a target
+x, y in [-3, 3] m, z in [-1, 1] m from the start but never shallower than 0.5 m (clipped), and
+a heading anywhere in (-pi, pi]; a constant current of speed in [0, 0.3] m/s at a direction in
+(-pi, pi] (body frame, the scenario files' convention). Each case is the base scenario (its
+vehicle, Ts, navigation) with these replaced, written as a TOML file, and runs
+``STEP_SETTLE_S`` longer than ``mpc1-robust``'s planned approach to it.
+
+Every case runs for every controller (``mpc1-robust``, ``ardusub-guided``, ...) and navigation
+set-up (``gps``, ``dvl``) on the same firmware: a session each
+(``auv_hil.harness.ardusub_sitl``), ``instances`` of them at once, on firmware instances
+1..N (ports 9002 + 10 I), alternating the CPU the firmware and plant share. The summary per
+(controller, navigation): median and p95 of the position RMSE (the 3-D RMS of the x, y, z
+RMSEs, mm) and of the final position error (worst axis, mm), the estimator's final error, and
+the divergence and broach rates. A session that fails is a diverged run with its reason.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import threading
+import tomllib
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from auv_hil.errors import ConfigError, ServiceError
+from auv_hil.model.scenario import load_scenario
+
+BOUNDS: dict[str, tuple[float, float]] = {
+    "ref_x": (-3.0, 3.0),            # m, from the start
+    "ref_y": (-3.0, 3.0),            # m
+    "ref_dz": (-1.0, 1.0),           # m, from the initial depth
+    "ref_psi": (-math.pi, math.pi),  # rad
+    "depth0": (0.5, 5.0),            # m, initial depth
+    "current": (0.0, 0.3),           # m/s
+    "current_dir": (-math.pi, math.pi),  # rad, body frame
+}
+MIN_DEPTH = 0.5         # m: no target shallower
+STEP_SETTLE_S = 20.0    # s after the planned approach (judged over its last 5 s)
+
+
+def cases(n: int, seed: int = 0) -> list[dict[str, float]]:
+    """n cases of the BlueROV2 envelope (module docstring), seeded."""
+    from scipy.stats import qmc
+
+    if n < 1:
+        raise ConfigError(f"campaign: give --envelope N >= 1 cases, got {n}")
+    eng = qmc.Sobol(d=len(BOUNDS), scramble=True, seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        u = eng.random(n)
+    lo, hi = zip(*BOUNDS.values(), strict=True)
+    out = []
+    for row in qmc.scale(u, lo, hi):
+        c = {k: float(v) for k, v in zip(BOUNDS, row, strict=True)}
+        c["ref_z"] = max(c["depth0"] + c["ref_dz"], MIN_DEPTH)
+        c["ref_psi"] = math.pi if c["ref_psi"] <= -math.pi else c["ref_psi"]   # (-pi, pi]
+        out.append(c)
+    return out
+
+
+def duration(case: dict[str, float]) -> float:
+    """Run length (s): ``mpc1-robust``'s planned approach to the case's target, plus
+    ``STEP_SETTLE_S``."""
+    from auv_hil.controllers.approach import ApproachPlan
+    from auv_hil.controllers.tuning import ApproachSettings
+
+    a = ApproachSettings()
+    start = np.array([0.0, 0.0, case["depth0"], 0.0, 0.0, 0.0])
+    goal = np.array([case["ref_x"], case["ref_y"], case["ref_z"], 0.0, 0.0, case["ref_psi"]])
+    plan = ApproachPlan(0.0, start, goal, np.broadcast_to(a.speed, (6,)),
+                        np.broadcast_to(a.accel, (6,)))
+    return plan.duration + STEP_SETTLE_S
+
+
+def case_toml(base: str, case: dict[str, float], i: int) -> str:
+    """The scenario file of case ``i``: the base scenario file's own text with the start, the
+    target, the current and the duration replaced."""
+    sc = load_scenario(base)
+    data = tomllib.loads(Path(sc.path).read_text())
+    v = case["current"]
+    cur = [v * math.cos(case["current_dir"]), v * math.sin(case["current_dir"]), 0.0]
+    lines = [f'name = "{sc.name}-case{i:03d}"', f'vehicle = "{sc.vehicle}"',
+             f"duration_s = {duration(case):.3f}", f"Ts = {sc.Ts!r}",
+             f"physics_rate_hz = {sc.physics_rate_hz!r}", f"seed = {sc.seed + i}",
+             "[initial]", f"eta = [0.0, 0.0, {case['depth0']!r}, 0.0, 0.0, 0.0]",
+             "nu = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "[[reference]]", "t = 0.0",
+             f"eta = [{case['ref_x']!r}, {case['ref_y']!r}, {case['ref_z']!r}, 0.0, 0.0, "
+             f"{case['ref_psi']!r}]",
+             "[current]", 'kind = "constant"', f"velocity = [{cur[0]!r}, {cur[1]!r}, 0.0]"]
+    if "ins" in data:
+        ins = data["ins"]
+        lines += ["[ins]", f"sigma = {list(ins['sigma'])!r}",
+                  f"noise = {str(ins['noise']).lower()}", f"rate_hz = {ins['rate_hz']!r}"]
+    if "navigation" in data:
+        lines += [_nav_toml(data["navigation"])]
+    return "\n".join(lines) + "\n"
+
+
+def _nav_toml(nav: dict) -> str:
+    def fig(d: dict) -> str:
+        src = d["source"].replace("\\", "\\\\").replace('"', '\\"')
+        return f'{{ value = {d["value"]!r}, unit = "{d["unit"]}", source = "{src}" }}'
+    out = ["[navigation]", f'default = "{nav["default"]}"', "[navigation.dvl]"]
+    out += [f"{k} = {fig(v)}" for k, v in nav["dvl"].items()]
+    out += ["[navigation.fix]", f'kind = "{nav["fix"]["kind"]}"']
+    out += [f"{k} = {fig(v)}" for k, v in nav["fix"].items() if k != "kind"]
+    return "\n".join(out)
+
+
+def _summary(rows: list[dict]) -> dict:
+    def stats(vals):
+        v = np.array([x for x in vals if x is not None and math.isfinite(x)], float)
+        if len(v) == 0:
+            return {"median": None, "p95": None}
+        return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95))}
+    ok = [r for r in rows if not r["diverged"]]
+    return {"cases": len(rows), "diverged": sum(r["diverged"] for r in rows),
+            "divergence_rate": sum(r["diverged"] for r in rows) / max(len(rows), 1),
+            "broached": sum(bool(r.get("broached")) for r in rows),
+            "rmse_mm": stats([r["rmse_pos_mm"] for r in ok]),
+            "final_mm": stats([r["final_pos_mm"] for r in ok]),
+            "estimator_mm": stats([r["estimator_pos_mm"] for r in ok])}
+
+
+def _row(res: dict, case_i: int, controller: str, navigation: str) -> dict:
+    rm, fe, ee = res["rmse"], res["final_error"], res["estimator_error"]
+    return {"case": case_i, "controller": controller, "navigation": navigation,
+            "rmse_pos_mm": math.sqrt(rm["x_mm"] ** 2 + rm["y_mm"] ** 2 + rm["z_mm"] ** 2),
+            "rmse_mm": {k: rm[k] for k in ("x_mm", "y_mm", "z_mm")},
+            "final_pos_mm": max(fe["x_mm"], fe["y_mm"], fe["z_mm"]),
+            "final_psi_mrad": fe["psi_mrad"],
+            "estimator_pos_mm": (None if ee["x_mm"] is None
+                                 else max(ee["x_mm"], ee["y_mm"], ee["z_mm"])),
+            "diverged": bool(res["diverged"]), "broached": bool(res["broached"]),
+            "speedup": res["real_time_factor"], "wall_s": res["session_wall_s"],
+            "error": None}
+
+
+def run_campaign(firmware: str, scenario: str, controllers: list[str], navigations: list[str],
+                 n: int, seed: int = 0, instances: int = 2, speedup: float | None = None,
+                 on_done=None) -> dict:
+    """Every case for every controller and navigation set-up (module docstring); the report:
+    ``cases``, ``runs`` (one row each) and ``summary`` (per controller and navigation)."""
+    from auv_hil.harness import ardusub_sitl as fw
+
+    if instances < 1:
+        raise ConfigError(f"campaign: -I/--instances must be >= 1, got {instances}")
+    pts = cases(n, seed)
+    cpus = fw._cpus()
+    jobs = [(i, c, nv) for i in range(n) for nv in navigations for c in controllers]
+    slots = list(range(instances))
+    lock = threading.Lock()
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory(prefix="auv-hil-fwcamp-") as tmp:
+        files = []
+        for i, c in enumerate(pts):
+            p = Path(tmp) / f"case{i:03d}.toml"
+            p.write_text(case_toml(scenario, c, i))
+            files.append(str(p))
+
+        def one(job):
+            i, ctrl, nv = job
+            with lock:
+                slot = slots.pop(0)
+            try:
+                physics, bridge = (cpus if slot % 2 == 0 else cpus[::-1])
+                opt = fw.ArduSubSitlOptions(
+                    firmware, controller=ctrl, scenario=files[i], navigation=nv,
+                    speedup=speedup or fw.DEFAULT_SPEEDUP, instance=1 + slot,
+                    cpus=(physics, bridge))
+                try:
+                    row = _row(fw.run_ardusub_sitl(opt), i, ctrl, nv)
+                except (ServiceError, OSError) as exc:
+                    row = {"case": i, "controller": ctrl, "navigation": nv, "diverged": True,
+                           "broached": False, "rmse_pos_mm": None, "final_pos_mm": None,
+                           "estimator_pos_mm": None, "error": str(exc)}
+            finally:
+                with lock:
+                    slots.append(slot)
+            with lock:
+                rows.append(row)
+                if on_done is not None:
+                    on_done(row)
+            return row
+
+        with ThreadPoolExecutor(max_workers=instances) as ex:
+            list(ex.map(one, jobs))
+    rows.sort(key=lambda r: (r["case"], r["navigation"], r["controller"]))
+    summary = [{"controller": c, "navigation": nv,
+                **_summary([r for r in rows if r["controller"] == c and r["navigation"] == nv])}
+               for nv in navigations for c in controllers]
+    return {"firmware": firmware, "scenario": scenario, "seed": seed, "instances": instances,
+            "bounds": {k: list(v) for k, v in BOUNDS.items()}, "min_depth_m": MIN_DEPTH,
+            "cases": pts, "runs": rows, "summary": summary}
+
+
+def _m(s: dict, k: str, fmt: str = ".1f") -> str:
+    v = s[k]
+    return " / ".join("n/a" if v[q] is None else format(v[q], fmt) for q in ("median", "p95"))
+
+
+def table(rep: dict) -> str:
+    """The campaign's table (markdown), a row per controller and navigation set-up."""
+    out = ["| controller | navigation | cases | RMSE mm (median / p95) | final error mm "
+           "(median / p95) | estimator error mm (median / p95) | diverged | broached |",
+           "|---|---|---|---|---|---|---|---|"]
+    for s in rep["summary"]:
+        out.append(f"| {s['controller']} | {s['navigation']} | {s['cases']} | "
+                   f"{_m(s, 'rmse_mm')} | {_m(s, 'final_mm', '.2f')} | "
+                   f"{_m(s, 'estimator_mm', '.2f')} | {s['divergence_rate']:.0%} | "
+                   f"{s['broached']} |")
+    return "\n".join(out)
