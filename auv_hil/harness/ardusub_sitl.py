@@ -70,7 +70,7 @@ from auv_hil.offline.metrics import broached_at
 
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
-DIVERGED_POS_M = 2.0
+DIVERGED_POS_M = 2.0    # m beyond the start's own offset from the target, on some axis
 
 
 @dataclass
@@ -417,7 +417,11 @@ def _report(s: Session, wall: float) -> dict:
                         "wall time to start")
     err = rec["x"][:, :3] - rec["ref"][:, :3]
     broach = broached_at(rec["x"], rec["ref"], ps["broach_z"]) is not None
-    diverged = bool(not np.all(np.isfinite(rec["x"])) or np.abs(err).max() > DIVERGED_POS_M
+    # diverged: more than DIVERGED_POS_M further from the target on some axis than it
+    # started (a step of 3 m starts 3 m off)
+    start_off = np.abs(err[0]) if len(err) and np.all(np.isfinite(err[0])) else np.zeros(3)
+    diverged = bool(not np.all(np.isfinite(rec["x"]))
+                    or (np.abs(err) - start_off).max() > DIVERGED_POS_M
                     or broach)
     relay = s.relay.counts
     arming = [(t, e) for t, e in s.relay.events if e in ("ARMED", "DISARMED")]
