@@ -11,8 +11,9 @@ vehicle, Ts, navigation) with these replaced, written as a TOML file, and runs
 
 Every case runs for every controller (``mpc1-robust``, ``ardusub-guided``, ...) and navigation
 set-up (``gps``, ``dvl``) on the same firmware: a session each
-(``auv_hil.harness.ardusub_sitl``), ``instances`` of them at once, on firmware instances
-1..N (ports 9002 + 10 I), alternating the CPU the firmware and plant share. The summary per
+(``auv_hil.harness.ardusub_sitl``), ``instances`` of them at once, each on a firmware instance
+I of its own (ports 9002 + 10 I; the first free ones), alternating the CPU the firmware and
+plant share. The summary per
 (controller, navigation): median and p95 of the position RMSE (the 3-D RMS of the x, y, z
 RMSEs, mm) and of the final position error (worst axis, mm), the estimator's final error, and
 the divergence and broach rates. A session that fails is a diverged run with its reason.
@@ -115,6 +116,19 @@ def _nav_toml(nav: dict) -> str:
     return "\n".join(out)
 
 
+def _instance(taken: set[int]) -> int:
+    """A firmware instance whose ports are free now and that none of our sessions holds (the
+    firmware binds its ports only once started; other work on the machine may hold some)."""
+    from auv_hil.harness.ardusub_firmware import free_instance
+
+    first = 1
+    while True:
+        inst = free_instance(first)
+        if inst not in taken:
+            return inst
+        first = inst + 1
+
+
 def _summary(rows: list[dict]) -> dict:
     def stats(vals):
         v = np.array([x for x in vals if x is not None and math.isfinite(x)], float)
@@ -157,6 +171,7 @@ def run_campaign(firmware: str, scenario: str, controllers: list[str], navigatio
     cpus = fw._cpus()
     jobs = [(i, c, nv) for i in range(n) for nv in navigations for c in controllers]
     slots = list(range(instances))
+    in_use: set[int] = set()          # firmware instances our sessions hold
     lock = threading.Lock()
     rows: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="auv-hil-fwcamp-") as tmp:
@@ -170,11 +185,13 @@ def run_campaign(firmware: str, scenario: str, controllers: list[str], navigatio
             i, ctrl, nv = job
             with lock:
                 slot = slots.pop(0)
+                inst = _instance(in_use)
+                in_use.add(inst)
             try:
                 physics, bridge = (cpus if slot % 2 == 0 else cpus[::-1])
                 opt = fw.ArduSubSitlOptions(
                     firmware, controller=ctrl, scenario=files[i], navigation=nv,
-                    speedup=speedup or fw.DEFAULT_SPEEDUP, instance=1 + slot,
+                    speedup=speedup or fw.DEFAULT_SPEEDUP, instance=inst,
                     cpus=(physics, bridge))
                 try:
                     row = _row(fw.run_ardusub_sitl(opt), i, ctrl, nv)
@@ -185,6 +202,7 @@ def run_campaign(firmware: str, scenario: str, controllers: list[str], navigatio
             finally:
                 with lock:
                     slots.append(slot)
+                    in_use.discard(inst)
             with lock:
                 rows.append(row)
                 if on_done is not None:
