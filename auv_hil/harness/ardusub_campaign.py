@@ -116,6 +116,15 @@ def _nav_toml(nav: dict) -> str:
     return "\n".join(out)
 
 
+START_TRIES = 3     # a session whose ports were taken meanwhile is started again
+
+
+def _start_failure(error: str | None) -> bool:
+    """Whether a session failed to start because a port it was given was taken meanwhile
+    (other work on the machine): that is no run, and it is tried again on another instance."""
+    return error is not None and "cannot bind" in error
+
+
 def _instance(taken: set[int]) -> int:
     """A firmware instance whose ports are free now and that none of our sessions holds (the
     firmware binds its ports only once started; other work on the machine may hold some)."""
@@ -182,6 +191,18 @@ def run_campaign(firmware: str, scenario: str, controllers: list[str], navigatio
             files.append(str(p))
 
         def one(job):
+            for attempt in range(START_TRIES):
+                row = attempt_one(job)
+                if not _start_failure(row.get("error")) or attempt == START_TRIES - 1:
+                    break
+            row["attempts"] = attempt + 1
+            with lock:
+                rows.append(row)
+                if on_done is not None:
+                    on_done(row)
+            return row
+
+        def attempt_one(job):
             i, ctrl, nv = job
             with lock:
                 slot = slots.pop(0)
@@ -203,10 +224,6 @@ def run_campaign(firmware: str, scenario: str, controllers: list[str], navigatio
                 with lock:
                     slots.append(slot)
                     in_use.discard(inst)
-            with lock:
-                rows.append(row)
-                if on_done is not None:
-                    on_done(row)
             return row
 
         with ThreadPoolExecutor(max_workers=instances) as ex:
