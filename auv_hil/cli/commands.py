@@ -162,7 +162,9 @@ def _campaign(sub) -> None:
                    help="with --autopilot ardusub: the navigation set-ups, comma-separated "
                    "(default gps,dvl)")
     p.add_argument("--speedup", type=positive, metavar="N",
-                   help="with --autopilot ardusub: the firmware's --speedup (default 5)")
+                   help="with --autopilot ardusub: the firmware's --speedup (default 5); each "
+                   "run is appended to JSON.runs.jsonl as it ends, and a campaign started "
+                   "again with the same cases runs only what that file lacks")
     p.add_argument("--tracking", type=int, metavar="N",
                    help="the tracking campaign: N moving docks (--scenario not needed)")
     p.add_argument("--tracking-seed", type=int, default=0, metavar="SEED",
@@ -262,12 +264,14 @@ def _run_firmware_campaign(args: argparse.Namespace) -> int:
         done[0] += 1
         if not args.quiet:
             print(f"[{done[0]}/{total}] case {row['case']} {row['controller']} "
-                  f"{row['navigation']}: final {row['final_pos_mm']} mm, diverged "
-                  f"{row['diverged']}{' (' + row['error'] + ')' if row['error'] else ''}",
+                  f"{row['navigation']}: RMSE {row['rmse_pos_mm']} mm, final "
+                  f"{row['final_pos_mm']} mm, diverged {row['diverged']}, broached "
+                  f"{row['broached']}{' (' + row['error'] + ')' if row['error'] else ''}",
                   file=sys.stderr, flush=True)
 
     rep = fc.run_campaign(fw, scenario, args.controllers, args.navigation, args.envelope,
-                          args.envelope_seed, args.instances, args.speedup, progress)
+                          args.envelope_seed, args.instances, args.speedup, progress,
+                          runs_file=args.json + ".runs.jsonl")
     write_json(args.json, rep)
     if args.summary_json:
         write_json(args.summary_json, {k: v for k, v in rep.items() if k != "runs"})

@@ -16,12 +16,16 @@ I of its own (ports 9002 + 10 I; the first free ones), alternating the CPU the f
 plant share. The summary per
 (controller, navigation): median and p95 of the position RMSE (the 3-D RMS of the x, y, z
 RMSEs, mm) and of the final position error (worst axis, mm), the estimator's final error, and
-the divergence and broach rates. A session that fails is a diverged run with its reason.
+the divergence and broach rates. A session that fails (a port taken, a process that would not
+start: no run) is listed with its error and counted apart (``failed_sessions``), never as a
+divergence.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
 import tempfile
 import threading
 import tomllib
@@ -125,6 +129,14 @@ def _start_failure(error: str | None) -> bool:
     return error is not None and "cannot bind" in error
 
 
+def _load_rows(path: str) -> list[dict]:
+    """The rows a campaign appended to ``path`` (none if it does not exist)."""
+    p = Path(path)
+    if not p.exists():
+        return []
+    return [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
+
+
 def _instance(taken: set[int]) -> int:
     """A firmware instance whose ports are free now and that none of our sessions holds (the
     firmware binds its ports only once started; other work on the machine may hold some)."""
@@ -144,8 +156,11 @@ def _summary(rows: list[dict]) -> dict:
         if len(v) == 0:
             return {"median": None, "p95": None}
         return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95))}
+    failed = [r for r in rows if r.get("error") is not None]
+    rows = [r for r in rows if r.get("error") is None]
     ok = [r for r in rows if not r["diverged"]]
-    return {"cases": len(rows), "diverged": sum(r["diverged"] for r in rows),
+    return {"cases": len(rows), "failed_sessions": len(failed),
+            "diverged": sum(r["diverged"] for r in rows),
             "divergence_rate": sum(r["diverged"] for r in rows) / max(len(rows), 1),
             "broached": sum(bool(r.get("broached")) for r in rows),
             "rmse_mm": stats([r["rmse_pos_mm"] for r in ok]),
@@ -169,9 +184,11 @@ def _row(res: dict, case_i: int, controller: str, navigation: str) -> dict:
 
 def run_campaign(firmware: str, scenario: str, controllers: list[str], navigations: list[str],
                  n: int, seed: int = 0, instances: int = 2, speedup: float | None = None,
-                 on_done=None) -> dict:
+                 on_done=None, runs_file: str | None = None) -> dict:
     """Every case for every controller and navigation set-up (module docstring); the report:
-    ``cases``, ``runs`` (one row each) and ``summary`` (per controller and navigation)."""
+    ``cases``, ``runs`` (one row each) and ``summary`` (per controller and navigation). With
+    ``runs_file`` each row is appended there as it ends (JSON lines), and the runs it already
+    holds (same cases: same n and seed) are not run again: a campaign cut short resumes."""
     from auv_hil.harness import ardusub_sitl as fw
 
     if instances < 1:
@@ -179,10 +196,14 @@ def run_campaign(firmware: str, scenario: str, controllers: list[str], navigatio
     pts = cases(n, seed)
     cpus = fw._cpus()
     jobs = [(i, c, nv) for i in range(n) for nv in navigations for c in controllers]
+    done_rows = _load_rows(runs_file) if runs_file else []
+    done = {(r["case"], r["controller"], r["navigation"]) for r in done_rows
+            if r.get("error") is None}
+    jobs = [j for j in jobs if j not in done]
     slots = list(range(instances))
     in_use: set[int] = set()          # firmware instances our sessions hold
     lock = threading.Lock()
-    rows: list[dict] = []
+    rows: list[dict] = [r for r in done_rows if r.get("error") is None]
     with tempfile.TemporaryDirectory(prefix="auv-hil-fwcamp-") as tmp:
         files = []
         for i, c in enumerate(pts):
@@ -198,6 +219,9 @@ def run_campaign(firmware: str, scenario: str, controllers: list[str], navigatio
             row["attempts"] = attempt + 1
             with lock:
                 rows.append(row)
+                if runs_file:
+                    with open(runs_file, "a") as fh:
+                        fh.write(json.dumps(row) + "\n")
                 if on_done is not None:
                     on_done(row)
             return row
@@ -216,10 +240,11 @@ def run_campaign(firmware: str, scenario: str, controllers: list[str], navigatio
                     cpus=(physics, bridge))
                 try:
                     row = _row(fw.run_ardusub_sitl(opt), i, ctrl, nv)
-                except (ServiceError, OSError) as exc:
-                    row = {"case": i, "controller": ctrl, "navigation": nv, "diverged": True,
-                           "broached": False, "rmse_pos_mm": None, "final_pos_mm": None,
-                           "estimator_pos_mm": None, "error": str(exc)}
+                except (ServiceError, OSError, subprocess.SubprocessError) as exc:
+                    # the session failed (no run): counted apart from divergence
+                    row = {"case": i, "controller": ctrl, "navigation": nv, "diverged": None,
+                           "broached": None, "rmse_pos_mm": None, "final_pos_mm": None,
+                           "estimator_pos_mm": None, "error": f"{type(exc).__name__}: {exc}"}
             finally:
                 with lock:
                     slots.append(slot)

@@ -327,7 +327,10 @@ class Session:
         fw = self.procs.get("firmware")
         if fw is not None and fw.poll() is None:  # SIGKILL: it has nothing to save (its eeprom
             fw.kill()                             # is wiped at the next start), and SIGTERM
-            fw.wait(timeout=5)                    # took it 3-5 s
+            try:                                  # took it 3-5 s
+                fw.wait(timeout=5)
+            except subprocess.TimeoutExpired:     # killed, not yet reaped on a loaded machine:
+                pass                              # the run's result stands
         end_process(self.procs.get("plant"), 5.0)
         if self.relay is not None:
             self.relay.close()
