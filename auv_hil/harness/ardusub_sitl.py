@@ -23,6 +23,13 @@ even when one dies:
 * the bridge, ``auv-hil bridge --autopilot ardusub`` with ``--local-origin`` at the scenario's
   start (where the moored vehicle is when the EKF sets its origin), on the other CPU.
 
+With ``controller = "ardusub-guided"`` the bridge sends the target (SET_POSITION_TARGET_LOCAL_NED)
+and ArduSub's GUIDED flies, with no gate. ``navigation`` (``auv_hil.model.navigation``):
+"gps" is SITL's simulated GPS; "dvl" turns it off and the plant, as the companion computer
+(``--nav-out`` to a third port of the relay), sends the scenario's DVL and dock fix, with the
+estimator's sources set to ExternalNav (``ardusub_firmware.nav_params``); the firmware's local
+z is then the depth, and the bridge's ``--local-origin`` says so.
+
 The run ends when the plant has run the scenario (it starts at the first thrust after arming).
 The report is that of ``auv-hil sitl`` (RMSE, final error from the plant's truth) plus
 ``estimator_error``: ArduSub's estimate (as the bridge received it) against the truth, mean
