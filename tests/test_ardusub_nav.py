@@ -224,3 +224,19 @@ def test_guided_on_the_dvl_set_up_holds_the_estimate_within_10_mm():
     assert relay["from_companion"] > 0
     ee = r["estimator_error"]
     assert max(ee["x_mm"], ee["y_mm"], ee["z_mm"]) <= 10.0, ee
+
+
+def test_two_sessions_never_hold_the_same_firmware_instance():
+    from auv_hil.harness.ardusub_firmware import InstanceLock
+    a = InstanceLock(150)
+    b = InstanceLock(150)
+    try:
+        assert a.instance != b.instance and a.instance >= 150
+    finally:
+        a.release()
+        b.release()
+    c = InstanceLock(150)
+    try:
+        assert c.instance == a.instance           # released: free again
+    finally:
+        c.release()

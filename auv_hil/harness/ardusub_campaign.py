@@ -179,6 +179,10 @@ def _row(res: dict, case_i: int, controller: str, navigation: str) -> dict:
                                  else max(ee["x_mm"], ee["y_mm"], ee["z_mm"])),
             "diverged": bool(res["diverged"]), "broached": bool(res["broached"]),
             "speedup": res["real_time_factor"], "wall_s": res["session_wall_s"],
+            # a second firmware on our plant's port shows here (restarts, gaps, refusals)
+            "plant": {k: res["services"]["plant"].get(k) for k in
+                      ("restarts", "frames_gap", "refused", "resends")},
+            "estimator_missing": res.get("estimator_missing"),
             "error": None}
 
 

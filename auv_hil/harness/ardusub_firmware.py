@@ -101,7 +101,33 @@ def _port_free(port: int, kind: int, host: str) -> bool:
             return False
 
 
-def free_instance(first: int = 1, last: int = 200) -> int:
+class InstanceLock:
+    """An instance number held for a session's lifetime across processes: an exclusive
+    ``flock`` on ``$TMPDIR/auv-hil-ardusub-I.lock``. A port check alone leaves a window (the
+    firmware binds its ports only once started) in which two sessions pick the same I, and two
+    firmwares then send their servo packets to one plant (issue 21)."""
+
+    def __init__(self, first: int = 1, last: int = 200) -> None:
+        import fcntl
+        import tempfile
+        for i in range(first, last):
+            fh = open(Path(tempfile.gettempdir()) / f"auv-hil-ardusub-{i}.lock", "w")
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                fh.close()
+                continue
+            if free_instance(i, i + 1, raise_=False) == i:
+                self.instance, self._fh = i, fh
+                return
+            fh.close()
+        raise ServiceError("ardusub sitl: no free SITL instance (ports 9002/5501/5760 + 10 I)")
+
+    def release(self) -> None:
+        self._fh.close()
+
+
+def free_instance(first: int = 1, last: int = 200, raise_: bool = True) -> int | None:
     """An instance number I whose firmware ports (JSON 9002 + 10 I, RC in 5501 + 10 I,
     SERIAL0 5760 + 10 I) are free now."""
     for i in range(first, last):
@@ -109,4 +135,6 @@ def free_instance(first: int = 1, last: int = 200) -> int:
                 and _port_free(RCIN_PORT + 10 * i, socket.SOCK_DGRAM, "0.0.0.0")
                 and _port_free(SERIAL0_TCP + 10 * i, socket.SOCK_STREAM, "127.0.0.1")):
             return i
+    if not raise_:
+        return None
     raise ServiceError("ardusub sitl: no free SITL instance (ports 9002/5501/5760 + 10 I)")

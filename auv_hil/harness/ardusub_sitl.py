@@ -61,10 +61,10 @@ from auv_hil.errors import ConfigError, ServiceError
 from auv_hil.harness.ardusub_firmware import (
     HOME,
     JSON_PORT,
+    InstanceLock,
     check_firmware,
     defaults_file,
     firmware_params,
-    free_instance,
     nav_params,
 )
 from auv_hil.harness.ardusub_relay import Gate, JsonTap, Relay
@@ -102,7 +102,8 @@ class ArduSubSitlOptions:
     on_tick: Callable[[float], None] | None = None   # scenario s so far, ~20 Hz (progress)
     navigation: str | None = None            # "gps" or "dvl" (auv_hil.model.navigation);
                                              # None: the scenario's default (else gps)
-    instance: int | None = None              # the firmware's -I (None: the first free one)
+    instance: int | None = None              # the first firmware -I to try (None: 1); the
+                                             # session holds its I (InstanceLock)
     cpus: tuple[int, int] | None = None      # (physics', bridge's) CPU (None: _cpus())
 
 
@@ -199,6 +200,7 @@ class Session:
         self.notify = NotifySocket(run_dir / "notify.sock")
         self.notify.start()
         self.failsafe: dict = {}
+        self.instance_lock: InstanceLock | None = None
 
     def _spawn(self, name: str, cmd: list[str], cpu: int, cwd: Path | None = None,
                notify: bool = False) -> subprocess.Popen:
@@ -240,7 +242,8 @@ class Session:
 
     def start(self) -> None:
         opt, sc = self.opt, self.sc
-        inst = free_instance() if opt.instance is None else opt.instance
+        self.instance_lock = InstanceLock(opt.instance or 1)   # held until close()
+        inst = self.instance_lock.instance
         json_port = JSON_PORT + 10 * inst
         if opt.json_tap:
             from auv_hil.harness.procs import free_port
@@ -344,6 +347,8 @@ class Session:
         if self.tap is not None:
             self.tap.close()
         self.notify.close()
+        if self.instance_lock is not None:
+            self.instance_lock.release()
 
 
 def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
