@@ -35,6 +35,7 @@ from auv_hil.link.records import RecordStream, save_npz_atomic
 from auv_hil.link.screen import FrameScreen
 from auv_hil.link.wire import dialect as d
 from auv_hil.link.wire import messages as msg
+from auv_hil.link.wire.ardusub import GUIDED_CONTROLLER
 from auv_hil.model.dynamics import Model
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
@@ -50,6 +51,7 @@ from bridge.operator import Operator
 log = logging.getLogger("auv_hil.bridge")
 # A state beyond these is refused as absurd (m, m/s, rad/s): no AUV gets there.
 MAX_POSITION, MAX_SPEED, MAX_RATE = 1.0e5, 50.0, 50.0
+GUIDED_REPEAT_S = 1.0   # ardusub-guided: the same target again after this (vehicle s), as a GCS
 
 
 @dataclass
@@ -80,12 +82,16 @@ class BridgeService:
                      if cfg.autopilot == "ardusub"
                      else NativeLink(cfg.target_system, cfg.target_component))
         self.model = model = Model.from_vehicle(veh)
-        self.ctrl = make_controller(cfg.controller, model, self.sc.Ts, qp=cfg.qp,
-                                    kernels=cfg.kernels)
+        # ardusub-guided: no controller of ours; ArduSub's GUIDED flies the target we send
+        self.guided = cfg.controller == GUIDED_CONTROLLER
+        self._guided_sent: tuple[float, np.ndarray] | None = None   # (vehicle s, target)
+        self.ctrl = None if self.guided else make_controller(
+            cfg.controller, model, self.sc.Ts, qp=cfg.qp, kernels=cfg.kernels)
         # every kernel compiled (or loaded) before the link comes up and READY=1 is sent
-        warm_up(self.ctrl, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
+        if self.ctrl is not None:
+            warm_up(self.ctrl, self.sc.eta0, self.sc.nu0, self.sc.eta_ref(0.0))
         self._t_now = 0.0   # vehicle time of the state being served (for fault windows)
-        if cfg.inject_qp_failure:
+        if cfg.inject_qp_failure and self.ctrl is not None:
             self.ctrl.inject_qp_failure(lambda: any(
                 a <= self._t_now < a + dur for a, dur in cfg.inject_qp_failure))
         self.predict = Predictor(model, kernels=cfg.kernels, surface_z=self.sc.surface_z)
@@ -177,7 +183,25 @@ class BridgeService:
                 self.warn.warn("state", f"bridge: state refused: {exc}")
         return out
 
-    def _compute(self, st: msg.State, delay: float = 0.0) -> bytes:
+    def _guided(self, st: msg.State) -> bytes | None:
+        """ardusub-guided: the target at the state's time, for ArduSub's GUIDED to fly, when it
+        changed and again each GUIDED_REPEAT_S of vehicle time (None in between: each new
+        target restarts GUIDED's path from where the vehicle is, so a 50 Hz stream of the same
+        target keeps it from ever getting going). The state is recorded either way."""
+        t = st.t_usec / 1e6
+        ref = self.reference(t)
+        if self.rec is not None:
+            self.rec.append(t, st.eta, st.nu, np.zeros(6), np.zeros(6))
+        last = self._guided_sent
+        if last is not None and np.array_equal(last[1], ref) and 0 <= t - last[0] < (
+                GUIDED_REPEAT_S):
+            return None
+        self._guided_sent = (t, ref.copy())
+        return self.ep.codec.pack(self.link.target(st, ref))
+
+    def _compute(self, st: msg.State, delay: float = 0.0) -> bytes | None:
+        if self.guided:
+            return self._guided(st)
         t = st.t_usec / 1e6
         self._t_now = t
         t0 = time.perf_counter()
@@ -223,7 +247,8 @@ class BridgeService:
             self.stats.plant_resets += 1
             log.warning("bridge: state time went back (%d -> %d us): plant restarted, "
                         "controller reset", self._last_t, st.t_usec)
-            self.ctrl.reset()
+            if self.ctrl is not None:
+                self.ctrl.reset()
             self._applied = np.zeros(6)
             kind = "reset"
         self._last_t = st.t_usec
@@ -279,8 +304,9 @@ class BridgeService:
                 vt = self.vehicle_time()
                 if vt is not None and vt - st.t_usec / 1e6 > self.sc.Ts:
                     self.stats.stale_ticks += 1
-                self.ep.send_frame(self._compute(st, delay))
-                self.stats.cmds_sent += 1
+                if (frame := self._compute(st, delay)) is not None:
+                    self.ep.send_frame(frame)
+                    self.stats.cmds_sent += 1
                 if time.monotonic() - now > self.sc.Ts:
                     self.stats.deadline_misses += 1
             if newest is not None and time.monotonic() - newest_wall > self.cfg.state_timeout:

@@ -23,6 +23,13 @@ even when one dies:
 * the bridge, ``auv-hil bridge --autopilot ardusub`` with ``--local-origin`` at the scenario's
   start (where the moored vehicle is when the EKF sets its origin), on the other CPU.
 
+With ``controller = "ardusub-guided"`` the bridge sends the target (SET_POSITION_TARGET_LOCAL_NED)
+and ArduSub's GUIDED flies, with no gate. ``navigation`` (``auv_hil.model.navigation``):
+"gps" is SITL's simulated GPS; "dvl" turns it off and the plant, as the companion computer
+(``--nav-out`` to a third port of the relay), sends the scenario's DVL and dock fix, with the
+estimator's sources set to ExternalNav (``ardusub_firmware.nav_params``); the firmware's local
+z is then the depth, and the bridge's ``--local-origin`` says so.
+
 The run ends when the plant has run the scenario (it starts at the first thrust after arming).
 The report is that of ``auv-hil sitl`` (RMSE, final error from the plant's truth) plus
 ``estimator_error``: ArduSub's estimate (as the bridge received it) against the truth, mean
@@ -54,13 +61,15 @@ from auv_hil.errors import ConfigError, ServiceError
 from auv_hil.harness.ardusub_firmware import (
     HOME,
     JSON_PORT,
+    InstanceLock,
     check_firmware,
     defaults_file,
     firmware_params,
-    free_instance,
+    nav_params,
 )
 from auv_hil.harness.ardusub_relay import Gate, JsonTap, Relay
 from auv_hil.harness.procs import service_cmd, service_env
+from auv_hil.link.wire.ardusub import GUIDED_CONTROLLER
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
 from auv_hil.offline.closed_loop import AXES, RunLog, metrics
@@ -68,7 +77,7 @@ from auv_hil.offline.metrics import broached_at
 
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
-DIVERGED_POS_M = 2.0
+DIVERGED_POS_M = 2.0    # m beyond the start's own offset from the target, on some axis
 
 
 @dataclass
@@ -91,6 +100,11 @@ class ArduSubSitlOptions:
     gate_states: int | None = 0              # hold the firmware while the bridge is more than
                                              # this many states behind (None: never; the Gate)
     on_tick: Callable[[float], None] | None = None   # scenario s so far, ~20 Hz (progress)
+    navigation: str | None = None            # "gps" or "dvl" (auv_hil.model.navigation);
+                                             # None: the scenario's default (else gps)
+    instance: int | None = None              # the first firmware -I to try (None: 1); the
+                                             # session holds its I (InstanceLock)
+    cpus: tuple[int, int] | None = None      # (physics', bridge's) CPU (None: _cpus())
 
 
 def _cpus() -> tuple[int, int]:
@@ -176,13 +190,17 @@ class Session:
             raise ConfigError(f"vehicle {self.veh.name} has no [thrusters] table: ArduSub's "
                               "PWM cannot be mapped to a wrench")
         self.fw_path = check_firmware(opt.firmware)
-        self.physics_cpu, self.bridge_cpu = _cpus()
+        nav = self.sc.navigation
+        self.navigation = opt.navigation or (nav.default if nav is not None else "gps")
+        self.nav_params = nav_params(self.navigation, nav)
+        self.physics_cpu, self.bridge_cpu = opt.cpus or _cpus()
         self.procs: dict[str, subprocess.Popen] = {}
         self.relay: Relay | None = None
         self.tap: JsonTap | None = None
         self.notify = NotifySocket(run_dir / "notify.sock")
         self.notify.start()
         self.failsafe: dict = {}
+        self.instance_lock: InstanceLock | None = None
 
     def _spawn(self, name: str, cmd: list[str], cpu: int, cwd: Path | None = None,
                notify: bool = False) -> subprocess.Popen:
@@ -197,14 +215,24 @@ class Session:
         self.procs[name] = p
         return p
 
+    def local_origin(self) -> np.ndarray:
+        """Where the firmware's local NED frame starts, in the scenario's frame (m): with GPS
+        the EKF sets its origin where the moored vehicle is (the scenario's start); with the
+        DVL set-up the companion sets it (SET_GPS_GLOBAL_ORIGIN at sea level) and the fix is
+        relative to the start, so x, y start there and z is the depth from the surface."""
+        o = np.array(self.sc.eta0[:3], float)
+        if self.navigation == "dvl":
+            o[2] = self.sc.surface_z
+        return o
+
     def start_bridge(self, tag: str) -> subprocess.Popen:
-        eta0 = self.sc.eta0
+        origin = self.local_origin()
         p = self._spawn(tag, service_cmd(
             "bridge", "--autopilot", "ardusub", "--controller", self.opt.controller,
             "--scenario", self.opt.scenario, "--connect",
             f"udp://127.0.0.1:{self.relay.bridge_port}", "--stats-json",
             str(self.dir / f"{tag}.json"), "--record", str(self.dir / f"{tag}.npz"),
-            "--local-origin", ",".join(f"{v:g}" for v in eta0[:3]), "-v",
+            "--local-origin", ",".join(f"{v:g}" for v in origin), "-v",
             *self.opt.bridge_args),
             self.bridge_cpu, notify=True)
         self.notify.wait_ready(p, tag, 180)
@@ -214,25 +242,32 @@ class Session:
 
     def start(self) -> None:
         opt, sc = self.opt, self.sc
-        inst = free_instance()
+        self.instance_lock = InstanceLock(opt.instance or 1)   # held until close()
+        inst = self.instance_lock.instance
         json_port = JSON_PORT + 10 * inst
         if opt.json_tap:
             from auv_hil.harness.procs import free_port
             plant_port = free_port()
             self.tap = JsonTap(json_port, plant_port)
             self.tap.start()
+        # no gate when ArduSub's GUIDED flies: the bridge only sends targets, and its own
+        # time costs the vehicle nothing
+        gate = opt.gate_states is not None and opt.controller != GUIDED_CONTROLLER
+        self.relay = Relay(opt.tlog, Gate(opt.gate_states) if gate else None)
+        self.relay.start()
+        lat, lon = HOME.split(",")[:2]
+        nav = (["--nav-out", f"udp://127.0.0.1:{self.relay.nav_port}", "--nav-origin",
+                f"{lat},{lon},0"] if self.navigation == "dvl" else [])
         plant = self._spawn("plant", service_cmd(
             "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
             f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
             str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
-            "--duration", str(sc.duration_s), "-v"),
+            "--duration", str(sc.duration_s), *nav, "-v"),
             self.physics_cpu, notify=True)
         self.notify.wait_ready(plant, "plant", 180)
-        self.relay = Relay(opt.tlog, None if opt.gate_states is None
-                           else Gate(opt.gate_states))
-        self.relay.start()
         self.start_bridge("bridge")
-        defaults = defaults_file(self.dir, self.veh.thrusters.frame_config, opt.extra_params)
+        defaults = defaults_file(self.dir, self.veh.thrusters.frame_config, opt.extra_params,
+                                 self.nav_params)
         fw = self._spawn("firmware", [
             str(self.fw_path), "--model", "JSON:127.0.0.1", "--speedup", f"{opt.speedup:g}",
             "--home", HOME, "--defaults", str(defaults), "-I", str(inst), "-w", "--serial0",
@@ -302,13 +337,18 @@ class Session:
         fw = self.procs.get("firmware")
         if fw is not None and fw.poll() is None:  # SIGKILL: it has nothing to save (its eeprom
             fw.kill()                             # is wiped at the next start), and SIGTERM
-            fw.wait(timeout=5)                    # took it 3-5 s
+            try:                                  # took it 3-5 s
+                fw.wait(timeout=5)
+            except subprocess.TimeoutExpired:     # killed, not yet reaped on a loaded machine:
+                pass                              # the run's result stands
         end_process(self.procs.get("plant"), 5.0)
         if self.relay is not None:
             self.relay.close()
         if self.tap is not None:
             self.tap.close()
         self.notify.close()
+        if self.instance_lock is not None:
+            self.instance_lock.release()
 
 
 def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
@@ -392,7 +432,11 @@ def _report(s: Session, wall: float) -> dict:
                         "wall time to start")
     err = rec["x"][:, :3] - rec["ref"][:, :3]
     broach = broached_at(rec["x"], rec["ref"], ps["broach_z"]) is not None
-    diverged = bool(not np.all(np.isfinite(rec["x"])) or np.abs(err).max() > DIVERGED_POS_M
+    # diverged: more than DIVERGED_POS_M further from the target on some axis than it
+    # started (a step of 3 m starts 3 m off)
+    start_off = np.abs(err[0]) if len(err) and np.all(np.isfinite(err[0])) else np.zeros(3)
+    diverged = bool(not np.all(np.isfinite(rec["x"]))
+                    or (np.abs(err) - start_off).max() > DIVERGED_POS_M
                     or broach)
     relay = s.relay.counts
     arming = [(t, e) for t, e in s.relay.events if e in ("ARMED", "DISARMED")]
@@ -405,8 +449,9 @@ def _report(s: Session, wall: float) -> dict:
             "broached": broach, "min_depth_m": float(np.nanmin(rec["x"][:, 2])),
             "surface_s": ps.get("surface_s", 0.0),
             "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
+            "navigation": s.navigation,
             "firmware_params": firmware_params(s.veh.thrusters.frame_config,
-                                               s.opt.extra_params),
+                                               s.opt.extra_params, s.nav_params),
             "real_time_factor": ps["real_time_factor"], "wall_s": ps["loop_wall_s"],
             "session_wall_s": wall, "released_at_vehicle_s": ps["released_at_s"],
             "state_msgs": bs["states_received"], "cmd_msgs": bs["cmds_sent"],
@@ -436,7 +481,8 @@ def print_table(results: list[dict]) -> None:
         rm, fe, ee = r["rmse"], r["final_error"], r["estimator_error"]
         fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
         epos = None if ee["x_mm"] is None else max(ee["x_mm"], ee["y_mm"], ee["z_mm"])
-        print(f"| {r['controller']} | {r['scenario']} (ardusub-sitl) | {rm['x_mm']:.2f} / "
+        print(f"| {r['controller']} | {r['scenario']} (ardusub-sitl, {r['navigation']}) | "
+              f"{rm['x_mm']:.2f} / "
               f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {_mm(epos)} | "
               f"{fe['z_mm']:.2f} / {_mm(ee['z_mm'])} | "
               f"{fe['psi_mrad']:.2f} / {_mm(ee['psi_mrad'])} | "
