@@ -56,12 +56,32 @@ from auv_hil.service.runtime import StopFlag, write_stats
 from auv_hil.service.sdnotify import Notifier
 from auv_hil.sim.integrator import QuatRK4
 from plant_sim.config import PlantConfig
+from plant_sim.json_frame import (
+    KINDS,
+    OK,
+    PART_START,
+    PART_TEXT,
+    REPLY_BYTES,
+    decode,
+    encode,
+    serve,
+)
 from plant_sim.json_kernel import SENSORS, sensors, still_sensors
-from plant_sim.json_protocol import BadPacket, ServoPacket, check_pwm, encode_reply, parse_servo
+from plant_sim.json_protocol import BadPacket, check_pwm, encode_reply, encode_servo, parse_servo
 from plant_sim.record import Trajectory
 
 log = logging.getLogger("plant_sim.json")
 MAX_DATAGRAM = 2048
+
+
+def _why(data: bytes, status: int, n: int, lo: float, hi: float) -> BadPacket:
+    """Why the compiled check refused ``data`` (status ``status``), in the Python parser's words
+    (its kind and text)."""
+    try:
+        check_pwm(parse_servo(data), n, lo, hi)
+    except BadPacket as exc:
+        return exc
+    return BadPacket(KINDS[status], "refused by the compiled check")   # the two disagree
 
 
 class JsonPhysicsService:
@@ -108,20 +128,41 @@ class JsonPhysicsService:
         self._t_last: float | None = None
         self._gcs_hb = -1e9            # firmware time of the last heartbeat to the GCS
         self._sens = np.empty(SENSORS)
+        # the compiled frame (plant_sim.json_frame) unless the numpy reference was asked for
+        self._fast = cfg.kernels == "compiled"
+        self._n_thr = self.th.n
+        self._pwm = np.zeros(self.th.n, np.int64)
+        self._thr = np.array([self.th.pwm_neutral, self.th.pwm_half_range, self.th.deadband,
+                              self.th.max_thrust, float(self.th.curve == "quadratic")])
+        self._tau = np.zeros(6)
+        self._buf = np.empty(REPLY_BYTES, np.uint8)
         self._restart()
         # compile (or load) the kernels before the firmware's clock starts
         s1, _ = self.rk4.steps(self.s0, np.zeros(6), 0.0, 1e-3, 1)
         sensors(self.s0, s1, 1e-3, self._sens)
+        if self._fast:
+            self._warm_up()
 
     # -- state --------------------------------------------------------------------------------
+    def _warm_up(self) -> None:
+        """Load the compiled frame's kernels (a frame computed and thrown away)."""
+        decode(encode_servo(1200, 1, [1500] * self.th.n), self.th.n, self._lo, self._hi,
+               self._pwm)
+        serve(1, 1200, 1, self._pwm, self._thr, self.th.A, self.rk4._p, self.rk4._c,
+              self.s0, 0.0, self.broach_z, self._home, np.empty(13), np.empty(SENSORS),
+              np.empty(6), PART_TEXT, PART_START, self._buf)
+        encode(1, 1200, self.sens, self._home, PART_TEXT, PART_START, self._buf)
+
     def _restart(self) -> None:
         """Back to the scenario's start, moored, waiting for the firmware's first frame."""
         self.s = self.s0.copy()
+        self._s_next = self.s0.copy()
         self.last_fc: int | None = None
         self.last_reply: bytes | None = None
         self.moored = True
         self.release_fc: int | None = None
         self.k = 0                       # control instants recorded so far
+        self._t_record = 0.0             # scenario s of the next (k * Ts)
         self.tau = np.zeros(6)
         self.sens = still_sensors(self.s)
         self._gcs_next = 0.0
@@ -149,13 +190,20 @@ class JsonPhysicsService:
     def handle(self, data: bytes) -> bytes | None:
         """The reply to one datagram, or None if it was refused (counted)."""
         self.counts["packets"] += 1
-        try:
-            pkt = parse_servo(data)
-            check_pwm(pkt, self.th.n, self._lo, self._hi)
-        except BadPacket as exc:
-            self._refuse(exc)
-            return None
-        fc = pkt.frame_count
+        if self._fast:
+            status, rate, fc = decode(data, self._n_thr, self._lo, self._hi, self._pwm)
+            if status != OK:
+                self._refuse(_why(data, status, self.th.n, self._lo, self._hi))
+                return None
+            pwm = self._pwm
+        else:
+            try:
+                pkt = parse_servo(data)
+                check_pwm(pkt, self.th.n, self._lo, self._hi)
+            except BadPacket as exc:
+                self._refuse(exc)
+                return None
+            fc, rate, pwm = pkt.frame_count, pkt.frame_rate, pkt.pwm[:self.th.n]
         if self.last_fc is not None and fc < self.last_fc:
             self.counts["restarts"] += 1
             log.warning("plant: frame count went back (%d -> %d): the firmware restarted; "
@@ -170,46 +218,72 @@ class JsonPhysicsService:
             self.warn.warn("gap", f"plant: missed {steps - 1} input frame(s) (got {fc}, "
                            f"after {self.last_fc})")
         self.last_fc = fc
-        self.frame_rate = pkt.frame_rate
-        self._step(pkt, steps)
-        pos = self.s[:3] + self._home
-        pos[2] = max(pos[2], 0.0)   # the pressure sensor at the surface: 1 atm, never less
-        self.last_reply = encode_reply(fc / pkt.frame_rate, self.sens, pos)
+        self.frame_rate = rate
+        self.last_reply = self._step(fc, rate, pwm, steps)
         return self.last_reply
 
-    def _step(self, pkt: ServoPacket, steps: int) -> None:
-        th, rate = self.th, pkt.frame_rate
-        pwm = pkt.pwm[:th.n]
+    def _reply(self, fc: int, rate: int) -> bytes:
+        """The reply of frame fc with the present state and sensors."""
+        pos = self.s[:3] + self._home
+        pos[2] = max(pos[2], 0.0)   # the pressure sensor at the surface: 1 atm, never less
+        if not self._fast:
+            return encode_reply(fc / rate, self.sens, pos)
+        return self._buf[:encode(fc, rate, self.sens, pos, PART_TEXT, PART_START,
+                                 self._buf)].tobytes()
+
+    def _step(self, fc: int, rate: int, pwm, steps: int) -> bytes:
+        """Step the vehicle to frame fc (``steps`` frames of 1/rate s) under the pulses ``pwm``
+        (us); the reply."""
+        th = self.th
         if self.moored:
             if self.cfg.release == "never" or (self.cfg.release == "thrust" and not any(
-                    p and abs(p - th.pwm_neutral) >= th.deadband for p in pwm)):
-                return
+                    p and abs(p - th.pwm_neutral) >= th.deadband for p in pwm[:th.n])):
+                return self._reply(fc, rate)
             self.moored = False
-            self.release_fc = pkt.frame_count - 1   # the frame before: scenario t = 0
+            self.release_fc = fc - 1   # the frame before: scenario t = 0
             log.warning("plant: released at firmware frame %d (%.3f s): the scenario starts",
                         self.release_fc, self.release_fc / rate)
-            self._record(0, pkt.frame_count - 1, rate)
-        self.tau = th.wrench(pwm)
+            self._record(0, fc - 1, rate)
         dt = 1.0 / rate
-        t0 = self.scenario_time(self.last_fc, rate) - steps * dt
-        for i in range(steps):
-            t = t0 + i * dt
-            s1, done = self.rk4.steps(self.s, self.tau, t, dt, 1)
-            if not done:
+        t0 = self.scenario_time(fc, rate) - steps * dt
+        if self._fast:
+            done, surfaced, nb = serve(fc, rate, steps, pwm, self._thr, self.th.A,
+                                       self.rk4._p, self.rk4._c, self.s, t0, self.broach_z,
+                                       self._home, self._s_next, self._sens, self._tau,
+                                       PART_TEXT, PART_START, self._buf)
+            self.tau = self._tau
+            self.counts["frames"] += done
+            self.surface_s += surfaced * dt
+            self.s, self._s_next = self._s_next, self.s
+            if done != steps:
                 raise ServiceError(f"plant: the state became non-finite at scenario "
-                                   f"t = {t:.3f} s: {self.x!r}")
-            sensors(self.s, s1, dt, self._sens)
-            self.s = s1
-            if s1[2] < self.broach_z:
-                self.surface_s += dt
-            self.counts["frames"] += 1
+                                   f"t = {t0 + done * dt:.3f} s: {self.x!r}")
+            reply = self._buf[:nb].tobytes()
+        else:
+            self.tau = th.wrench(pwm)
+            for i in range(steps):
+                t = t0 + i * dt
+                s1, done = self.rk4.steps(self.s, self.tau, t, dt, 1)
+                if not done:
+                    raise ServiceError(f"plant: the state became non-finite at scenario "
+                                       f"t = {t:.3f} s: {self.x!r}")
+                sensors(self.s, s1, dt, self._sens)
+                self.s = s1
+                if s1[2] < self.broach_z:
+                    self.surface_s += dt
+                self.counts["frames"] += 1
         self.sens = self._sens
-        t = self.scenario_time(self.last_fc, rate)
-        while not self.done and t >= (self.k) * self.sc.Ts - 0.5 / rate:
-            self._record(self.k, self.last_fc, rate)
+        if not self._fast:
+            reply = self._reply(fc, rate)
+        t = (fc - self.release_fc) / rate
+        if t >= self._t_record - 0.5 / rate:
+            while not self.done and t >= self.k * self.sc.Ts - 0.5 / rate:
+                self._record(self.k, fc, rate)
+            self._t_record = self.k * self.sc.Ts
         if self.gcs is not None and t >= self._gcs_next:
             self._gcs_next = t + 1.0 / self.cfg.gcs_rate_hz
-            self._send_truth(self.last_fc / rate)
+            self._send_truth(fc / rate)
+        return reply
 
     def _record(self, k: int, fc: int, rate: int) -> None:
         self.trajectory.state(k, self.x, self.sc.eta_ref(k * self.sc.Ts))
