@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import socket
 import time
 from pathlib import Path
@@ -67,6 +68,7 @@ from plant_sim.json_frame import (
     serve,
 )
 from plant_sim.json_kernel import SENSORS, sensors, still_sensors
+from plant_sim.json_loop import HANDED_BACK, HIST_US, RX_BYTES, prepare_socket, run_frames, sender
 from plant_sim.json_protocol import BadPacket, check_pwm, encode_reply, encode_servo, parse_servo
 from plant_sim.record import Trajectory
 
@@ -140,6 +142,9 @@ class JsonPhysicsService:
         # compile (or load) the kernels before the firmware's clock starts
         s1, _ = self.rk4.steps(self.s0, np.zeros(6), 0.0, 1e-3, 1)
         sensors(self.s0, s1, 1e-3, self._sens)
+        self._loop = {"rx": np.zeros(RX_BYTES, np.uint8), "addr": np.zeros(16, np.uint8),
+                      "addrlen": np.zeros(1, np.uint32), "ts": np.zeros(2, np.int64),
+                      "st": np.zeros(8, np.int64), "hist": np.zeros(HIST_US, np.int64)}
         if self._fast:
             self._warm_up()
 
@@ -152,6 +157,15 @@ class JsonPhysicsService:
               self.s0, 0.0, self.broach_z, self._home, np.empty(13), np.empty(SENSORS),
               np.empty(6), PART_TEXT, PART_START, self._buf)
         encode(1, 1200, self.sens, self._home, PART_TEXT, PART_START, self._buf)
+        L = self._loop
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as idle:   # nothing comes
+            idle.bind(("127.0.0.1", 0))
+            prepare_socket(idle, 0.001)
+            run_frames(idle.fileno(), L["rx"], L["addr"], L["addrlen"], L["ts"], self._n_thr,
+                       self._lo, self._hi, self._pwm, self._thr, self.th.A, self.rk4._p,
+                       self.rk4._c, self.s0.copy(), np.empty(13), self.broach_z, self._home,
+                       np.empty(SENSORS), np.empty(6), PART_TEXT, PART_START, self._buf,
+                       L["st"].copy(), L["hist"])
 
     def _restart(self) -> None:
         """Back to the scenario's start, moored, waiting for the firmware's first frame."""
@@ -313,22 +327,11 @@ class JsonPhysicsService:
         gc.collect()
         gc.freeze()
         gc.disable()    # no reference cycles are made per frame; a gen-2 pass is a stall
-        sock, recv, send = self.sock, self.sock.recvfrom, self.sock.sendto
-        sock.settimeout(0.2)
         try:
-            while not self.stop and not self.done:
-                self.notify.tick(self.status_line)
-                try:
-                    data, addr = recv(MAX_DATAGRAM)
-                except TimeoutError:
-                    continue
-                t1 = time.perf_counter()
-                reply = self.handle(data)
-                if reply is not None:
-                    send(reply, addr)
-                    if self._t_first is None and not self.moored:
-                        self._t_first = time.monotonic()
-                    self.frame_s.record(time.perf_counter() - t1)
+            if self._fast:
+                self._serve_compiled()
+            else:
+                self._serve()
             self._t_last = time.monotonic()
         finally:
             if gc_was:
@@ -341,6 +344,70 @@ class JsonPhysicsService:
             self.trajectory.finish(max(self.k - 1, 0))
             self.close()
         return stats
+
+    def _serve(self) -> None:
+        """The loop in Python (the numpy reference): every datagram through ``handle``."""
+        recv = self.sock.recvfrom
+        self.sock.settimeout(0.2)
+        while not self.stop and not self.done:
+            self.notify.tick(self.status_line)
+            try:
+                data, addr = recv(MAX_DATAGRAM)
+            except TimeoutError:
+                continue
+            self._answer(data, addr)
+
+    def _answer(self, data: bytes, addr) -> None:
+        t1 = time.perf_counter()
+        reply = self.handle(data)
+        if reply is not None:
+            self.sock.sendto(reply, addr)
+            if self._t_first is None and not self.moored:
+                self._t_first = time.monotonic()
+            self.frame_s.record(time.perf_counter() - t1)
+
+    def _serve_compiled(self) -> None:
+        """The loop with its plain frames compiled (``plant_sim.json_loop``): whatever the
+        compiled loop hands back goes through ``handle`` here, with every rule."""
+        prepare_socket(self.sock, 0.2)
+        L = self._loop
+        st = L["st"]
+        while not self.stop and not self.done:
+            self.notify.tick(self.status_line)
+            rate = self.frame_rate or 0
+            st[0] = -2 if self.last_fc is None else self.last_fc
+            st[1] = rate
+            if self.moored or not rate:
+                st[2], st[3] = 0, -1                     # every frame to handle()
+            else:
+                st[2] = self.release_fc
+                limit = self._t_record - 0.5 / rate
+                if self.gcs is not None:
+                    limit = min(limit, self._gcs_next)
+                st[3] = self.release_fc + math.floor(limit * rate) - 2
+            st[4] = st[5] = 0
+            why = run_frames(self.sock.fileno(), L["rx"], L["addr"], L["addrlen"], L["ts"],
+                             self._n_thr, self._lo, self._hi, self._pwm, self._thr, self.th.A,
+                             self.rk4._p, self.rk4._c, self.s, self._s_next, self.broach_z,
+                             self._home, self._sens, self._tau, PART_TEXT, PART_START,
+                             self._buf, st, L["hist"])
+            if st[4]:
+                n = int(st[4])
+                self.counts["packets"] += n
+                self.counts["frames"] += n
+                self.surface_s += int(st[5]) / rate
+                self.last_fc = int(st[0])
+                self.last_reply = self._buf[:st[6]].tobytes()
+                self.tau, self.sens = self._tau, self._sens
+                self._fold_hist()
+            if why == HANDED_BACK:
+                self._answer(L["rx"][:st[7]].tobytes(), sender(L["addr"]))
+
+    def _fold_hist(self) -> None:
+        hist = self._loop["hist"]
+        for us in np.flatnonzero(hist):
+            self.frame_s.record_n((us + 0.5) * 1e-6, int(hist[us]))
+        hist[:] = 0
 
     def close(self) -> None:
         self.sock.close()

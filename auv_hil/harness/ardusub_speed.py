@@ -33,6 +33,7 @@ from auv_hil.link.wire import dialect as d
 SETTLE_S = 3.0          # wall s left out at the start
 SPEEDUP_ASKED = 200.0   # the firmware's --speedup: above any ceiling here, so the loop is the limit
 PHYSICS = ("vectored_6dof", "json")
+FRAME_HZ = 1200         # ArduSub's physics frame rate (its SITL asks for 1200 Hz)
 
 
 def _vehicle_clock(sock: socket.socket, wall_s: float) -> list[tuple[float, float]]:
@@ -50,6 +51,13 @@ def _vehicle_clock(sock: socket.socket, wall_s: float) -> list[tuple[float, floa
             if m.get_type() in ("ATTITUDE", "SYSTEM_TIME"):
                 pts.append((time.monotonic(), m.time_boot_ms / 1e3))
     return pts
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time (s) of process ``pid`` so far (/proc/PID/stat)."""
+    with open(f"/proc/{pid}/stat", "rb") as fh:
+        f = fh.read().rsplit(b")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def firmware_speed(firmware: str, physics: str = "json", wall_s: float = 10.0,
@@ -82,7 +90,7 @@ def firmware_speed(firmware: str, physics: str = "json", wall_s: float = 10.0,
                 plant = subprocess.Popen(service_cmd(
                     "plant", "--profile", "ardupilot-json", "--scenario", scenario, "--listen",
                     f"udp://127.0.0.1:{JSON_PORT + 10 * inst}", "--release", "start",
-                    "--duration", "1e6", "--stats-json", str(run / "plant.json")),
+                    "--duration", "600", "--stats-json", str(run / "plant.json")),
                     env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, preexec_fn=pin)
                 procs.append(plant)
                 notify.wait_ready(plant, "plant", 180)
@@ -93,7 +101,10 @@ def firmware_speed(firmware: str, physics: str = "json", wall_s: float = 10.0,
                 f"udpclient:127.0.0.1:{sock.getsockname()[1]}", "--serial1", "none",
                 "--serial2", "none"], cwd=run, stdout=subprocess.DEVNULL,
                 stderr=subprocess.STDOUT, preexec_fn=pin))
-            pts = _vehicle_clock(sock, wall_s)
+            early = _vehicle_clock(sock, SETTLE_S)
+            cpu0 = [_cpu_s(p.pid) for p in procs]
+            pts = _vehicle_clock(sock, wall_s - SETTLE_S)
+            cpu = [_cpu_s(p.pid) - c for p, c in zip(procs, cpu0, strict=True)]
         finally:
             for p in reversed(procs):
                 if p is procs[-1]:
@@ -103,12 +114,16 @@ def firmware_speed(firmware: str, physics: str = "json", wall_s: float = 10.0,
                     end_process(p)
             notify.close()
             sock.close()
-    sel = [q for q in pts if pts and q[0] >= pts[0][0] + SETTLE_S]
-    if len(sel) < 2:
-        raise RuntimeError(f"firmware speed ({physics}): only {len(pts)} clock samples in "
-                           f"{wall_s:g} s: the firmware did not run")
-    return {"physics": physics, "speedup": (sel[-1][1] - sel[0][1]) / (sel[-1][0] - sel[0][0]),
-            "wall_s": sel[-1][0] - sel[0][0], "vehicle_s": sel[-1][1] - sel[0][1]}
+    if len(pts) < 2 or not early:
+        raise RuntimeError(f"firmware speed ({physics}): only {len(early) + len(pts)} clock "
+                           f"samples in {wall_s:g} s: the firmware did not run")
+    start = early[-1]
+    vehicle = pts[-1][1] - start[1]
+    frames = vehicle * FRAME_HZ
+    names = ["physics", "firmware"] if physics == "json" else ["firmware"]
+    return {"physics": physics, "speedup": vehicle / (pts[-1][0] - start[0]),
+            "wall_s": pts[-1][0] - start[0], "vehicle_s": vehicle,
+            "cpu_us_per_frame": {k: v / frames * 1e6 for k, v in zip(names, cpu, strict=True)}}
 
 
 def compare_speeds(firmware: str, rounds: int = 2, wall_s: float = 10.0) -> dict:
@@ -119,7 +134,10 @@ def compare_speeds(firmware: str, rounds: int = 2, wall_s: float = 10.0) -> dict
         b = firmware_speed(firmware, "vectored_6dof", wall_s)
         j = firmware_speed(firmware, "json", wall_s)
         rows.append({"builtin": b["speedup"], "json": j["speedup"],
-                     "ratio": j["speedup"] / b["speedup"]})
+                     "ratio": j["speedup"] / b["speedup"],
+                     "cpu_us_per_frame": {"builtin": b["cpu_us_per_frame"]["firmware"],
+                                          **{f"json_{k}": v for k, v in
+                                             j["cpu_us_per_frame"].items()}}})
     return {"rounds": rows, "loadavg": os.getloadavg(),
             "json_min": min(r["json"] for r in rows),
             "ratio_min": min(r["ratio"] for r in rows)}

@@ -55,6 +55,20 @@ class DurationHistogram:
         self._sum_s += v
         self.min_s, self.max_s = min(self.min_s, v), max(self.max_s, v)
 
+    def record_n(self, seconds: float, n: int) -> None:
+        """Add ``n`` samples of the same duration (s): a histogram folded in."""
+        if n <= 0:
+            return
+        if not math.isfinite(seconds):
+            self.nonfinite += n
+            return
+        v = min(max(seconds, 0.0), self.highest_s)
+        self.clamped += n * (v != seconds)
+        self._h.record_value(int(round(v / RESOLUTION_S)), n)
+        self.count += n
+        self._sum_s += n * v
+        self.min_s, self.max_s = min(self.min_s, v), max(self.max_s, v)
+
     def quantile(self, q: float) -> float | None:
         """The q-quantile (0 <= q <= 1) in seconds, within 0.1 %; None when empty."""
         if self.count == 0:
