@@ -58,10 +58,11 @@ def decode(data, n_thr, lo, hi, pwm):
     ``len(pwm)`` pulses (us) into ``pwm``. status OK, or the first check that failed."""
     nb = len(data)
     if nb < 8:
-        return SHORT, 0, 0
-    magic = data[0] | (data[1] << 8)
-    rate = data[2] | (data[3] << 8)
-    fc = data[4] | (data[5] << 8) | (data[6] << 16) | (np.int64(data[7]) << 24)
+        return SHORT, np.int64(0), np.int64(0)
+    magic = np.int64(data[0]) | (np.int64(data[1]) << 8)
+    rate = np.int64(data[2]) | (np.int64(data[3]) << 8)
+    fc = (np.int64(data[4]) | (np.int64(data[5]) << 8) | (np.int64(data[6]) << 16)
+          | (np.int64(data[7]) << 24))
     if magic == MAGIC_16:
         n = 16
     elif magic == MAGIC_32:
@@ -73,7 +74,7 @@ def decode(data, n_thr, lo, hi, pwm):
     if rate == 0:
         return RATE, rate, fc
     for i in range(n):
-        v = data[8 + 2 * i] | (data[9 + 2 * i] << 8)
+        v = np.int64(data[8 + 2 * i]) | (np.int64(data[9 + 2 * i]) << 8)
         if (i < n_thr and v != 0 and not lo <= v <= hi) or v > PWM_MAX:
             return PWM_RANGE, rate, fc
         if i < len(pwm):

@@ -11,7 +11,8 @@ from auv_hil.controllers.mpc1 import MPC1
 from auv_hil.controllers.mpc2 import MPC2
 from auv_hil.controllers.mpc3 import MPC3
 from auv_hil.controllers.pid import PID
-from auv_hil.controllers.tuning import PRESETS, MPCTuning, PIDTuning
+from auv_hil.controllers.scaling import scale_tuning
+from auv_hil.controllers.tuning import PRESETS, VEHICLE_SCALED, MPCTuning, PIDTuning
 from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
 
@@ -24,13 +25,17 @@ __all__ = ["ApproachController", "Controller", "StepInfo", "MPC1", "MPC2", "MPC3
 def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
                     kernels: str = "compiled", **overrides) -> Controller:
     """Build a controller from a preset name (``mpc1``, ``mpc1-robust``, ``mpc2``, ``mpc3``) for
-    the control period Ts (s), optionally overriding the QP backend and tuning fields
+    the control period Ts (s) -- a preset in ``VEHICLE_SCALED`` carried over to the model's
+    vehicle and Ts (``auv_hil.controllers.scaling``) -- optionally overriding the QP backend and
+    tuning fields
     (:class:`MPCTuning`). ``kernels="numpy"`` gives the numpy reference instead of the
     compiled path (``auv_hil.model.packing.KERNELS``). An unknown name or tuning field raises
     :class:`ConfigError`."""
     if name not in PRESETS:
         raise ConfigError(f"unknown controller {name!r}; choose one of {', '.join(PRESETS)}")
     algo, tuning = PRESETS[name]
+    if name in VEHICLE_SCALED:      # the weights and limits for this vehicle and Ts
+        tuning = scale_tuning(tuning, model, Ts, *VEHICLE_SCALED[name])
     if qp is not None and isinstance(tuning, MPCTuning):   # the PID solves no QP
         overrides["qp"] = qp
     if overrides:

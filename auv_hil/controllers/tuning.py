@@ -124,6 +124,12 @@ MPC1_ROBUST = MPC1_PAPER.with_(R=(5e-4, 1e-4, 1e-4, 0.2, 2.5e-4, 2.5e-4),
 MPC2_APPROACH = MPC2_PAPER.with_(approach=ApproachSettings())
 MPC3_APPROACH = MPC3_PAPER.with_(approach=ApproachSettings())
 
+# Presets whose weights and limits follow the vehicle and the control period
+# (auv_hil.controllers.scaling, eqs. S1-S2): name -> (the vehicle and the Ts it was tuned on).
+# mpc1-robust is given above as tuned on the Naminow-D at Ts = 0.1 s (max-current), and there
+# it is used exactly as written.
+VEHICLE_SCALED: dict[str, tuple[str, float]] = {"mpc1-robust": ("naminow-d", 0.1)}
+
 PRESETS: dict[str, tuple[str, MPCTuning | PIDTuning]] = {
     "mpc1": ("mpc1", MPC1_PAPER),
     "mpc1-robust": ("mpc1", MPC1_ROBUST),
