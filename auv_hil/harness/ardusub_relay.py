@@ -62,7 +62,8 @@ def _sysid(frame: bytes) -> int:
 
 GATE_MAX_HOLD_S = 2.0      # wall s: a hold this long lets the firmware go (under the bridge's
                            # 3 s heartbeat timeout)
-GATE_QUIET_S = 0.003       # wall s: a hold this old asks whether the bridge sleeps
+GATE_QUIET_S = 0.0005      # wall s: a hold this old asks whether the bridge sleeps (a bridge
+                           # woken by the state shows "R" at once: sleeping, it has let it by)
 GATE_QUIET_NO_PID_S = 0.03  # wall s: without its pid, a bridge this long quiet sleeps
 
 
@@ -273,6 +274,9 @@ class Relay(threading.Thread):
                         self.counts["to_bridge" if from_fw else "to_firmware"] += 1
                     except OSError:
                         pass
+            if ready and self.gate is not None and self.gate.held_at is not None:
+                with self.lock:      # a command that ends a hold lets go at once, not at the
+                    self.gate.poll()  # next select's timeout
 
     def disable_gate(self) -> None:
         """Let the firmware run free for good (the run is ending: it must see its SIGTERM)."""
