@@ -51,6 +51,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
+	$(BIN)/python bench/ardusub_speed.py
 	$(BIN)/auv-hil soak --pairs 8 --duration 300 --json bench/soak.json
 	$(BIN)/auv-hil soak --find-max --duration 60 --json bench/soak-max.json
 
