@@ -33,13 +33,13 @@ def test_a_mismatched_controller_model_of_the_reference_keeps_the_weights():
 
 
 @pytest.mark.parametrize("Ts", [0.02, 0.05, 0.1])
-def test_the_bluerov2_weights_price_the_same_wrench_rate_per_inertia(Ts):
+def test_the_bluerov2_weights_price_the_same_acceleration_change_per_move(Ts):
     ref = _model("naminow-d")
     br = _model("bluerov2-heavy")
     t = scale_tuning(MPC1_ROBUST, br, Ts, "naminow-d", 0.1)
-    # (S1): R M_RB^2 Ts^2 is the reference's on every axis
-    lhs = np.array(t.R) * np.diag(br.M_RB) ** 2 * Ts ** 2
-    rhs = np.array(MPC1_ROBUST.R) * np.diag(ref.M_RB) ** 2 * 0.1 ** 2
+    # (S1): R M_RB^2 is the reference's on every axis, at every Ts
+    lhs = np.array(t.R) * np.diag(br.M_RB) ** 2
+    rhs = np.array(MPC1_ROBUST.R) * np.diag(ref.M_RB) ** 2
     np.testing.assert_allclose(lhs, rhs, rtol=1e-12)
     # (S2): the limits in proportion to what the thrusters give on each axis
     c, c_ref = thrust_capacity(br.vehicle), thrust_capacity(ref.vehicle)

@@ -2,19 +2,20 @@
 carried over to another vehicle and period (``tuning.VEHICLE_SCALED`` names which presets, and
 where each was tuned).
 
-With the reference vehicle's rigid-body inertia M_RB,ref and control period Ts_ref, for a
-vehicle of rigid-body inertia M_RB (Fossen 2011, eq. 3.44: diag m, m, m, Ix, Iy, Iz about the
+With the reference vehicle's rigid-body inertia M_RB,ref (tuned at control period Ts_ref), for
+a vehicle of rigid-body inertia M_RB (Fossen 2011, eq. 3.44: diag m, m, m, Ix, Iy, Iz about the
 body origin) at control period Ts:
 
-* the move weights, per axis i (the cost trades Q e^2 against R dtau^2 per move; the move that
-  changes the acceleration by one m/s^2 is M_ii times larger, and a wrench rate taken in moves
-  of Ts each is Ts times smaller per move)::
+* the move weights, per axis i (the cost trades Q e^2 over N outputs against R dtau^2 over Nu
+  moves; the move that changes the acceleration by one m/s^2 is M_ii times larger)::
 
-      R_i = R_ref,i * (M_RB,ref,ii / M_RB,ii)^2 * (Ts_ref / Ts)^2          (S1)
+      R_i = R_ref,i * (M_RB,ref,ii / M_RB,ii)^2                            (S1)
 
-  so that R_i dtau_i^2 prices the same rate of change of acceleration alike on both. (Measured
-  in-process on the BlueROV2 with a compute delay of nearly a period: R that grows as Ts
-  shrinks holds at Ts 0.05 s with 45 ms of delay, R that shrinks with Ts limit-cycles there);
+  and no factor of Ts: with N and Nu fixed, a given motion's moves shrink as Ts (dtau ~ Ts) and
+  its output errors over the horizon of N Ts shrink as Ts too, so both terms scale by Ts^2 and
+  their balance does not depend on Ts. (Measured through the firmware on the BlueROV2 at Ts
+  0.02 s: R with a further (Ts_ref / Ts)^2 docked 15-20 mm off ArduSub's own estimate, one
+  test's run 20.008 mm, against 12 mm without it);
 * the wrench limits, per axis i, in proportion to what the thrusters can give on that axis,
   c_i = T_max sum_j |A_ij| (N, N m; ``auv_hil.model.thrusters``, A the thruster allocation)::
 
@@ -24,8 +25,8 @@ body origin) at control period Ts:
 * Q, the horizons, the terminal weight and the approach are the reference's.
 
 Only the rigid body enters (S1): the campaigns that vary the controller's added mass or damping
-(``offline.campaign``: mismatch) must not move the weights. For the reference vehicle at its own
-period every ratio is x / x = 1.0 exactly, so the tuning comes back unchanged, bit for bit.
+(``offline.campaign``: mismatch) must not move the weights. For the reference vehicle every
+ratio is x / x = 1.0 exactly, and the tuning comes back unchanged, bit for bit.
 """
 
 from __future__ import annotations
@@ -61,16 +62,16 @@ def _six(v) -> np.ndarray:
 def scale_tuning(tuning: MPCTuning, model: Model, Ts: float, ref_vehicle: str,
                  ref_Ts: float) -> MPCTuning:
     """``tuning`` (made for ``ref_vehicle`` at ``ref_Ts`` s) for ``model``'s vehicle at Ts (s):
-    eqs. (S1) and (S2) of the module docstring. The reference at its own period gets
-    ``tuning`` itself."""
+    eqs. (S1) and (S2) of the module docstring. The reference vehicle gets ``tuning`` itself
+    (at any Ts: neither equation has a factor of it; the period is checked)."""
     if not Ts > 0:
         raise ValueError(f"control period Ts must be > 0 s, got {Ts}")
     m_ref, c_ref = _reference(ref_vehicle)
     m = np.diag(model.M_RB)
-    if np.array_equal(m, m_ref) and Ts == ref_Ts and np.array_equal(
+    if np.array_equal(m, m_ref) and np.array_equal(
             thrust_capacity(model.vehicle), c_ref):
         return tuning
-    R = _six(tuning.R) * (m_ref / m) ** 2 * (ref_Ts / Ts) ** 2
+    R = _six(tuning.R) * (m_ref / m) ** 2
     lim = tuning.limits
     c = thrust_capacity(model.vehicle)
     if lim.tau_max is not None and c is not None and c_ref is not None:
