@@ -69,6 +69,7 @@ from auv_hil.offline.metrics import broached_at
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
 DIVERGED_POS_M = 2.0
+BIND_TRIES = 3          # instances tried when the plant finds its JSON port taken
 
 
 @dataclass
@@ -214,20 +215,28 @@ class Session:
 
     def start(self) -> None:
         opt, sc = self.opt, self.sc
-        inst = free_instance()
-        json_port = JSON_PORT + 10 * inst
-        if opt.json_tap:
-            from auv_hil.harness.procs import free_port
-            plant_port = free_port()
-            self.tap = JsonTap(json_port, plant_port)
-            self.tap.start()
-        plant = self._spawn("plant", service_cmd(
-            "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
-            f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
-            str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
-            "--duration", str(sc.duration_s), "-v"),
-            self.physics_cpu, notify=True)
-        self.notify.wait_ready(plant, "plant", 180)
+        first = 1
+        for attempt in range(BIND_TRIES):   # another run may take a free instance's port
+            inst = free_instance(first)      # while our plant starts (seconds): try the next
+            json_port = JSON_PORT + 10 * inst
+            if opt.json_tap:
+                from auv_hil.harness.procs import free_port
+                plant_port = free_port()
+                self.tap = JsonTap(json_port, plant_port)
+                self.tap.start()
+            plant = self._spawn("plant", service_cmd(
+                "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
+                f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
+                str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
+                "--duration", str(sc.duration_s), "-v"),
+                self.physics_cpu, notify=True)
+            try:
+                self.notify.wait_ready(plant, "plant", 180)
+                break
+            except ServiceError as exc:
+                if "cannot bind" not in str(exc) or opt.json_tap or attempt == BIND_TRIES - 1:
+                    raise
+                first = inst + 1
         self.relay = Relay(opt.tlog, None if opt.gate_states is None
                            else Gate(opt.gate_states))
         self.relay.start()
