@@ -37,6 +37,7 @@ within 12 ms).
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -66,9 +67,11 @@ from auv_hil.model.vehicle import load_vehicle
 from auv_hil.offline.closed_loop import AXES, RunLog, metrics
 from auv_hil.offline.metrics import broached_at
 
+log = logging.getLogger("auv_hil.ardusub_sitl")
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
 DIVERGED_POS_M = 2.0
+FW_EXIT_S = 20.0        # wall s to wait for a killed firmware to exit
 BIND_TRIES = 3          # instances tried when the plant finds its JSON port taken
 
 
@@ -311,7 +314,11 @@ class Session:
         fw = self.procs.get("firmware")
         if fw is not None and fw.poll() is None:  # SIGKILL: it has nothing to save (its eeprom
             fw.kill()                             # is wiped at the next start), and SIGTERM
-            fw.wait(timeout=5)                    # took it 3-5 s
+            try:                                  # took it 3-5 s
+                fw.wait(timeout=FW_EXIT_S)
+            except subprocess.TimeoutExpired:     # seen at load 10: not the run's failure
+                log.warning("ardusub sitl: the firmware (pid %d) had not exited %g s after "
+                            "SIGKILL", fw.pid, FW_EXIT_S)
         end_process(self.procs.get("plant"), 5.0)
         if self.relay is not None:
             self.relay.close()
