@@ -332,15 +332,17 @@ def _warm_cache(sub) -> None:
 
 
 def _warm_json_sensors() -> float:
-    """Compile the ardupilot-json plant's sensor kernel (a service's, so the launcher does it);
-    the seconds it took."""
+    """Compile the ardupilot-json plant's kernels (a service's, so the launcher does it): its
+    sensors, its compiled frame and loop, which the service loads when it is built; the
+    seconds it took."""
     import time
 
-    import numpy as np
-
-    from plant_sim.json_kernel import still_sensors
+    from auv_hil.harness.procs import free_port
+    from plant_sim.config import PlantConfig
+    from plant_sim.json_physics import JsonPhysicsService
     t0 = time.perf_counter()
-    still_sensors(np.array([0, 0, 1.0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0]))
+    JsonPhysicsService(PlantConfig(scenario="bluerov2-docking", release="never",
+                                   listen=f"udp://127.0.0.1:{free_port()}")).close()
     return time.perf_counter() - t0
 
 
