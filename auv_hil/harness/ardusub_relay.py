@@ -62,8 +62,7 @@ def _sysid(frame: bytes) -> int:
 
 GATE_MAX_HOLD_S = 2.0      # wall s: a hold this long lets the firmware go (under the bridge's
                            # 3 s heartbeat timeout)
-GATE_QUIET_S = 0.0005      # wall s: a hold this old asks whether the bridge sleeps (a bridge
-                           # woken by the state shows "R" at once: sleeping, it has let it by)
+GATE_QUIET_S = 0.003       # wall s: a hold this old asks whether the bridge sleeps
 GATE_QUIET_NO_PID_S = 0.03  # wall s: without its pid, a bridge this long quiet sleeps
 
 
