@@ -9,6 +9,7 @@ import pytest
 from auv_hil.controllers import make_controller
 from auv_hil.controllers.scaling import scale_tuning, thrust_capacity
 from auv_hil.controllers.tuning import MPC1_ROBUST, VEHICLE_SCALED
+from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
 from auv_hil.model.vehicle import load_vehicle
 
@@ -53,5 +54,5 @@ def test_the_bluerov2_weights_price_the_same_acceleration_change_per_move(Ts):
 
 
 def test_a_bad_period_is_refused():
-    with pytest.raises(ValueError, match="Ts must be > 0"):
+    with pytest.raises(ConfigError, match="Ts must be > 0"):
         scale_tuning(MPC1_ROBUST, _model("bluerov2-heavy"), 0.0, "naminow-d", 0.1)

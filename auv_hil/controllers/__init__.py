@@ -26,9 +26,8 @@ def make_controller(name: str, model: Model, Ts: float, qp: str | None = None,
                     kernels: str = "compiled", **overrides) -> Controller:
     """Build a controller from a preset name (``mpc1``, ``mpc1-robust``, ``mpc2``, ``mpc3``) for
     the control period Ts (s) -- a preset in ``VEHICLE_SCALED`` carried over to the model's
-    vehicle and Ts (``auv_hil.controllers.scaling``) -- optionally overriding the QP backend and
-    tuning fields
-    (:class:`MPCTuning`). ``kernels="numpy"`` gives the numpy reference instead of the
+    vehicle (``auv_hil.controllers.scaling``) -- optionally overriding the QP backend and tuning
+    fields (:class:`MPCTuning`). ``kernels="numpy"`` gives the numpy reference instead of the
     compiled path (``auv_hil.model.packing.KERNELS``). An unknown name or tuning field raises
     :class:`ConfigError`."""
     if name not in PRESETS:

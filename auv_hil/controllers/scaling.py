@@ -36,6 +36,7 @@ from functools import lru_cache
 import numpy as np
 
 from auv_hil.controllers.tuning import Limits, MPCTuning
+from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
 from auv_hil.model.vehicle import Vehicle, load_vehicle
 
@@ -65,7 +66,7 @@ def scale_tuning(tuning: MPCTuning, model: Model, Ts: float, ref_vehicle: str,
     eqs. (S1) and (S2) of the module docstring. The reference vehicle gets ``tuning`` itself
     (at any Ts: neither equation has a factor of it; the period is checked)."""
     if not Ts > 0:
-        raise ValueError(f"control period Ts must be > 0 s, got {Ts}")
+        raise ConfigError(f"control period Ts must be > 0 s, got {Ts}")
     m_ref, c_ref = _reference(ref_vehicle)
     m = np.diag(model.M_RB)
     if np.array_equal(m, m_ref) and np.array_equal(
