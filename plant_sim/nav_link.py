@@ -88,5 +88,12 @@ class NavLink:
             self.sender.send(frame)
         self.out.frames.clear()
 
+    def next_due(self) -> float | None:
+        """The firmware time (s) something is next due at (a DVL reading, a fix, the origin),
+        or None before the first :meth:`tick`: a loop that steps frames without calling
+        :meth:`tick` must stop before it."""
+        due = (self.dvl.clock.next_t, self.fix.clock.next_t, self._origin_next)
+        return None if any(d is None for d in due) else min(due)
+
     def close(self) -> None:
         self.sender.close()

@@ -287,6 +287,9 @@ class Relay(threading.Thread):
                         self.counts["to_bridge" if from_fw else "to_firmware"] += 1
                     except OSError:
                         pass
+            if ready and self.gate is not None and self.gate.held_at is not None:
+                with self.lock:      # a command that ends a hold lets go at once, not at the
+                    self.gate.poll()  # next select's timeout
 
     def _companion(self, data: bytes) -> None:
         """A datagram of the companion computer's drivers: to the firmware (once it has

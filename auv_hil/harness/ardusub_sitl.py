@@ -44,6 +44,7 @@ within 12 ms).
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -75,9 +76,12 @@ from auv_hil.model.vehicle import load_vehicle
 from auv_hil.offline.closed_loop import AXES, RunLog, metrics
 from auv_hil.offline.metrics import broached_at
 
+log = logging.getLogger("auv_hil.ardusub_sitl")
 DEFAULT_SPEEDUP = 5.0
 FINAL_WINDOW_S = 5.0
 DIVERGED_POS_M = 2.0    # m beyond the start's own offset from the target, on some axis
+FW_EXIT_S = 20.0        # wall s to wait for a killed firmware to exit
+BIND_TRIES = 3          # instances tried when the plant finds its JSON port taken
 
 
 @dataclass
@@ -242,14 +246,6 @@ class Session:
 
     def start(self) -> None:
         opt, sc = self.opt, self.sc
-        self.instance_lock = InstanceLock(opt.instance or 1)   # held until close()
-        inst = self.instance_lock.instance
-        json_port = JSON_PORT + 10 * inst
-        if opt.json_tap:
-            from auv_hil.harness.procs import free_port
-            plant_port = free_port()
-            self.tap = JsonTap(json_port, plant_port)
-            self.tap.start()
         # no gate when ArduSub's GUIDED flies: the bridge only sends targets, and its own
         # time costs the vehicle nothing
         gate = opt.gate_states is not None and opt.controller != GUIDED_CONTROLLER
@@ -258,13 +254,30 @@ class Session:
         lat, lon = HOME.split(",")[:2]
         nav = (["--nav-out", f"udp://127.0.0.1:{self.relay.nav_port}", "--nav-origin",
                 f"{lat},{lon},0"] if self.navigation == "dvl" else [])
-        plant = self._spawn("plant", service_cmd(
-            "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
-            f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
-            str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
-            "--duration", str(sc.duration_s), *nav, "-v"),
-            self.physics_cpu, notify=True)
-        self.notify.wait_ready(plant, "plant", 180)
+        first = opt.instance or 1
+        for attempt in range(BIND_TRIES):   # a process outside our locks may take a free
+            self.instance_lock = InstanceLock(first)   # instance's port while our plant
+            inst = self.instance_lock.instance         # starts (seconds): try the next
+            json_port = JSON_PORT + 10 * inst
+            if opt.json_tap:
+                from auv_hil.harness.procs import free_port
+                plant_port = free_port()
+                self.tap = JsonTap(json_port, plant_port)
+                self.tap.start()
+            plant = self._spawn("plant", service_cmd(
+                "plant", "--profile", "ardupilot-json", "--scenario", opt.scenario, "--listen",
+                f"udp://127.0.0.1:{plant_port if opt.json_tap else json_port}", "--stats-json",
+                str(self.dir / "plant.json"), "--record", str(self.dir / "rec.npz"),
+                "--duration", str(sc.duration_s), *nav, "-v"),
+                self.physics_cpu, notify=True)
+            try:
+                self.notify.wait_ready(plant, "plant", 180)
+                break
+            except ServiceError as exc:
+                if "cannot bind" not in str(exc) or opt.json_tap or attempt == BIND_TRIES - 1:
+                    raise
+                self.instance_lock.release()   # held until close() once the plant is up
+                first = inst + 1
         self.start_bridge("bridge")
         defaults = defaults_file(self.dir, self.veh.thrusters.frame_config, opt.extra_params,
                                  self.nav_params)
@@ -338,9 +351,10 @@ class Session:
         if fw is not None and fw.poll() is None:  # SIGKILL: it has nothing to save (its eeprom
             fw.kill()                             # is wiped at the next start), and SIGTERM
             try:                                  # took it 3-5 s
-                fw.wait(timeout=5)
-            except subprocess.TimeoutExpired:     # killed, not yet reaped on a loaded machine:
-                pass                              # the run's result stands
+                fw.wait(timeout=FW_EXIT_S)
+            except subprocess.TimeoutExpired:     # seen at load 10: not the run's failure
+                log.warning("ardusub sitl: the firmware (pid %d) had not exited %g s after "
+                            "SIGKILL", fw.pid, FW_EXIT_S)
         end_process(self.procs.get("plant"), 5.0)
         if self.relay is not None:
             self.relay.close()
