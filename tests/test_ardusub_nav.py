@@ -213,9 +213,12 @@ def test_the_campaign_cases_cover_the_bluerov2_envelope_and_never_aim_shallow(tm
 @pytest.mark.slow
 @needs_firmware
 def test_guided_on_the_dvl_set_up_holds_the_estimate_within_10_mm():
+    """20 s of vehicle time (the estimator is on external nav about 4 s after boot; the last
+    5 s are judged). At 15 s one suite run at load found no estimate in that window, for a
+    reason it did not record; a missing estimate now fails with its reason."""
     from auv_hil.harness.ardusub_sitl import ArduSubSitlOptions, run_ardusub_sitl
     r = run_ardusub_sitl(ArduSubSitlOptions(FIRMWARE, controller="ardusub-guided",
-                                            scenario="bluerov2-docking", duration=15.0,
+                                            scenario="bluerov2-docking", duration=20.0,
                                             speedup=10.0))
     assert r["navigation"] == "dvl" and not r["diverged"]
     assert any("using external nav data" in e for _, e in r["firmware_events"])
@@ -223,6 +226,7 @@ def test_guided_on_the_dvl_set_up_holds_the_estimate_within_10_mm():
     assert relay["position_targets"] > 0 and relay["manual_control"] == 0
     assert relay["from_companion"] > 0
     ee = r["estimator_error"]
+    assert r["estimator_missing"] is None, (r["estimator_missing"], r["firmware_events"])
     assert max(ee["x_mm"], ee["y_mm"], ee["z_mm"]) <= 10.0, ee
 
 
