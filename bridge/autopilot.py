@@ -109,6 +109,7 @@ class ArduSubLink:
         self._scale_chosen = False
         self._waiting: str | None = "starting"
         self.t0_us: int | None = None       # vehicle time of the first state commanded on
+        self.t0_last_us: int | None = None  # the last t0, also once commanding has stopped
         self._arrival = 0.0                  # wall time the newest state arrived
         self._turnaround = 0.0               # EWMA of state arrival -> command (wall s)
         self.assembler = ardusub_state.StateAssembler()
@@ -134,6 +135,7 @@ class ArduSubLink:
             return None
         if self.t0_us is None or state.t_usec < self.t0_us:
             self.t0_us = state.t_usec
+            self.t0_last_us = self.t0_us    # kept for the report when commanding stops
         self._arrival = time.monotonic()
         eta = state.eta.copy()
         eta[:3] += self.origin
@@ -235,5 +237,5 @@ class ArduSubLink:
                 "manual_scale": "thrusters" if self.scale is not None else "linear",
                 "manual_max_wrench": (self.scale.max_wrench if self.scale is not None
                                       else self.w_max).tolist(),
-                "t0_vehicle_s": None if self.t0_us is None else self.t0_us / 1e6,
+                "t0_vehicle_s": None if self.t0_last_us is None else self.t0_last_us / 1e6,
                 "origin": self.origin.tolist(), **self.session.counters()}
