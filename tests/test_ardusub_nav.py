@@ -131,6 +131,30 @@ def test_the_companion_sends_what_ardupilot_reads():
     assert math.isnan(fix.covariance[0])                   # the firmware's VISO_*_M_NSE
 
 
+def test_a_loop_that_skips_ticks_knows_the_next_frame_it_must_tick():
+    """The plant's compiled loop steps frames without calling tick() and must stop at the frame
+    a DVL reading, a fix or the origin is due: next_due() is None before the first tick, then
+    the earliest of the three, and tick() there sends it."""
+    from plant_sim.nav_link import NavLink
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    link = NavLink(f"udp://127.0.0.1:{rx.getsockname()[1]}", _nav(), 1, [0.0, 0.0, 0.0],
+                   (33.8, -118.4, 0.0))
+    x = np.zeros(12)
+    try:
+        assert link.next_due() is None
+        link.tick(10.0, lambda: x)
+        due = link.next_due()
+        assert due == pytest.approx(10.1)            # the DVL's 10 Hz comes first
+        link.tick(due - 0.004, lambda: x)             # a frame before it: nothing new
+        assert link.counts["dvl_msgs"] == 1 and link.next_due() == pytest.approx(due)
+        link.tick(due, lambda: x)
+        assert link.counts["dvl_msgs"] == 2 and link.next_due() > due
+    finally:
+        link.close()
+        rx.close()
+
+
 def test_the_dvl_set_up_switches_the_estimator_to_external_nav():
     from auv_hil.harness.ardusub_firmware import firmware_params, nav_params
     assert nav_params("gps") == {}
