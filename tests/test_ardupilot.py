@@ -83,7 +83,7 @@ def test_the_heartbeat_timeout_stretches_with_a_slow_vehicle_clock(monkeypatch):
 
 # -- the firmware in the loop: the report's rules, and the gate ----------------------------------
 def test_a_missing_estimate_is_a_stated_reason():
-    from auv_hil.harness.ardusub_sitl import estimator_error
+    from auv_hil.harness.ardusub_report import estimator_error
     t = np.arange(0.0, 20.0, 0.02)
     x = np.zeros((len(t), 12))
     x[:, 2] = 1.0

@@ -26,8 +26,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from auv_hil.harness import ardusub_firmware as fw  # noqa: E402
+from auv_hil.harness.ardusub_procs import end_process  # noqa: E402
 from auv_hil.harness.ardusub_relay import JsonTap  # noqa: E402
-from auv_hil.harness.ardusub_sitl import end_process  # noqa: E402
 from auv_hil.harness.procs import free_port, service_cmd, service_env  # noqa: E402
 from auv_hil.link.wire import ardusub  # noqa: E402
 from auv_hil.link.wire import dialect as d  # noqa: E402

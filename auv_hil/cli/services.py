@@ -124,7 +124,7 @@ def _param_arg(text: str) -> tuple[str, float]:
 
 
 def _run_sitl(args) -> int:
-    from auv_hil.harness import ardusub_firmware, ardusub_sitl
+    from auv_hil.harness import ardusub_firmware, ardusub_report
     from auv_hil.harness.sitl import SitlOptions, print_table, run_sitl
     fw = ardusub_firmware.firmware_path(args.ardusub_sitl) if args.autopilot == "ardusub" else None
     if fw:
@@ -134,7 +134,7 @@ def _run_sitl(args) -> int:
                                    ardusub_params=dict(args.ardusub_param),
                                    navigation=args.navigation,
                                    progress=wanted_by(args)))
-        ardusub_sitl.print_table([res])
+        ardusub_report.print_table([res])
         if args.json:
             write_json(args.json, res)
         return 0

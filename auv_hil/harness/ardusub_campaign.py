@@ -194,11 +194,12 @@ def run_campaign(firmware: str, scenario: str, controllers: list[str], navigatio
     ``runs_file`` each row is appended there as it ends (JSON lines), and the runs it already
     holds (same cases: same n and seed) are not run again: a campaign cut short resumes."""
     from auv_hil.harness import ardusub_sitl as fw
+    from auv_hil.harness.ardusub_procs import default_cpus
 
     if instances < 1:
         raise ConfigError(f"campaign: -I/--instances must be >= 1, got {instances}")
     pts = cases(n, seed)
-    cpus = fw._cpus()
+    cpus = default_cpus()
     jobs = [(i, c, nv) for i in range(n) for nv in navigations for c in controllers]
     done_rows = _load_rows(runs_file) if runs_file else []
     done = {(r["case"], r["controller"], r["navigation"]) for r in done_rows

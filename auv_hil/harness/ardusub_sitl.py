@@ -43,14 +43,9 @@ within 12 ms).
 
 from __future__ import annotations
 
-import json
 import logging
-import os
-import signal
-import socket
 import subprocess
 import tempfile
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -65,21 +60,18 @@ from auv_hil.harness.ardusub_firmware import (
     InstanceLock,
     check_firmware,
     defaults_file,
-    firmware_params,
     nav_params,
 )
+from auv_hil.harness.ardusub_procs import NotifySocket, default_cpus, end_process, log_tail, pin_to
 from auv_hil.harness.ardusub_relay import Gate, JsonTap, Relay
+from auv_hil.harness.ardusub_report import report
 from auv_hil.harness.procs import service_cmd, service_env
 from auv_hil.link.wire.ardusub import GUIDED_CONTROLLER
 from auv_hil.model.scenario import load_scenario
 from auv_hil.model.vehicle import load_vehicle
-from auv_hil.offline.closed_loop import AXES, RunLog, metrics
-from auv_hil.offline.metrics import broached_at
 
 log = logging.getLogger("auv_hil.ardusub_sitl")
 DEFAULT_SPEEDUP = 5.0
-FINAL_WINDOW_S = 5.0
-DIVERGED_POS_M = 2.0    # m beyond the start's own offset from the target, on some axis
 FW_EXIT_S = 20.0        # wall s to wait for a killed firmware to exit
 BIND_TRIES = 3          # instances tried when the plant finds its JSON port taken
 
@@ -108,77 +100,7 @@ class ArduSubSitlOptions:
                                              # None: the scenario's default (else gps)
     instance: int | None = None              # the first firmware -I to try (None: 1); the
                                              # session holds its I (InstanceLock)
-    cpus: tuple[int, int] | None = None      # (physics', bridge's) CPU (None: _cpus())
-
-
-def _cpus() -> tuple[int, int]:
-    """(the physics' CPU: firmware and plant, the bridge's CPU)."""
-    cpus = sorted(os.sched_getaffinity(0))
-    return cpus[-1], cpus[0]
-
-
-def _pin(cpu: int):
-    return lambda: os.sched_setaffinity(0, {cpu})
-
-
-class NotifySocket(threading.Thread):
-    """An sd_notify socket for the services started here, drained all the time (a full
-    datagram queue would block their STATUS= sends): which MAINPIDs said READY=1."""
-
-    def __init__(self, path: Path) -> None:
-        super().__init__(daemon=True, name="ardusub-notify")
-        self.path = path
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self.sock.bind(str(path))
-        self.sock.settimeout(0.2)
-        self.ready_pids: set[int] = set()
-        self.stop = threading.Event()
-
-    def run(self) -> None:
-        while not self.stop.is_set():
-            try:
-                data = self.sock.recv(65535).decode(errors="replace")
-            except (TimeoutError, OSError):
-                continue
-            fields = dict(line.split("=", 1) for line in data.splitlines() if "=" in line)
-            if fields.get("READY") == "1" and fields.get("MAINPID", "").isdigit():
-                self.ready_pids.add(int(fields["MAINPID"]))
-
-    def wait_ready(self, proc: subprocess.Popen, what: str, limit: float) -> None:
-        """Until ``proc`` says READY=1 (a service loads its compiled kernels first)."""
-        end = time.monotonic() + limit
-        while proc.pid not in self.ready_pids:
-            if proc.poll() is not None:
-                raise ServiceError(f"ardusub sitl: the {what} exited ({proc.returncode}) "
-                                   f"before it was ready: {_tail(proc)}")
-            if time.monotonic() > end:
-                raise ServiceError(f"ardusub sitl: the {what} was not ready within "
-                                   f"{limit:.0f} s")
-            time.sleep(0.05)
-
-    def close(self) -> None:
-        self.stop.set()
-        self.join(timeout=2)
-        self.sock.close()
-
-
-def _tail(proc: subprocess.Popen, path: Path | None = None) -> str:
-    p = path or getattr(proc, "log_path", None)
-    if p is None or not Path(p).exists():
-        return ""
-    return " | ".join(Path(p).read_text(errors="replace").strip().splitlines()[-6:])
-
-
-def end_process(proc: subprocess.Popen | None, grace: float = 5.0) -> None:
-    """SIGTERM, then SIGKILL after ``grace`` s (a SITL that lost its physics ignores SIGTERM)."""
-    if proc is None or proc.poll() is not None:
-        return
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=grace)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(timeout=5)
+    cpus: tuple[int, int] | None = None      # (physics', bridge's) CPU (None: default_cpus())
 
 
 class Session:
@@ -197,7 +119,7 @@ class Session:
         nav = self.sc.navigation
         self.navigation = opt.navigation or (nav.default if nav is not None else "gps")
         self.nav_params = nav_params(self.navigation, nav)
-        self.physics_cpu, self.bridge_cpu = opt.cpus or _cpus()
+        self.physics_cpu, self.bridge_cpu = opt.cpus or default_cpus()
         self.procs: dict[str, subprocess.Popen] = {}
         self.relay: Relay | None = None
         self.tap: JsonTap | None = None
@@ -214,7 +136,7 @@ class Session:
         log_path = self.dir / f"{name}.log"
         with open(log_path, "wb") as fh:
             p = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=fh, stderr=subprocess.STDOUT,
-                                 preexec_fn=_pin(cpu))
+                                 preexec_fn=pin_to(cpu))
         p.log_path = log_path   # type: ignore[attr-defined]
         self.procs[name] = p
         return p
@@ -301,7 +223,7 @@ class Session:
             for name in ("firmware", bridge):
                 if name is not None and (p := self.procs[name]).poll() is not None:
                     raise ServiceError(f"ardusub sitl: the {name} exited early "
-                                       f"({p.returncode}): {_tail(p)}")
+                                       f"({p.returncode}): {log_tail(p)}")
             fs = self.failsafe
             if (opt.kill_bridge_at is not None and not fs and relay.first_manual_s is not None
                     and relay.vehicle_s >= relay.first_manual_s + opt.kill_bridge_at):
@@ -330,7 +252,7 @@ class Session:
             time.sleep(0.05)
         if self.procs["plant"].returncode != 0:
             raise ServiceError(f"ardusub sitl: the plant exited with "
-                               f"{self.procs['plant'].returncode}: {_tail(self.procs['plant'])}")
+                               f"{self.procs['plant'].returncode}: {log_tail(self.procs['plant'])}")
         self.final_bridge = bridge or "bridge"
         if self.failsafe:
             k = self.failsafe["killed_at_vehicle_s"]
@@ -365,34 +287,6 @@ class Session:
             self.instance_lock.release()
 
 
-def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
-                    est_eta: np.ndarray, t_end: float,
-                    window: float = FINAL_WINDOW_S) -> tuple[dict, str | None]:
-    """Mean |estimate - truth| (mm, mrad) over the estimates in the last ``window`` s before
-    ``t_end`` (vehicle time, s), truth interpolated at the estimates' times; keys of
-    ``final_error``. Returns (errors, None), or (all None, why no estimate fell there)."""
-    none = dict.fromkeys(AXES)
-    ok = np.isfinite(truth_t)
-    if not ok.any():
-        return none, "the plant recorded no truth"
-    if len(est_t) == 0:
-        return none, "the bridge recorded no estimate: it never commanded"
-    tt, tx = truth_t[ok], truth_x[ok, :6]
-    sel = (est_t >= t_end - window) & (est_t <= t_end) & (est_t >= tt[0])
-    if not sel.any():
-        return none, (f"no estimate in the last {window:g} s before the end (t = {t_end:.1f} s "
-                      f"of vehicle time): the bridge's {len(est_t)} estimates span "
-                      f"{est_t[0]:.1f}-{est_t[-1]:.1f} s")
-    out = {}
-    for i, k in enumerate(AXES):
-        truth = np.interp(est_t[sel], tt, np.unwrap(tx[:, i]) if i >= 3 else tx[:, i])
-        e = est_eta[sel, i] - truth
-        if i >= 3:
-            e = np.angle(np.exp(1j * e))
-        out[k] = float(np.mean(np.abs(e)) * 1000.0)
-    return out, None
-
-
 def run_ardusub_sitl(opt: ArduSubSitlOptions) -> dict:
     """Run one session (see the module docstring); the report dict."""
     t0 = time.monotonic()
@@ -406,106 +300,10 @@ def run_ardusub_sitl(opt: ArduSubSitlOptions) -> dict:
             s.supervise()
         finally:
             s.close()
-        out = _report(s, time.monotonic() - t0)
+        out = report(s, time.monotonic() - t0)
         if s.tap is not None:
             out["json_exchanges"] = s.tap.exchanges
         return out
     finally:
         if tmp is not None:
             tmp.cleanup()
-
-
-def _report(s: Session, wall: float) -> dict:
-    d_, sc = s.dir, s.sc
-    ps = json.loads((d_ / "plant.json").read_text())
-    bname = s.final_bridge
-    if not (d_ / f"{bname}.json").exists():
-        raise ServiceError(f"ardusub sitl: the {bname} wrote no stats: {_tail(s.procs[bname])}")
-    bs = json.loads((d_ / f"{bname}.json").read_text())
-    rec = np.load(d_ / "rec.npz")
-    if int(rec["frames"]) < sc.n_control:
-        raise ServiceError(f"ardusub sitl: only {int(rec['frames'])} of {sc.n_control} control "
-                           "periods ran")
-    x = rec["x"].copy()   # angle errors wrapped to +-pi: whole turns (a bridge killed) are no error
-    x[:, 3:6] = rec["ref"][:, 3:6] + np.angle(np.exp(1j * (x[:, 3:6] - rec["ref"][:, 3:6])))
-    log = RunLog(rec["t"], x, rec["ref"], rec["tau"], np.zeros(0))
-    m = metrics(log)
-    if s.opt.plot:
-        from auv_hil.offline.compare import plot
-        plot({s.opt.controller: log}, f"ArduSub SITL in the loop: {sc.name}", s.opt.plot)
-    br = np.load(d_ / f"{bname}.npz")
-    # the bridge's times count from its t0, which it sets again when it resumes commanding
-    # (after a lost heartbeat, say); only the rows since the last resume are on the final t0
-    t0v = bs.get("t0_vehicle_s") or 0.0
-    back = np.flatnonzero(np.diff(br["t"]) < 0)
-    first = int(back[-1]) + 1 if back.size else 0
-    est, est_missing = estimator_error(rec["sitl_t"], rec["x"], br["t"][first:] + t0v,
-                                       br["eta"][first:], float(np.nanmax(rec["sitl_t"])))
-    if est_missing is not None and s.failsafe.get("bridge_ready_wall_s") is not None:
-        est_missing += (f"; the new bridge took {s.failsafe['bridge_ready_wall_s']:.1f} s of "
-                        "wall time to start")
-    err = rec["x"][:, :3] - rec["ref"][:, :3]
-    broach = broached_at(rec["x"], rec["ref"], ps["broach_z"]) is not None
-    # diverged: more than DIVERGED_POS_M further from the target on some axis than it
-    # started (a step of 3 m starts 3 m off)
-    start_off = np.abs(err[0]) if len(err) and np.all(np.isfinite(err[0])) else np.zeros(3)
-    diverged = bool(not np.all(np.isfinite(rec["x"]))
-                    or (np.abs(err) - start_off).max() > DIVERGED_POS_M
-                    or broach)
-    relay = s.relay.counts
-    arming = [(t, e) for t, e in s.relay.events if e in ("ARMED", "DISARMED")]
-    texts = [(t, e) for t, e in s.relay.events if e not in ("ARMED", "DISARMED")][-30:]
-    fw_events = [(round(t, 3), e) for t, e in sorted(arming + texts)]
-    return {"transport": "udp", "clock": "lockstep (firmware frames)",
-            "controller": s.opt.controller, "autopilot": "ardusub-sitl",
-            "scenario": sc.name, "vehicle": sc.vehicle,
-            **m, "estimator_error": est, "estimator_missing": est_missing,
-            "broached": broach, "min_depth_m": float(np.nanmin(rec["x"][:, 2])),
-            "surface_s": ps.get("surface_s", 0.0),
-            "diverged": diverged, "duration_s": sc.duration_s, "speedup": s.opt.speedup,
-            "navigation": s.navigation,
-            "firmware_params": firmware_params(s.veh.thrusters.frame_config,
-                                               s.opt.extra_params, s.nav_params),
-            "real_time_factor": ps["real_time_factor"], "wall_s": ps["loop_wall_s"],
-            "session_wall_s": wall, "released_at_vehicle_s": ps["released_at_s"],
-            "state_msgs": bs["states_received"], "cmd_msgs": bs["cmds_sent"],
-            "cmds_lost": 0, "deadline_misses": bs["deadline_misses"],
-            "latency_ms": {"median": None, "p99": None},
-            "manual_control_sysids": {str(k): v for k, v in
-                                      relay["manual_control_sysids"].items()},
-            "failsafe": s.failsafe, "firmware_events": fw_events,
-            "gate": None if s.relay.gate is None else {"states": s.opt.gate_states,
-                                                       **s.relay.gate.counts},
-            "services": {"plant": ps, "bridge": bs, "relay": relay}}
-
-
-def _mm(v: float | None) -> str:
-    return "n/a" if v is None else f"{v:.2f}"
-
-
-def print_table(results: list[dict]) -> None:
-    """Markdown table of firmware-in-the-loop results: the truth's final errors beside the
-    estimator's (its depth error next to the truth's), the broach flag and why an estimator
-    error is missing, if it is."""
-    print("| controller | scenario | x / y / z RMSE mm | final pos. error mm | estimator pos. "
-          "error mm | final / estimator depth mm | final / estimator psi mrad | broached | "
-          "diverged | speed-up | wall s | states | cmds |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in results:
-        rm, fe, ee = r["rmse"], r["final_error"], r["estimator_error"]
-        fpos = max(fe["x_mm"], fe["y_mm"], fe["z_mm"])
-        epos = None if ee["x_mm"] is None else max(ee["x_mm"], ee["y_mm"], ee["z_mm"])
-        print(f"| {r['controller']} | {r['scenario']} (ardusub-sitl, {r['navigation']}) | "
-              f"{rm['x_mm']:.2f} / "
-              f"{rm['y_mm']:.2f} / {rm['z_mm']:.2f} | {fpos:.2f} | {_mm(epos)} | "
-              f"{fe['z_mm']:.2f} / {_mm(ee['z_mm'])} | "
-              f"{fe['psi_mrad']:.2f} / {_mm(ee['psi_mrad'])} | "
-              f"{'yes' if r['broached'] else 'no'} | {'yes' if r['diverged'] else 'no'} | "
-              f"{r['real_time_factor']:.1f} | {r['session_wall_s']:.1f} | {r['state_msgs']} | "
-              f"{r['cmd_msgs']} |")
-    for r in results:
-        if r.get("estimator_missing"):
-            print(f"{r['scenario']}: no estimator error: {r['estimator_missing']}")
-        if r["broached"]:
-            print(f"{r['scenario']}: BROACHED: the vehicle reached the surface (min depth "
-                  f"{r['min_depth_m']:.2f} m) where no reference was")

@@ -26,7 +26,7 @@ from auv_hil.harness.ardusub_firmware import (
     defaults_file,
     free_instance,
 )
-from auv_hil.harness.ardusub_sitl import NotifySocket, end_process
+from auv_hil.harness.ardusub_procs import NotifySocket, end_process
 from auv_hil.harness.procs import service_cmd, service_env
 from auv_hil.link.wire import dialect as d
 
