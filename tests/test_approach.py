@@ -38,13 +38,35 @@ def test_plan_keeps_its_limits_and_ends_at_the_goal(goal):
     a = np.diff(v, axis=0) / dt
     assert np.all(np.abs(v) <= SPEED * (1 + 1e-6))
     assert np.all(np.abs(a[1:-1]) <= ACCEL * (1 + 1e-3) + 1e-9)   # the kinks aside
-    # the slowest axis sets the pace: it reaches its speed or its acceleration limit
-    assert np.any(np.isclose(np.abs(v).max(axis=0), SPEED, rtol=1e-3)
-                  | np.isclose(np.abs(a[1:-1]).max(axis=0), ACCEL, rtol=1e-2))
-    # a straight line in pose space: every point is start + s (goal - start)
+    # in each group (position, attitude) the slowest axis sets the pace: it reaches its speed
+    # or its acceleration limit
+    at_limit = (np.isclose(np.abs(v).max(axis=0), SPEED, rtol=1e-3)
+                | np.isclose(np.abs(a[1:-1]).max(axis=0), ACCEL, rtol=1e-2))
+    delta = np.array(goal) - start
+    for g in (slice(0, 3), slice(3, 6)):
+        assert np.any(at_limit[g]) or not np.any(delta[g])
+    # a straight line in space and one in angle space: start + s_group (goal - start), each
+    # group's s monotonic and shared by its axes
     s = plan.s(t)
-    assert np.allclose(p, start + np.outer(s, np.array(goal) - start))
-    assert np.all(np.diff(s) >= -1e-15)
+    assert np.allclose(p, start + s * delta)
+    assert np.all(np.diff(s, axis=0) >= -1e-15)
+    assert np.all(s[:, :3] == s[:, :1]) and np.all(s[:, 3:] == s[:, 3:4])
+
+
+def test_the_position_does_not_wait_for_the_heading():
+    # a 3 rad turn at 0.2 rad/s takes 19 s, a 2 m move at 0.4 m/s 9 s: the move is done first
+    start = np.zeros(6)
+    goal = np.array([2.0, 0.0, 0.0, 0.0, 0.0, 3.0])
+    plan = ApproachPlan(0.0, start, goal, SPEED, ACCEL)
+    move = ApproachPlan(0.0, start, np.array([2.0, 0, 0, 0, 0, 0]), SPEED, ACCEL)
+    turn = ApproachPlan(0.0, start, np.array([0, 0, 0, 0, 0, 3.0]), SPEED, ACCEL)
+    assert move.duration == pytest.approx(9.0) and turn.duration == pytest.approx(19.0)
+    assert plan.duration == turn.duration
+    t = np.array([4.0, 9.0, 12.0, 19.0])
+    assert np.allclose(plan(t)[:, :3], move(t)[:, :3])
+    assert np.allclose(plan(t)[:, 3:], turn(t)[:, 3:])
+    assert plan(9.0)[0] == pytest.approx(2.0) and plan(9.0)[5] < 1.5
+    assert np.allclose(plan.velocity(12.0), [0, 0, 0, 0, 0, 0.2])
 
 
 def test_angles_are_planned_the_short_way():

@@ -15,11 +15,13 @@ follows it (:class:`~auv_hil.controllers.follow.Follower`), with the target's ve
 forward (given by the operator, or estimated: ``target_motion``). A target that stops arriving
 is held.
 
-The plan from rest is a straight line in pose space eta (NED m, rad), s(t) in [0, 1] a
-trapezoidal profile from rest to rest, the slowest axis setting the pace: every axis i keeps
-|d eta_i / dt| <= speed_i and |d^2 eta_i / dt^2| <= accel_i and all arrive together. Angles
-are planned the short way round (the goal's roll, pitch and yaw are moved by whole turns to
-within pi of the measured attitude).
+The plan from rest moves the position on a straight line in space and the attitude on a
+straight line in angle space (eta: NED m, rad), each with its own trapezoidal profile s(t) in
+[0, 1] from rest to rest, its slowest axis setting its pace: every axis i keeps
+|d eta_i / dt| <= speed_i and |d^2 eta_i / dt^2| <= accel_i, and the axes of a group arrive
+together. The position does not wait for the heading: a half turn at 0.2 rad/s takes 20 s,
+a 3 m move at 0.4 m/s 11.5 s. Angles are planned the short way round (the goal's roll, pitch
+and yaw are moved by whole turns to within pi of the measured attitude).
 """
 
 from __future__ import annotations
@@ -42,23 +44,17 @@ def short_way(goal: np.ndarray, start: np.ndarray) -> np.ndarray:
     return out
 
 
-class ApproachPlan:
-    """eta(t) from ``start`` at ``t0`` (s) to ``goal``, straight in pose space, trapezoidal s(t)
-    with the per-axis speed (m/s, rad/s) and acceleration (m/s^2, rad/s^2) limits."""
+class _Profile:
+    """A trapezoidal path parameter s(t) in [0, 1] from rest to rest, its speed and acceleration
+    bounds ``v`` (1/s), ``a`` (1/s^2) the tightest of its axes' (a triangle when full speed is
+    never reached)."""
 
-    def __init__(self, t0: float, start: np.ndarray, goal: np.ndarray,
-                 speed: np.ndarray, accel: np.ndarray) -> None:
-        self.t0 = float(t0)
-        self.start = np.array(start, float)
-        self.goal = short_way(goal, self.start)
-        self.delta = self.goal - self.start
-        d = np.abs(self.delta)
+    def __init__(self, d: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> None:
         moving = d > 0
         if not moving.any():
             self.v = self.a = 1.0
             self.t_acc = self.duration = 0.0
             return
-        # the path parameter s in [0, 1]: its speed and acceleration bounds from each axis
         self.v = float(np.min(speed[moving] / d[moving]))
         self.a = float(np.min(accel[moving] / d[moving]))
         if self.v * self.v / self.a >= 1.0:      # never reaches full speed: a triangle
@@ -69,9 +65,9 @@ class ApproachPlan:
             self.t_acc = self.v / self.a
             self.duration = 1.0 / self.v + self.t_acc
 
-    def s(self, t: np.ndarray | float) -> np.ndarray:
-        """Path parameter in [0, 1] at time(s) t (s)."""
-        tau = np.clip(np.asarray(t, float) - self.t0, 0.0, self.duration)
+    def s(self, tau: np.ndarray) -> np.ndarray:
+        """s at the times tau (s) since the start."""
+        tau = np.clip(tau, 0.0, self.duration)
         if self.duration == 0.0:
             return np.ones_like(tau)
         ta, T, v, a = self.t_acc, self.duration, self.v, self.a
@@ -80,9 +76,9 @@ class ApproachPlan:
         fall = 1.0 - 0.5 * a * (T - tau) ** 2
         return np.where(tau < ta, rise, np.where(tau <= T - ta, cruise, fall))
 
-    def sdot(self, t: float) -> float:
-        """ds/dt at time t (1/s)."""
-        tau = min(max(float(t) - self.t0, 0.0), self.duration)
+    def sdot(self, tau: float) -> float:
+        """ds/dt at the time tau (s) since the start (1/s)."""
+        tau = min(max(tau, 0.0), self.duration)
         if self.duration == 0.0:
             return 0.0
         ta, T = self.t_acc, self.duration
@@ -92,14 +88,48 @@ class ApproachPlan:
             return self.v
         return self.a * (T - tau)
 
+
+GROUPS = (slice(0, 3), slice(3, 6))
+"""The axes planned together: the position [x y z] and the attitude [phi theta psi]."""
+
+
+class ApproachPlan:
+    """eta(t) from ``start`` at ``t0`` (s) to ``goal``: the position on a straight line in space
+    and the attitude on a straight line in angle space, each with a trapezoidal s(t) under its
+    axes' speed (m/s, rad/s) and acceleration (m/s^2, rad/s^2) limits. The two are not
+    synchronised: the position does not wait for a slow turn (nor the turn for a long move),
+    as a dynamic-positioning system sets its speed of move and its rate of turn apart."""
+
+    def __init__(self, t0: float, start: np.ndarray, goal: np.ndarray,
+                 speed: np.ndarray, accel: np.ndarray) -> None:
+        self.t0 = float(t0)
+        self.start = np.array(start, float)
+        self.goal = short_way(goal, self.start)
+        self.delta = self.goal - self.start
+        d = np.abs(self.delta)
+        speed, accel = np.asarray(speed, float), np.asarray(accel, float)
+        self.profiles = [_Profile(d[g], speed[g], accel[g]) for g in GROUPS]
+        self.duration = max(p.duration for p in self.profiles)
+
+    def s(self, t: np.ndarray | float) -> np.ndarray:
+        """Path parameter in [0, 1] of each axis at time(s) t (s): (6,), or (n, 6)."""
+        tau = np.asarray(t, float) - self.t0
+        out = np.empty(tau.shape + (6,))
+        for g, p in zip(GROUPS, self.profiles, strict=True):
+            out[..., g] = p.s(tau)[..., None]
+        return out
+
     def velocity(self, t: float) -> np.ndarray:
         """The planned velocity d eta / dt at time t (6,; m/s, rad/s)."""
-        return self.sdot(t) * self.delta
+        tau = float(t) - self.t0
+        sd = np.empty(6)
+        for g, p in zip(GROUPS, self.profiles, strict=True):
+            sd[g] = p.sdot(tau)
+        return sd * self.delta
 
     def __call__(self, t: np.ndarray | float) -> np.ndarray:
         """The planned pose at time t (6,), or at each of the times t (n, 6)."""
-        s = self.s(t)
-        return self.start + np.multiply.outer(s, self.delta)
+        return self.start + self.s(t) * self.delta
 
     def done(self, t: float) -> bool:
         return t >= self.t0 + self.duration
