@@ -47,7 +47,9 @@ def nav_params(navigation: str, nav=None) -> dict:
     (EK3_SRC1_POSZ 1), no vertical velocity source (EK3_SRC1_VELZ 0) and the heading from the
     dock fix (EK3_SRC1_YAW 6: the marker is the dock's frame) -- and the sensors' own figures
     as the estimator's noise (``nav``, a Navigation: VISO_POS_M_NSE, VISO_YAW_M_NSE from the
-    fix; EK3_VIS_VERR_MIN from the DVL, at its documented floor of 0.05 m/s)."""
+    fix; EK3_VIS_VERR_MIN the DVL's: the velocity noise EKF3 gives a delta of full confidence,
+    R_VEL = VERR_MIN^2 in its body-velocity fusion. The parameter's documented range starts at
+    0.05 m/s, but neither the parameter store nor NavEKF3_core::writeBodyFrameOdom clamps it)."""
     if navigation == "gps":
         return {}
     if navigation != "dvl":
@@ -57,7 +59,7 @@ def nav_params(navigation: str, nav=None) -> dict:
     return {"GPS1_TYPE": 0, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 6,
             "EK3_SRC1_POSZ": 1, "EK3_SRC1_VELZ": 0, "EK3_SRC1_YAW": 6,
             "VISO_POS_M_NSE": nav.fix.sigma.value, "VISO_YAW_M_NSE": nav.fix.sigma_yaw.value,
-            "EK3_VIS_VERR_MIN": max(nav.dvl.sigma.value, 0.05)}
+            "EK3_VIS_VERR_MIN": nav.dvl.sigma.value}
 
 def firmware_path(flag: str | None) -> str | None:
     """The firmware given by ``--ardusub-sitl`` or ``$AUV_HIL_ARDUSUB_SITL`` (None: neither)."""
