@@ -51,7 +51,7 @@ from auv_hil.errors import ConfigError
 from auv_hil.link.endpoint import Endpoint, EndpointSpec
 from auv_hil.link.screen import FrameScreen, field_offset
 from auv_hil.link.wire import dialect as d
-from bridge.station_clock import StationClock
+from bridge.station_clock import MAX_AGE_S, StationClock
 
 TARGET_PERIOD_S = 1.0
 MAX_RATE_HZ = 100.0       # targets per second taken from the owner; more are rate-limited
@@ -224,6 +224,7 @@ class Operator:
                                       field_offset(cls, "target_system")},
                              our_ids=(spec.topic_sysid,))
         self.endpoint = Endpoint(spec, screen)
+        self.endpoint.transport.stamp_arrivals()   # a target's arrival, not its poll
         self.vehicle, self.compid = spec.topic_sysid, spec.compid
         self.envelope = envelope if envelope is not None else Envelope()
         self.target: np.ndarray | None = None      # None: the scenario's schedule
@@ -245,8 +246,11 @@ class Operator:
     def poll(self, scheduled: np.ndarray, vehicle_time: float | None = None) -> None:
         """Take what the ground station sent (never waits); ``scheduled`` is the schedule's
         reference now, over which a first operator's target is laid; ``vehicle_time`` (s) the
-        vehicle's clock now, the arrival time of a target taken (the follower extrapolates a
-        moving target from it)."""
+        vehicle's clock now. A target taken is stamped when it was sent (``station_clock``),
+        from when it arrived: the kernel's stamp where the transport has one, so that a target
+        that waited in the socket for the bridge's loop is not taken as sent later (the
+        follower extrapolates a moving target from that time); else the poll's time."""
+        wall = time.time()
         for m in self.endpoint.receive(0.0):
             if m.get_type() == "HEARTBEAT":
                 self.stats.gcs_heartbeats += 1
@@ -254,7 +258,11 @@ class Operator:
                     self._owner_seen = time.monotonic()
             elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
                 if self.offer(m, scheduled):
-                    self.target_time = self.station_clock.sent_at(m.time_boot_ms, vehicle_time)
+                    received = vehicle_time
+                    arrived = getattr(m, "arrived", None)
+                    if received is not None and arrived is not None:
+                        received -= min(max(wall - arrived, 0.0), MAX_AGE_S)
+                    self.target_time = self.station_clock.sent_at(m.time_boot_ms, received)
 
     def offer(self, m, scheduled: np.ndarray, now: float | None = None) -> bool:
         """Take one SET_POSITION_TARGET_LOCAL_NED, or refuse and count it; True if taken.

@@ -4,9 +4,16 @@ A target is taken when the bridge next polls its station socket, up to one loop 
 (tens of ms) after it arrived; a moving target stamped then is stamped late, and a dock
 followed at 0.2 m/s trails by 2-4 mm for it. SET_POSITION_TARGET_LOCAL_NED carries the
 sender's ``time_boot_ms`` (ms since the station booted, MAVLink common.xml). The offset
-between that clock and the vehicle's is the least of (vehicle time at the poll - time_boot_ms)
-over recent targets, the one that waited least; the target's time is then its time_boot_ms
-plus that offset, late only by the least wait (on loopback, well under a millisecond).
+between that clock and the vehicle's is the least of (vehicle time at arrival -
+time_boot_ms) over recent targets; the target's time is then its time_boot_ms plus that
+offset, late only by the least transit.
+
+The arrival is the kernel's receive stamp where the transport has one (UDP on Linux:
+``Transport.stamp_arrivals``), else the poll's time. With the poll's time the least is biased
+by the phase between the station's sends and the bridge's polls, which stays put for seconds
+when both run at commensurate rates from one machine's clock (10 Hz into a 10 Hz loop): every
+target then waits about as long, the least wait is that phase, and the target is taken as sent
+that much later than it was.
 
 The offset is the minimum over the last ``WINDOW`` targets, so a station clock that drifts
 against the vehicle's (ppm) or restarts is followed. A station that sends time_boot_ms = 0
@@ -34,8 +41,8 @@ class StationClock:
 
     def sent_at(self, time_boot_ms: int, polled: float | None) -> float | None:
         """The vehicle time (s) a target stamped ``time_boot_ms`` was sent, given the vehicle
-        time ``polled`` (s) it was taken at; ``polled`` itself where the stamp cannot be used,
-        None when neither is known."""
+        time ``polled`` (s) it arrived (or was taken) at; ``polled`` itself where the stamp
+        cannot be used, None when neither is known."""
         if polled is None:
             return None
         ms = int(time_boot_ms)

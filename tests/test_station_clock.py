@@ -42,3 +42,94 @@ def test_a_stamp_is_never_in_the_future_nor_older_than_the_limit():
     clock.sent_at(1000, 10.0)
     # a target whose stamp says it is older than MAX_AGE_S is stamped at its poll
     assert clock.sent_at(1001, 10.0 + MAX_AGE_S + 1.0) == 10.0 + MAX_AGE_S + 1.0
+
+
+def test_a_constant_wait_is_a_constant_lag_without_arrival_stamps():
+    """Why the bridge stamps arrivals: a 10 Hz station read by a 10 Hz loop at a constant phase
+    waits the same 4 ms every time, and the least wait over the window is then a 4 ms lag."""
+    clock = StationClock()
+    late = [clock.sent_at(1000 + 100 * k, 50.0 + 0.1 * k + 0.004) - (50.0 + 0.1 * k)
+            for k in range(100)]
+    assert np.allclose(late, 0.004)
+
+
+def _station_and_operator():
+    import socket
+
+    from auv_hil.link.endpoint import EndpointSpec
+    from bridge.operator import Operator
+
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(2.0)
+    op = Operator(EndpointSpec(name="operator", url=f"udp://127.0.0.1:{gcs.getsockname()[1]}",
+                               side="controller", sysid=254, compid=191, topic_sysid=1,
+                               insecure=True))
+    return gcs, op
+
+
+def test_udp_stamps_each_datagram_when_it_arrived_not_when_it_was_read():
+    import socket
+    import time
+
+    import pytest
+
+    from auv_hil.link.transport.udp import UdpTransport
+
+    rx = UdpTransport("127.0.0.1", 0, listen=True)
+    if not rx.stamp_arrivals():
+        rx.close()
+        pytest.skip("no kernel receive stamps on this platform")
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sent = []
+        for k in range(5):
+            sent.append(time.time())
+            tx.sendto(bytes([k]), ("127.0.0.1", rx.local_port))
+            time.sleep(0.01)
+        time.sleep(0.05)
+        read = time.time()
+        got = rx.recv_many(0.5, 10)
+        assert [g[0] for g in got] == [bytes([k]) for k in range(5)]
+        # each stamp between its send and the next (10 ms later; loose for a loaded machine),
+        # all of them well before the read, 50 ms after the last send
+        transit = np.array(rx.arrivals) - np.array(sent)
+        assert np.all(transit >= -1e-4) and np.all(transit < 0.02), transit
+        assert np.all(np.diff(rx.arrivals) > 0) and read - rx.arrivals[-1] > 0.045
+        assert rx.recv_many(0.0, 10) == [] and rx.arrivals == []
+    finally:
+        tx.close()
+        rx.close()
+
+
+def test_a_target_that_waited_in_the_socket_is_stamped_when_it_arrived():
+    """Each target waits 30 ms in the bridge's socket before the poll: its time is its arrival
+    (vehicle clock), not the poll's, so the follower does not take it as sent 30 ms late."""
+    import time
+
+    from auv_hil.link.wire import dialect as d
+    from auv_hil.link.wire.codec import Codec
+
+    gcs, op = _station_and_operator()
+    try:
+        scheduled = np.zeros(6)
+        op.publish(lambda: d.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3), 1000, scheduled)
+        bridge_addr = gcs.recvfrom(65535)[1]
+        codec = Codec(255, 190)
+        if not op.endpoint.transport.stamp_arrivals():
+            return                                        # not Linux: the poll's time, as before
+        errors = []
+        for k in range(8):
+            sent_wall = time.time()
+            gcs.sendto(codec.pack(d.MAVLink_set_position_target_local_ned_message(
+                7000 + 100 * k, 1, 0, d.MAV_FRAME_LOCAL_NED, 2552, 0.1 * k, 0.0, 0.0,
+                0, 0, 0, 0, 0, 0, 0.0, 0.0)), bridge_addr)
+            time.sleep(0.03)
+            vehicle_now = 200.0 + (time.time() - sent_wall) + 0.1 * k
+            op.poll(scheduled, vehicle_now)
+            errors.append(op.target_time - (200.0 + 0.1 * k))
+        assert op.stats.targets_accepted == 8
+        assert np.all(np.abs(errors) < 0.01), errors   # the poll's time would be 30 ms late
+    finally:
+        op.close()
+        gcs.close()

@@ -202,12 +202,17 @@ class Endpoint:
     def receive(self, timeout: float) -> list[d.MAVLink_message]:
         """The valid messages of the datagrams waiting (at most ``BATCH``; the first waited for
         up to ``timeout`` s; empty on timeout). What is refused is counted and logged
-        (rate-limited) here; a source whose frame verifies becomes the transport's peer."""
+        (rate-limited) here; a source whose frame verifies becomes the transport's peer. Where
+        the transport stamps arrivals (``Transport.stamp_arrivals``), each message carries its
+        datagram's as ``arrived`` (s, ``time.time()``'s clock)."""
         out: list[d.MAVLink_message] = []
         codec, screen = self.codec, self.screen
         refused0 = sum(screen.refused.values()) + codec.bad_frames + codec.bad_signatures
         limited0 = self.rate_limited
-        for data, source in self.transport.recv_many(timeout, BATCH, self.spin):
+        batch = self.transport.recv_many(timeout, BATCH, self.spin)
+        arrivals = self.transport.arrivals
+        stamped = len(arrivals) == len(batch)
+        for i, (data, source) in enumerate(batch):
             self.datagrams += 1
             self.tlog.write(data)
             frames = screen.frames(data)
@@ -221,6 +226,9 @@ class Endpoint:
             if msgs:
                 if not peer:
                     self.transport.confirm_peer(source)
+                if stamped:
+                    for m in msgs:
+                        m.arrived = arrivals[i]
                 out.extend(msgs)
         self.bad_signature = codec.bad_signatures
         refused = (sum(screen.refused.values()) + codec.bad_frames + codec.bad_signatures

@@ -16,6 +16,14 @@ class Transport(ABC):
     """A bidirectional datagram link. ``vehicle`` side listens, ``controller`` side connects."""
 
     url: str = ""
+    arrivals: list[float] = []
+    """When each datagram of the last :meth:`recv_many` arrived (s, CLOCK_REALTIME, as
+    ``time.time()``), where the transport knows (:meth:`stamp_arrivals`); else empty."""
+
+    def stamp_arrivals(self) -> bool:
+        """Have each datagram stamped when it arrived, not when it is read (``arrivals``);
+        False where this transport cannot."""
+        return False
 
     @abstractmethod
     def send(self, data: bytes) -> bool:

@@ -7,12 +7,19 @@ from __future__ import annotations
 
 import select
 import socket
+import struct
+import sys
 import time
 
 from auv_hil.errors import ConfigError, ServiceError
 from auv_hil.link.transport.base import Transport, parse_url
 
 MAX_DATAGRAM = 65535
+# The kernel's receive time of each datagram: SO_TIMESTAMPNS (Linux asm-generic/socket.h: 35;
+# Python's socket module does not name it), delivered with the datagram as an SCM_TIMESTAMPNS
+# control message (the same number) holding a struct timespec of CLOCK_REALTIME.
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform.startswith("linux") else None)
+_TIMESPEC = struct.Struct("@ll")
 RCVBUF_BYTES = 4 << 20   # bursts: ~30 000 small frames, over a second of a 20 000/s flood
 
 
@@ -48,6 +55,21 @@ class UdpTransport(Transport):
             raise ConfigError(f"{self.url}: cannot {'bind' if listen else 'connect'}: "
                               f"{exc}") from None
         self.rcvbuf = set_rcvbuf(self.sock, RCVBUF_BYTES)
+        self.arrivals: list[float] = []
+        self._stamped = False
+        self._rx = 0.0
+
+    def stamp_arrivals(self) -> bool:
+        """Ask the kernel to stamp each datagram's arrival (SO_TIMESTAMPNS); False where it
+        cannot, and the arrivals are then the reads' times."""
+        if SO_TIMESTAMPNS is None:
+            return False
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+        except OSError:
+            return False
+        self._stamped = True
+        return True
 
     @property
     def local_port(self) -> int:
@@ -86,10 +108,21 @@ class UdpTransport(Transport):
         return bool(ready)
 
     def _read(self) -> tuple[bytes, tuple[str, int]] | None:
-        """One datagram if one is waiting (the socket is non-blocking), else None."""
+        """One datagram if one is waiting (the socket is non-blocking), else None; its arrival
+        time in ``_rx`` when stamped."""
         while True:
             try:
-                return self.sock.recvfrom(MAX_DATAGRAM)
+                if not self._stamped:
+                    return self.sock.recvfrom(MAX_DATAGRAM)
+                data, anc, _flags, addr = self.sock.recvmsg(MAX_DATAGRAM,
+                                                            socket.CMSG_SPACE(_TIMESPEC.size))
+                self._rx = time.time()
+                for level, kind, raw in anc:
+                    if (level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS
+                            and len(raw) >= _TIMESPEC.size):
+                        sec, nsec = _TIMESPEC.unpack_from(raw)
+                        self._rx = sec + nsec * 1e-9
+                return data, addr
             except (BlockingIOError, InterruptedError, TimeoutError):
                 return None
             except ConnectionRefusedError:  # ICMP from a not-yet-listening peer: ignore
@@ -107,6 +140,7 @@ class UdpTransport(Transport):
         if self.sock.fileno() < 0:
             raise ServiceError(f"{self.url}: receive on a closed socket")
         self.sock.setblocking(False)
+        self.arrivals = []
         got = self._read()
         if got is None and spin > 0:
             end = time.monotonic() + (spin if timeout is None else min(spin, timeout))
@@ -118,11 +152,15 @@ class UdpTransport(Transport):
                 return []
             got = self._read()
         out: list[tuple[bytes, object]] = []
+        arrivals: list[float] = []
         while got is not None:
             out.append(got)
+            if self._stamped:
+                arrivals.append(self._rx)
             if len(out) >= limit:
                 break
             got = self._read()
+        self.arrivals = arrivals
         return out
 
     def confirm_peer(self, source: object) -> None:
