@@ -162,6 +162,7 @@ def test_the_dvl_set_up_switches_the_estimator_to_external_nav():
     assert p["GPS1_TYPE"] == 0 and p["VISO_TYPE"] == 1
     assert (p["EK3_SRC1_POSXY"], p["EK3_SRC1_VELXY"], p["EK3_SRC1_POSZ"]) == (6, 6, 1)
     assert p["VISO_POS_M_NSE"] == _nav().fix.sigma.value
+    assert p["EK3_VIS_VERR_MIN"] == _nav().dvl.sigma.value     # the DVL's, not a 0.05 floor
     assert firmware_params(2, {"VISO_TYPE": 0}, p)["VISO_TYPE"] == 0    # the user's wins
     with pytest.raises(ConfigError, match="no \\[navigation\\]"):
         nav_params("dvl", None)
