@@ -10,6 +10,7 @@ command (accept, duplicate, stale) is counted by the service.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -195,11 +196,15 @@ class PlantLink:
             self.endpoint.send_gcs(msg.gcs_messages(round(t * 1e3), eta, nu, R))
 
     # -- incoming ---------------------------------------------------------------------------
-    def poll(self, timeout: float, sim_time: float | None = None) -> list[Command]:
+    def poll(self, timeout: float,
+             sim_time: float | Callable[[], float] | None = None) -> list[Command]:
         """Wait up to ``timeout`` s for datagrams; return the commands they carried: valid ones,
         and refused ones that say which state they answer (``refused``, no wrench).
-        TIMESYNC is answered with ``sim_time`` (s); while the clock is not running (None) it is
-        not answered, so a controller never maps our stamps onto a clock that is not there."""
+        TIMESYNC is answered with ``sim_time`` (s): a running clock is a callable, read when the
+        request is answered, not when the wait began (a reply stamped at the wait's start is
+        up to the wait old, and the controller's clock estimate then runs that much behind);
+        while the clock is not running (None) it is not answered, so a controller never maps
+        our stamps onto a clock that is not there."""
         cmds: list[Command] = []
         for m in self.endpoint.receive(timeout):
             kind = m.get_type()
@@ -218,7 +223,8 @@ class PlantLink:
                 cmds.append(c)
             elif kind == "TIMESYNC" and m.tc1 == 0 and sim_time is not None:
                 # tc1 on the simulation clock, so the controller can map state stamps
-                self.endpoint.send(d.MAVLink_timesync_message(max(1, round(sim_time * 1e9)), m.ts1))
+                now = sim_time() if callable(sim_time) else sim_time
+                self.endpoint.send(d.MAVLink_timesync_message(max(1, round(now * 1e9)), m.ts1))
                 self.stats.timesync_replies += 1
         return cmds
 

@@ -231,7 +231,7 @@ class PlantService:
         samples are taken from accepted commands only."""
         link, dt = self.link, self.sc.dt
         while (now := time.monotonic()) < due:
-            for c in link.poll(due - now, now - t0):
+            for c in link.poll(due - now, lambda: time.monotonic() - t0):
                 if c.refused:
                     continue
                 if c.t_usec > held.t_usec:

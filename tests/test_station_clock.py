@@ -133,3 +133,36 @@ def test_a_target_that_waited_in_the_socket_is_stamped_when_it_arrived():
     finally:
         op.close()
         gcs.close()
+
+
+def test_the_plant_answers_timesync_with_its_clock_when_it_answers():
+    """A TIMESYNC request arriving 40 ms into the plant's wait is answered with the simulation
+    time at the answer, not at the wait's start (which would put the bridge's estimate of the
+    vehicle clock up to the wait behind)."""
+    import socket
+    import threading
+    import time
+
+    from auv_hil.harness.procs import free_port
+    from auv_hil.link.wire import dialect as d
+    from auv_hil.link.wire.codec import Codec
+    from plant_sim.config import PlantConfig
+    from plant_sim.link import PlantLink
+
+    port = free_port()
+    link = PlantLink(PlantConfig(scenario="no-current", listen=f"udp://127.0.0.1:{port}",
+                                 insecure=True), np.full(12, 1e-4))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.settimeout(2.0)
+    try:
+        t0 = time.monotonic()
+        request = Codec(254, 191).pack(d.MAVLink_timesync_message(0, 123456789))
+        threading.Timer(0.04, tx.sendto, (request, ("127.0.0.1", port))).start()
+        link.poll(0.2, lambda: time.monotonic() - t0)      # the clock: seconds since t0
+        reply = Codec(254, 191).parse(tx.recvfrom(65535)[0])[0]
+        assert reply.get_type() == "TIMESYNC" and reply.ts1 == 123456789
+        assert 0.035 < reply.tc1 / 1e9 < 0.2, reply.tc1     # answered at ~40 ms, not at 0
+        assert link.stats.timesync_replies == 1
+    finally:
+        tx.close()
+        link.close()

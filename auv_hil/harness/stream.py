@@ -5,8 +5,11 @@ rate, for a dock drifting in a straight line.
 
 The dock's true motion is known in the vehicle's clock: a second station socket takes the
 plant's ``--gcs`` ODOMETRY (stamped in vehicle time), whose least-delayed sample gives the
-offset between the wall clock and the vehicle's. The result is judged as the tracking campaign
-judges (``auv_hil.offline.tracking``): the RMS position error against the dock's motion from
+offset between the wall clock and the vehicle's. A thread of its own reads that socket as the
+samples arrive: read from the station's send loop, every sample would wait for the loop, and
+at commensurate rates the least wait would be the loop's phase, which would put the judged dock
+ahead of the real one. The result is judged as the tracking campaign judges
+(``auv_hil.offline.tracking``): the RMS position error against the dock's motion from
 ``follow_from_s`` to the end of the motion, and the still dock after it.
 """
 
@@ -17,6 +20,7 @@ import os
 import signal
 import subprocess
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -24,6 +28,7 @@ import numpy as np
 
 from auv_hil.errors import ServiceError
 from auv_hil.harness.procs import free_port, service_cmd, service_env
+from auv_hil.link.transport.udp import UdpTransport
 
 SCENARIO = """
 name = "stream"
@@ -74,7 +79,8 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
     gport, tport, url = free_port(), free_port(), f"udp://127.0.0.1:{free_port()}"
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gport}", dialect="common",
                                      source_system=255, source_component=190)
-    truth = mavutil.mavlink_connection(f"udpin:127.0.0.1:{tport}", dialect="common")
+    truth = UdpTransport("127.0.0.1", tport, listen=True)
+    kernel = truth.stamp_arrivals()
     env = service_env()
     plant = subprocess.Popen(service_cmd(
         "plant", "--scenario", str(sc), "--clock", "realtime", "--listen", url, "--stats-json",
@@ -85,17 +91,34 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
         "realtime", "--gcs", f"udp://127.0.0.1:{gport}", "--stats-json",
         str(wd / "bridge.json")), env=env, stderr=subprocess.DEVNULL)
     offsets: list[float] = []
+    done = threading.Event()
+
+    def read_truth() -> None:      # each ODOMETRY stamped as it arrived (wall - vehicle, s)
+        parser = d.MAVLink(None)
+        parser.robust_parsing = True
+        while not done.is_set():
+            got = truth.recv_many(0.2, 64)
+            mono, wall = time.monotonic(), time.time()
+            for i, (data, _src) in enumerate(got):
+                arrived = mono - (wall - truth.arrivals[i]) if kernel else mono
+                for o in parser.parse_buffer(data) or []:
+                    # time_usec 0: sent while the plant waits for the bridge, its clock not run
+                    if o.get_type() == "ODOMETRY" and o.time_usec > 0:
+                        offsets.append(arrived - o.time_usec / 1e6)
+
+    reader = threading.Thread(target=read_truth, name="stream-truth", daemon=True)
     echoes = 0
     try:
         hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=180)
         if hb is None:
             raise ServiceError("stream: the bridge never sent its heartbeat")
         gcs.mav.heartbeat_send(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        reader.start()
+        end = time.monotonic() + 60.0
         while len(offsets) < 20:
-            o = truth.recv_match(type="ODOMETRY", blocking=True, timeout=60)
-            if o is None:
+            if time.monotonic() > end:
                 raise ServiceError("stream: the plant sends no ODOMETRY to the station")
-            offsets.append(time.monotonic() - o.time_usec / 1e6)
+            time.sleep(0.01)
         w0, k = time.monotonic(), 0
         boot = w0 - 1.0        # the station's boot, for time_boot_ms
         while (tw := time.monotonic() - w0) <= move_s + 1.0:
@@ -107,9 +130,6 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
             k += 1
             while (e := gcs.recv_match(blocking=False)) is not None:
                 echoes += e.get_type() == "POSITION_TARGET_LOCAL_NED"
-            while (o := truth.recv_match(blocking=False)) is not None:
-                if o.get_type() == "ODOMETRY":
-                    offsets.append(time.monotonic() - o.time_usec / 1e6)
             time.sleep(max(0.0, w0 + k / rate_hz - time.monotonic()))
         if nan_after:
             p = v * move_s
@@ -119,6 +139,9 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
         if plant.wait(timeout=120) != 0:
             raise ServiceError("stream: the plant failed")
     finally:
+        done.set()
+        if reader.is_alive():
+            reader.join(timeout=2.0)
         bridge.send_signal(signal.SIGTERM)
         try:
             bridge.wait(timeout=20)
@@ -134,7 +157,9 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
     t, x = t[ok], x[ok]
     t0 = w0 - min(offsets)          # the dock starts moving at this vehicle time
     s = np.clip(t - t0, 0.0, move_s)
-    err = np.linalg.norm(x[:, :3] - np.outer(s, v), axis=1)
+    dev = x[:, :3] - np.outer(s, v)
+    err = np.linalg.norm(dev, axis=1)
+    along = dev @ (v / np.linalg.norm(v))     # + ahead of the dock along its motion, - behind
     following = (t - t0 >= follow_from_s) & (t - t0 <= move_s)
     still = t - t0 >= move_s + settle_s - 3.0
     b = json.loads((wd / "bridge.json").read_text())
@@ -143,6 +168,7 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
            "failsafe_events": json.loads((wd / "plant.json").read_text())["failsafe_events"],
            "rms_pos_mm": float(np.sqrt(np.mean(err[following] ** 2)) * 1e3),
            "peak_pos_mm": float(err.max() * 1e3),
+           "along_mm": float(along[following].mean() * 1e3),
            "still_pos_mm": float(err[still].mean() * 1e3) if still.any() else None,
            "peak_tilt_rad": float(np.abs(x[:, 3:5]).max()),
            "targets_accepted": b.get("operator_targets_accepted"),
