@@ -13,7 +13,9 @@ The arrival is the kernel's receive stamp where the transport has one (UDP on Li
 by the phase between the station's sends and the bridge's polls, which stays put for seconds
 when both run at commensurate rates from one machine's clock (10 Hz into a 10 Hz loop): every
 target then waits about as long, the least wait is that phase, and the target is taken as sent
-that much later than it was.
+that much later than it was. Measured on the live stream (``harness.stream``, a dock at
+0.22 m/s): with the poll's time the vehicle followed 0.64 mm behind at 10 Hz and 1.28 mm behind
+at 50 Hz (1.27 and 1.82 mm RMS); with the kernel's stamp, 0.07 mm (0.10 mm RMS).
 
 The offset is the minimum over the last ``WINDOW`` targets, so a station clock that drifts
 against the vehicle's (ppm) or restarts is followed. A station that sends time_boot_ms = 0

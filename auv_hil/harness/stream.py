@@ -5,10 +5,12 @@ rate, for a dock drifting in a straight line.
 
 The dock's true motion is known in the vehicle's clock: a second station socket takes the
 plant's ``--gcs`` ODOMETRY (stamped in vehicle time), whose least-delayed sample gives the
-offset between the wall clock and the vehicle's. A thread of its own reads that socket as the
-samples arrive: read from the station's send loop, every sample would wait for the loop, and
-at commensurate rates the least wait would be the loop's phase, which would put the judged dock
-ahead of the real one. The result is judged as the tracking campaign judges
+offset between the wall clock and the vehicle's. A thread of its own reads that socket, each
+datagram stamped by the kernel when it arrived (read from the station's send loop, every
+sample would wait for the loop, and the least wait would be the loop's phase). States stamped
+t = 0, which the plant sends while it waits for the bridge, before its clock runs, are not
+samples: taken as such, they made the judged dock start about 4 ms late, an apparent lead of
+the vehicle of 0.9 mm at 0.22 m/s. The result is judged as the tracking campaign judges
 (``auv_hil.offline.tracking``): the RMS position error against the dock's motion from
 ``follow_from_s`` to the end of the motion, and the still dock after it.
 """
