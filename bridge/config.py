@@ -71,9 +71,9 @@ class BridgeConfig(ServiceConfig):
     operator_envelope: Envelope = option(
         Envelope(), type=Parsed(Vector((1, 2, 4)), Envelope.from_values, Envelope),
         metavar="XY[,ZMAX]",
-        help="refuse operator targets outside the site: |x|, |y| <= XY m, 0 <= z <= ZMAX m "
-        "(default 50,50: 100 m square, 50 m deep below the scenario's z = 0, any heading); "
-        "or |x| <= X, |y| <= Y, |z| <= Z (m), |yaw| <= YAW (rad)")
+        help="refuse operator targets outside the site: |x|, |y| <= XY m, from the sea surface "
+        "down to ZMAX m (default 50,50: 100 m square, 50 m deep, any heading); or |x| <= X, "
+        "|y| <= Y, |z| <= Z (m), |yaw| <= YAW (rad) in the scenario's frame")
     # fault injection, windows of vehicle time (s): (start, duration) and (start, duration, ms)
     inject_qp_failure: tuple[tuple[float, float], ...] = option(
         (), type=Vector(2), repeat=True, metavar="START,DURATION", unit="s",

@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -80,10 +80,13 @@ class Envelope:
     """Where an operator's target may lie, in the scenario's NED frame (m, rad):
     ``|x| <= x``, ``|y| <= y``, ``z_min <= z <= z_max`` and ``|yaw| <= yaw``.
 
-    The default is a site, not a test: 100 m by 100 m around the scenario's origin, from its
-    z = 0 (for ArduSub the EKF origin, the surface) down to 50 m -- half the BlueROV2's rated
-    100 m --, and any heading: the controllers turn the short way across +-pi. A site sets its
-    own with ``--operator-envelope`` (:meth:`from_values`).
+    The default is a site, not a test: 100 m by 100 m around the scenario's origin, from the
+    sea surface down to 50 m -- half the BlueROV2's rated 100 m --, and any heading: the
+    controllers turn the short way across +-pi. A site sets its own with
+    ``--operator-envelope`` (:meth:`from_values`). With ``depth`` the z bounds are depths below
+    the sea surface, and :meth:`in_frame` puts them in a scenario's frame, whose origin may lie
+    below the surface (``Scenario.origin_depth``: the Naminow-D scenarios' is 10 m down, and a
+    target 3 cm above that origin is 9.97 m deep, not out of the site).
     """
 
     x: float = 50.0
@@ -91,6 +94,7 @@ class Envelope:
     z_min: float = 0.0
     z_max: float = 50.0
     yaw: float = math.pi
+    depth: bool = True
 
     def __post_init__(self) -> None:
         finite = all(math.isfinite(v) for v in (self.x, self.y, self.z_min, self.z_max, self.yaw))
@@ -105,9 +109,9 @@ class Envelope:
         """The envelope ``--operator-envelope`` writes as 1, 2 or 4 numbers:
 
         * ``XY``: |x|, |y| <= XY m; depth and heading as the default's;
-        * ``XY,ZMAX``: also 0 <= z <= ZMAX m (the depth below the scenario's z = 0);
+        * ``XY,ZMAX``: also from the sea surface down to ZMAX m;
         * ``X,Y,Z,YAW``: |x| <= X, |y| <= Y, |z| <= Z (m), |yaw| <= YAW (rad): a box around
-          the scenario's origin (the form before the default was a site's).
+          the scenario's origin, in its frame (the form before the default was a site's).
         """
         v = [float(x) for x in v]
         if len(v) == 1:
@@ -115,17 +119,27 @@ class Envelope:
         if len(v) == 2:
             return cls(x=v[0], y=v[0], z_max=v[1])
         if len(v) == 4:
-            return cls(x=v[0], y=v[1], z_min=-v[2], z_max=v[2], yaw=v[3])
+            return cls(x=v[0], y=v[1], z_min=-v[2], z_max=v[2], yaw=v[3], depth=False)
         raise ConfigError(f"operator envelope is 1, 2 or 4 numbers (XY, XY,ZMAX or X,Y,Z,YAW), "
                           f"got {v}")
+
+    def in_frame(self, surface_z: float) -> Envelope:
+        """The envelope in a scenario's NED frame whose sea surface is at z = ``surface_z`` (m,
+        ``Scenario.surface_z``): depths become z = surface_z + depth. A box in the frame
+        already (``depth`` False) is itself."""
+        if not self.depth:
+            return self
+        return replace(self, z_min=self.z_min + surface_z, z_max=self.z_max + surface_z,
+                       depth=False)
 
     def contains(self, x: float, y: float, z: float, yaw: float) -> bool:
         return (abs(x) <= self.x and abs(y) <= self.y and self.z_min <= z <= self.z_max
                 and abs(yaw) <= self.yaw)
 
     def __str__(self) -> str:
-        return (f"|x| <= {self.x:g}, |y| <= {self.y:g}, {self.z_min:g} <= z <= {self.z_max:g} m, "
-                f"|yaw| <= {self.yaw:.4g} rad")
+        z = (f"{self.z_min:g} to {self.z_max:g} m deep" if self.depth
+             else f"{self.z_min:g} <= z <= {self.z_max:g} m")
+        return f"|x| <= {self.x:g}, |y| <= {self.y:g}, {z}, |yaw| <= {self.yaw:.4g} rad"
 
 
 class TargetRefused(ValueError):

@@ -107,8 +107,8 @@ class BridgeService:
         self.operator = (Operator(EndpointSpec(
             name="operator", url=cfg.gcs, side="controller", sysid=self.link.sysid,
             compid=self.link.compid, topic_sysid=cfg.target_system,
-            signing_key=cfg.signing_key, insecure=cfg.insecure), cfg.operator_envelope)
-                         if cfg.gcs else None)
+            signing_key=cfg.signing_key, insecure=cfg.insecure),
+            cfg.operator_envelope.in_frame(self.sc.surface_z)) if cfg.gcs else None)
         self.clock = VehicleClock()
         self.stats = BridgeStats()
         self.stop = stop if stop is not None else StopFlag()

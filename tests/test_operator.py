@@ -187,10 +187,29 @@ def test_the_default_envelope_is_a_site_from_the_surface_down():
 @pytest.mark.parametrize("values, want", [
     ([20.0], Envelope(x=20.0, y=20.0)),
     ([100.0, 30.0], Envelope(x=100.0, y=100.0, z_max=30.0)),
-    ([3.0, 2.0, 1.0, 1.5], Envelope(x=3.0, y=2.0, z_min=-1.0, z_max=1.0, yaw=1.5)),
+    ([3.0, 2.0, 1.0, 1.5], Envelope(x=3.0, y=2.0, z_min=-1.0, z_max=1.0, yaw=1.5,
+                                    depth=False)),
 ])
 def test_envelope_forms(values, want):
     assert Envelope.from_values(values) == want
+
+
+def test_the_sites_depths_are_below_the_surface_wherever_the_origin_is():
+    """A scenario's origin 10 m down (the Naminow-D's): the default site runs from the surface,
+    z = -10 m in its frame, to 50 m deep, z = 40 m. A target 3 cm above the origin is taken, one
+    above the surface refused; a box given in the frame stays as given."""
+    site = Envelope().in_frame(-10.0)
+    assert (site.z_min, site.z_max) == (-10.0, 40.0) and not site.depth
+    at = CURRENT.copy()
+    assert target_from(_set(1.0, 1.0, -0.03, 0.0), at, 1, 191, site)[2] == pytest.approx(-0.03)
+    with pytest.raises(TargetRefused, match="outside the envelope"):
+        target_from(_set(1.0, 1.0, -10.2, 0.0), at, 1, 191, site)
+    with pytest.raises(TargetRefused, match="outside the envelope"):
+        target_from(_set(1.0, 1.0, -0.03, 0.0), at, 1, 191, Envelope())   # origin at the surface
+    box = Envelope.from_values([3.0, 3.0, 1.0, 1.5])
+    assert box.in_frame(-10.0) is box
+    assert Envelope.from_values([100.0, 30.0]).in_frame(-10.0).z_max == 20.0
+    assert "0 to 50 m deep" in str(Envelope()) and "-10 <= z <= 40 m" in str(site)
 
 
 @pytest.mark.parametrize("values", [[0.0], [-5.0], [10.0, 0.0], [10.0, -1.0], [1, 2, 3],

@@ -115,7 +115,7 @@ def test_operator_envelope_from_a_file(tmp_path):
     args = sub.parse_args(["--controller", "mpc1", "--scenario", "no-current", "--connect",
                            "udp://127.0.0.1:9", *file_args(sub, str(f), [])])
     assert from_args(BridgeConfig, args).operator_envelope == Envelope(
-        x=3.0, y=3.0, z_min=-1.0, z_max=1.0, yaw=1.5)
+        x=3.0, y=3.0, z_min=-1.0, z_max=1.0, yaw=1.5, depth=False)
     f.write_text("operator_envelope = 200\n")     # one number: the XY form
     args = sub.parse_args(["--controller", "mpc1", "--scenario", "no-current", "--connect",
                            "udp://127.0.0.1:9", *file_args(sub, str(f), [])])
