@@ -221,3 +221,31 @@ def test_a_clock_that_jumps_ahead_puts_the_reference_on_the_target_at_once():
     assert f.r[0] == pytest.approx(1.0 + 0.1 * 86400.0) and not f.rel.any()
     f.advance(86400.0 + MAX_GAP_S / 2)                # a normal gap is stepped through
     assert f.r[0] == pytest.approx(1.0 + 0.1 * (86400.0 + MAX_GAP_S / 2), abs=1e-6)
+
+
+@pytest.mark.parametrize("stamped_from", [6, None])
+def test_a_stream_whose_targets_start_coming_with_their_send_time_stays_smooth(stamped_from):
+    """The bridge times its first targets at the step that saw them, and from its first TIMESYNC
+    reply on at the time they were sent, here 90 ms before the step. The stream is still one
+    motion: the reference accelerates within the approach's limit and the target's estimated
+    acceleration stays near its true 0 (taken as a 9 ms gap, it was a 5 m/s^2 lurch, 800 N
+    and a 0.2 rad roll). ``None``: never stamped, the same reference."""
+    from auv_hil.controllers import make_controller
+    from auv_hil.model.dynamics import Model
+    from auv_hil.model.vehicle import load_vehicle
+
+    model = Model.from_vehicle(load_vehicle("naminow-d"))
+    c = make_controller("mpc1-robust", model, TS)
+    v = np.array([0.2, 0.1, 0.02, 0.0, 0.0, 0.0])
+    eta, xs, accels = np.zeros(6), [], []
+    for k in range(30):
+        t = k * TS + 0.006
+        sent = t - 0.09
+        c.target_time = None if stamped_from is None or k < stamped_from else sent
+        r = c.reference(t, eta, v * max(sent - 0.3, 0.0) if k >= 4 else np.zeros(6))
+        xs.append(r[0].copy())
+        accels.append(np.abs(c.motion.acceleration(t)[:3]).max())
+        eta = r[0].copy()
+    a = np.abs(np.diff(np.array(xs)[:, :3], 2, axis=0)).max() / TS ** 2
+    assert a < 0.1 * 1.5 + 0.2, a           # the catching up's 0.1 m/s^2, the target's own none
+    assert max(accels[8:]) < 0.2, accels

@@ -158,6 +158,9 @@ class ApproachController(Controller):
         sees it (an operator's stream between control instants); None: at the step."""
         self.motion = TargetMotion()
         self.replans = 0
+        self._stamp_offset: float | None = None
+        """target_time - t at the last target (s): None while targets come without a time,
+        taken at the step that saw them."""
 
     # the inner controller's state, read through
     @property
@@ -190,6 +193,7 @@ class ApproachController(Controller):
     def _reset(self) -> None:
         self.plan = None
         self.target = None
+        self._stamp_offset = None
         self.motion.reset()
 
     def inject_qp_failure(self, active) -> None:
@@ -219,6 +223,7 @@ class ApproachController(Controller):
 
     def _new_target(self, t: float, eta_meas: np.ndarray, target: np.ndarray) -> None:
         arrived = t if self.target_time is None else min(float(self.target_time), t)
+        self._one_clock(arrived - t if self.target_time is not None else None)
         self.motion.arrive(arrived, target, self.target_velocity)
         plan = self.plan
         if isinstance(plan, Follower):
@@ -239,6 +244,18 @@ class ApproachController(Controller):
             self.plan = ApproachPlan(t, eta_meas, target, self.speed, self.accel)
         self.target = target.copy()
         self.replans += 1
+
+    def _one_clock(self, offset: float | None) -> None:
+        """Keep a stream on one clock when its targets start or stop coming with the time they
+        were sent (``offset``: that time minus the step's, s; None: timed at the step). The
+        bridge stamps none until it knows the vehicle's clock (its first TIMESYNC reply, about
+        a second in), then all: without this, the first stamped pose came 9 ms after the last
+        unstamped one, 20 mm on, and the follower took it for a 5 m/s^2 lurch (800 N, the
+        hull rolled 0.2 rad)."""
+        last = self._stamp_offset
+        if (offset is None) != (last is None):
+            self.motion.shift(offset if last is None else -last)
+        self._stamp_offset = offset
 
     def step(self, t: float, eta_meas: np.ndarray, nu_meas: np.ndarray, eta_ref: np.ndarray,
              tau_applied: np.ndarray | None = None) -> np.ndarray:

@@ -61,11 +61,21 @@ class TargetMotion:
         self.t_last = float(t)
         v = self.velocity(t) if gap is not None and gap <= STREAM_GAP_S else None
         if v is not None and self._v_prev is not None and gap > 0:
-            # the target's acceleration: the change of its velocity, smoothed over ~2 samples
-            self._accel = 0.5 * self._accel + 0.5 * (v - self._v_prev) / gap
+            # the target's acceleration: the change of its velocity, smoothed over ~2 samples;
+            # a pose far off the stream's rhythm (less than half its interval after the last:
+            # a burst, or a clock that changed) is no evidence of one, and leaves it as it was
+            if self.interval is None or gap >= 0.5 * self.interval:
+                self._accel = 0.5 * self._accel + 0.5 * (v - self._v_prev) / gap
         else:
             self._accel = np.zeros(6)
         self._v_prev = v
+
+    def shift(self, dt: float) -> None:
+        """Move the stream's past by ``dt`` (s): its poses were timed on a clock that is
+        ``dt`` off the one the next pose is timed on (the bridge's stamps change from the
+        control instants to the sent times when the vehicle's clock is first known)."""
+        if self.t_last is not None:
+            self.t_last += float(dt)
 
     def acceleration(self, t: float) -> np.ndarray:
         """The target's acceleration at time t (6,): zero without a stream or once it stopped."""
