@@ -69,6 +69,9 @@ def _station_and_operator():
 
 
 def test_udp_stamps_each_datagram_when_it_arrived_not_when_it_was_read():
+    """Two datagrams 0.2 s apart, both read 0.2 s after the second: their stamps are 0.2 s
+    apart and before the read (read times would be together). Only lower bounds: a loaded
+    machine can only stretch the gaps."""
     import socket
     import time
 
@@ -82,20 +85,16 @@ def test_udp_stamps_each_datagram_when_it_arrived_not_when_it_was_read():
         pytest.skip("no kernel receive stamps on this platform")
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        sent = []
-        for k in range(5):
-            sent.append(time.time())
-            tx.sendto(bytes([k]), ("127.0.0.1", rx.local_port))
-            time.sleep(0.01)
-        time.sleep(0.05)
-        read = time.time()
+        before = time.time()
+        tx.sendto(b"a", ("127.0.0.1", rx.local_port))
+        time.sleep(0.2)
+        tx.sendto(b"b", ("127.0.0.1", rx.local_port))
+        time.sleep(0.2)
         got = rx.recv_many(0.5, 10)
-        assert [g[0] for g in got] == [bytes([k]) for k in range(5)]
-        # each stamp between its send and the next (10 ms later; loose for a loaded machine),
-        # all of them well before the read, 50 ms after the last send
-        transit = np.array(rx.arrivals) - np.array(sent)
-        assert np.all(transit >= -1e-4) and np.all(transit < 0.02), transit
-        assert np.all(np.diff(rx.arrivals) > 0) and read - rx.arrivals[-1] > 0.045
+        read = time.time()
+        assert [g[0] for g in got] == [b"a", b"b"] and len(rx.arrivals) == 2
+        first, second = rx.arrivals
+        assert before - 1e-3 <= first and second - first >= 0.19 and read - second >= 0.19
         assert rx.recv_many(0.0, 10) == [] and rx.arrivals == []
     finally:
         tx.close()
@@ -103,8 +102,9 @@ def test_udp_stamps_each_datagram_when_it_arrived_not_when_it_was_read():
 
 
 def test_a_target_that_waited_in_the_socket_is_stamped_when_it_arrived():
-    """Each target waits 30 ms in the bridge's socket before the poll: its time is its arrival
-    (vehicle clock), not the poll's, so the follower does not take it as sent 30 ms late."""
+    """Each target waits 50 ms in the bridge's socket before the poll; the station sends no
+    time_boot_ms, so the target's time is its arrival: between the send's start and end (in
+    the vehicle's clock), not the poll's, 50 ms later."""
     import time
 
     from auv_hil.link.wire import dialect as d
@@ -115,21 +115,26 @@ def test_a_target_that_waited_in_the_socket_is_stamped_when_it_arrived():
         scheduled = np.zeros(6)
         op.publish(lambda: d.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3), 1000, scheduled)
         bridge_addr = gcs.recvfrom(65535)[1]
-        codec = Codec(255, 190)
         if not op.endpoint.transport.stamp_arrivals():
             return                                        # not Linux: the poll's time, as before
-        errors = []
-        for k in range(8):
-            sent_wall = time.time()
+        codec = Codec(255, 190)
+        w0 = time.time()
+
+        def vehicle(wall: float) -> float:               # the vehicle's clock: 200 s ahead
+            return 200.0 + wall - w0
+
+        for k in range(5):
+            start = time.time()
             gcs.sendto(codec.pack(d.MAVLink_set_position_target_local_ned_message(
-                7000 + 100 * k, 1, 0, d.MAV_FRAME_LOCAL_NED, 2552, 0.1 * k, 0.0, 0.0,
+                0, 1, 0, d.MAV_FRAME_LOCAL_NED, 2552, 0.1 * k, 0.0, 0.0,
                 0, 0, 0, 0, 0, 0, 0.0, 0.0)), bridge_addr)
-            time.sleep(0.03)
-            vehicle_now = 200.0 + (time.time() - sent_wall) + 0.1 * k
-            op.poll(scheduled, vehicle_now)
-            errors.append(op.target_time - (200.0 + 0.1 * k))
-        assert op.stats.targets_accepted == 8
-        assert np.all(np.abs(errors) < 0.01), errors   # the poll's time would be 30 ms late
+            end = time.time()
+            time.sleep(0.05)
+            polled = vehicle(time.time())
+            op.poll(scheduled, polled)
+            assert vehicle(start) - 0.02 <= op.target_time <= vehicle(end) + 5e-3
+            assert polled - op.target_time >= 0.045
+        assert op.stats.targets_accepted == 5
     finally:
         op.close()
         gcs.close()
