@@ -85,6 +85,11 @@ def test_udp_stamps_each_datagram_when_it_arrived_not_when_it_was_read():
         pytest.skip("no kernel receive stamps on this platform")
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
+        # Linux turns receive stamping on for the machine a moment after the first socket asks
+        # (a deferred static key); a datagram before that is stamped when read. Warm up first.
+        tx.sendto(b"w", ("127.0.0.1", rx.local_port))
+        time.sleep(0.05)
+        rx.recv_many(0.5, 10)
         before = time.time()
         tx.sendto(b"a", ("127.0.0.1", rx.local_port))
         time.sleep(0.2)
@@ -118,6 +123,9 @@ def test_a_target_that_waited_in_the_socket_is_stamped_when_it_arrived():
         if not op.endpoint.transport.stamp_arrivals():
             return                                        # not Linux: the poll's time, as before
         codec = Codec(255, 190)
+        gcs.sendto(codec.pack(d.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)), bridge_addr)
+        time.sleep(0.05)                                  # receive stamping on (see above)
+        op.poll(scheduled, None)
         w0 = time.time()
 
         def vehicle(wall: float) -> float:               # the vehicle's clock: 200 s ahead
