@@ -257,13 +257,16 @@ class Operator:
         """The target in force: the operator's, or (none accepted yet) the schedule's."""
         return scheduled if self.target is None else self.target
 
-    def poll(self, scheduled: np.ndarray, vehicle_time: float | None = None) -> None:
+    def poll(self, scheduled: np.ndarray, vehicle_time: float | None = None,
+             realtime: bool = True) -> None:
         """Take what the ground station sent (never waits); ``scheduled`` is the schedule's
         reference now, over which a first operator's target is laid; ``vehicle_time`` (s) the
         vehicle's clock now. A target taken is stamped when it was sent (``station_clock``),
         from when it arrived: the kernel's stamp where the transport has one, so that a target
         that waited in the socket for the bridge's loop is not taken as sent later (the
-        follower extrapolates a moving target from that time); else the poll's time."""
+        follower extrapolates a moving target from that time); else the poll's time.
+        ``realtime`` False (lockstep: ``vehicle_time`` is the simulation's, which a wall-clock
+        age does not measure): the poll's time."""
         wall = time.time()
         for m in self.endpoint.receive(0.0):
             if m.get_type() == "HEARTBEAT":
@@ -274,7 +277,7 @@ class Operator:
                 if self.offer(m, scheduled):
                     received = vehicle_time
                     arrived = getattr(m, "arrived", None)
-                    if received is not None and arrived is not None:
+                    if realtime and received is not None and arrived is not None:
                         received -= min(max(wall - arrived, 0.0), MAX_AGE_S)
                     self.target_time = self.station_clock.sent_at(m.time_boot_ms, received)
 

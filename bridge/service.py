@@ -134,8 +134,9 @@ class BridgeService:
         """Take the ground station's targets; send it our heartbeat and the target in force."""
         if self.operator is not None:
             t = 0.0 if self._last_t is None else self._last_t / 1e6
-            self.operator.poll(self.sc.eta_ref(t), self.clock.now() if self.cfg.clock ==
-                               "realtime" else t)
+            realtime = self.cfg.clock == "realtime"
+            self.operator.poll(self.sc.eta_ref(t), self.clock.now() if realtime else t,
+                               realtime)
             self.operator.publish(self.link.heartbeat, round(t * 1e3), self.reference(t))
 
     def vehicle_time(self) -> float | None:

@@ -163,6 +163,10 @@ def test_the_dvl_set_up_switches_the_estimator_to_external_nav():
     assert (p["EK3_SRC1_POSXY"], p["EK3_SRC1_VELXY"], p["EK3_SRC1_POSZ"]) == (6, 6, 1)
     assert p["VISO_POS_M_NSE"] == _nav().fix.sigma.value
     assert p["EK3_VIS_VERR_MIN"] == _nav().dvl.sigma.value     # the DVL's, not a 0.05 floor
+    from dataclasses import replace
+    nav = _nav()
+    still = replace(nav, dvl=replace(nav.dvl, sigma=replace(nav.dvl.sigma, value=0.0)))
+    assert nav_params("dvl", still)["EK3_VIS_VERR_MIN"] > 0    # a noiseless DVL: never R = 0
     assert firmware_params(2, {"VISO_TYPE": 0}, p)["VISO_TYPE"] == 0    # the user's wins
     with pytest.raises(ConfigError, match="no \\[navigation\\]"):
         nav_params("dvl", None)

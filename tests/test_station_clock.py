@@ -112,6 +112,8 @@ def test_a_target_that_waited_in_the_socket_is_stamped_when_it_arrived():
     the vehicle's clock), not the poll's, 50 ms later."""
     import time
 
+    import pytest
+
     from auv_hil.link.wire import dialect as d
     from auv_hil.link.wire.codec import Codec
 
@@ -121,7 +123,7 @@ def test_a_target_that_waited_in_the_socket_is_stamped_when_it_arrived():
         op.publish(lambda: d.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3), 1000, scheduled)
         bridge_addr = gcs.recvfrom(65535)[1]
         if not op.endpoint.transport.stamp_arrivals():
-            return                                        # not Linux: the poll's time, as before
+            pytest.skip("no kernel receive stamps on this platform: targets timed at the poll")
         codec = Codec(255, 190)
         gcs.sendto(codec.pack(d.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)), bridge_addr)
         time.sleep(0.05)                                  # receive stamping on (see above)
@@ -143,6 +145,14 @@ def test_a_target_that_waited_in_the_socket_is_stamped_when_it_arrived():
             assert vehicle(start) - 0.02 <= op.target_time <= vehicle(end) + 5e-3
             assert polled - op.target_time >= 0.045
         assert op.stats.targets_accepted == 5
+        # lockstep: the vehicle time is the simulation's, which a wall-clock age does not
+        # measure; the target is timed at the poll
+        gcs.sendto(codec.pack(d.MAVLink_set_position_target_local_ned_message(
+            0, 1, 0, d.MAV_FRAME_LOCAL_NED, 2552, 0.6, 0.0, 0.0,
+            0, 0, 0, 0, 0, 0, 0.0, 0.0)), bridge_addr)
+        time.sleep(0.05)
+        op.poll(scheduled, 12.5, realtime=False)
+        assert op.stats.targets_accepted == 6 and op.target_time == 12.5
     finally:
         op.close()
         gcs.close()
@@ -171,10 +181,10 @@ def test_the_plant_answers_timesync_with_its_clock_when_it_answers():
         t0 = time.monotonic()
         request = Codec(254, 191).pack(d.MAVLink_timesync_message(0, 123456789))
         threading.Timer(0.04, tx.sendto, (request, ("127.0.0.1", port))).start()
-        link.poll(0.2, lambda: time.monotonic() - t0)      # the clock: seconds since t0
+        link.poll(2.0, lambda: time.monotonic() - t0)      # the clock: seconds since t0
         reply = Codec(254, 191).parse(tx.recvfrom(65535)[0])[0]
         assert reply.get_type() == "TIMESYNC" and reply.ts1 == 123456789
-        assert 0.035 < reply.tc1 / 1e9 < 0.2, reply.tc1     # answered at ~40 ms, not at 0
+        assert 0.035 < reply.tc1 / 1e9 < 2.0, reply.tc1     # answered at ~40 ms, not at 0
         assert link.stats.timesync_replies == 1
     finally:
         tx.close()

@@ -52,6 +52,7 @@ class TargetMotion:
         m/s, rad/s; None: estimate it from the poses)."""
         pose = np.asarray(pose, float)
         gap = None if self.t_last is None else t - self.t_last
+        rhythm = self.interval                   # the stream's interval before this pose
         if gap is None or gap > STREAM_GAP_S or gap <= 0.0:
             self._start(pose)
         else:
@@ -64,7 +65,7 @@ class TargetMotion:
             # the target's acceleration: the change of its velocity, smoothed over ~2 samples;
             # a pose far off the stream's rhythm (less than half its interval after the last:
             # a burst, or a clock that changed) is no evidence of one, and leaves it as it was
-            if self.interval is None or gap >= 0.5 * self.interval:
+            if rhythm is None or gap >= 0.5 * rhythm:
                 self._accel = 0.5 * self._accel + 0.5 * (v - self._v_prev) / gap
         else:
             self._accel = np.zeros(6)

@@ -38,6 +38,11 @@ CONTROL = {"INS_GYRO_FILTER": 120}
 JSON_PORT, RCIN_PORT, SERIAL0_TCP = 9002, 5501, 5760   # + 10 x instance
 
 
+VERR_FLOOR = 1e-4
+"""m/s: the least EK3_VIS_VERR_MIN given, for a scenario whose DVL has no noise (sigma 0 would
+fuse its velocity with R_VEL = 0)."""
+
+
 def nav_params(navigation: str, nav=None) -> dict:
     """The parameters of a navigation set-up (``auv_hil.model.navigation``): none for "gps"
     (SITL's simulated GPS); for "dvl" what a BlueROV2 with a DVL on BlueOS is given -- no GPS
@@ -59,7 +64,7 @@ def nav_params(navigation: str, nav=None) -> dict:
     return {"GPS1_TYPE": 0, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 6,
             "EK3_SRC1_POSZ": 1, "EK3_SRC1_VELZ": 0, "EK3_SRC1_YAW": 6,
             "VISO_POS_M_NSE": nav.fix.sigma.value, "VISO_YAW_M_NSE": nav.fix.sigma_yaw.value,
-            "EK3_VIS_VERR_MIN": nav.dvl.sigma.value}
+            "EK3_VIS_VERR_MIN": max(nav.dvl.sigma.value, VERR_FLOOR)}
 
 def firmware_path(flag: str | None) -> str | None:
     """The firmware given by ``--ardusub-sitl`` or ``$AUV_HIL_ARDUSUB_SITL`` (None: neither)."""

@@ -93,9 +93,16 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
         "realtime", "--gcs", f"udp://127.0.0.1:{gport}", "--stats-json",
         str(wd / "bridge.json")), env=env, stderr=subprocess.DEVNULL)
     offsets: list[float] = []
+    reader_failed: list[BaseException] = []
     done = threading.Event()
 
     def read_truth() -> None:      # each ODOMETRY stamped as it arrived (wall - vehicle, s)
+        try:
+            _read_truth()
+        except Exception as exc:   # said by the main thread, not lost with this one
+            reader_failed.append(exc)
+
+    def _read_truth() -> None:
         parser = d.MAVLink(None)
         parser.robust_parsing = True
         while not done.is_set():
@@ -118,6 +125,9 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
         reader.start()
         end = time.monotonic() + 60.0
         while len(offsets) < 20:
+            if reader_failed:
+                raise ServiceError(f"stream: reading the plant's ODOMETRY failed: "
+                                   f"{reader_failed[0]!r}")
             if time.monotonic() > end:
                 raise ServiceError("stream: the plant sends no ODOMETRY to the station")
             time.sleep(0.01)
@@ -161,7 +171,9 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
     s = np.clip(t - t0, 0.0, move_s)
     dev = x[:, :3] - np.outer(s, v)
     err = np.linalg.norm(dev, axis=1)
-    along = dev @ (v / np.linalg.norm(v))     # + ahead of the dock along its motion, - behind
+    speed = float(np.linalg.norm(v))
+    # + ahead of the dock along its motion, - behind (0 for a dock that does not move)
+    along = dev @ (v / speed) if speed > 0 else np.zeros(len(dev))
     following = (t - t0 >= follow_from_s) & (t - t0 <= move_s)
     still = t - t0 >= move_s + settle_s - 3.0
     b = json.loads((wd / "bridge.json").read_text())

@@ -22,7 +22,8 @@ class Transport(ABC):
 
     def stamp_arrivals(self) -> bool:
         """Have each datagram stamped when it arrived, not when it is read (``arrivals``);
-        False where this transport cannot."""
+        False where this transport cannot (Zenoh; an impaired link, whose delivery is delayed
+        on purpose after the socket's arrival)."""
         return False
 
     @abstractmethod

@@ -61,7 +61,8 @@ class UdpTransport(Transport):
 
     def stamp_arrivals(self) -> bool:
         """Ask the kernel to stamp each datagram's arrival (SO_TIMESTAMPNS); False where it
-        cannot, and the arrivals are then the reads' times. Linux turns the stamping on for the
+        cannot (``arrivals`` then stays empty and messages carry no ``arrived``: a reader times
+        them itself, the operator at its poll). Linux turns the stamping on for the
         machine a moment after the first socket asks (a deferred static key): a datagram that
         comes in that moment is stamped when it is read."""
         if SO_TIMESTAMPNS is None:
