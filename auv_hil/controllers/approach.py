@@ -135,6 +135,22 @@ class ApproachPlan:
         return t >= self.t0 + self.duration
 
 
+def axis_limits(settings: ApproachSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The per-axis speed (m/s, rad/s) and acceleration (m/s^2, rad/s^2) limits of
+    ``settings``, (6,) each."""
+    return (np.broadcast_to(np.asarray(settings.speed, float), (6,)).copy(),
+            np.broadcast_to(np.asarray(settings.accel, float), (6,)).copy())
+
+
+def planned_duration(start: np.ndarray, goal: np.ndarray,
+                     settings: ApproachSettings | None = None) -> float:
+    """How long (s) the approach from rest at ``start`` to ``goal`` (6, each) takes under
+    ``settings`` (default ``ApproachSettings()``, mpc1-robust's): what campaigns size their
+    runs by."""
+    speed, accel = axis_limits(settings if settings is not None else ApproachSettings())
+    return ApproachPlan(0.0, start, goal, speed, accel).duration
+
+
 class ApproachController(Controller):
     """``inner`` behind an approach planner (see the module docstring). QP failures, step
     information, the previous wrench and fault injection are the inner controller's."""
@@ -145,8 +161,7 @@ class ApproachController(Controller):
         self.model, self.Ts = inner.model, inner.Ts
         self.name = inner.name
         self.settings = settings
-        self.speed = np.broadcast_to(np.asarray(settings.speed, float), (6,)).copy()
-        self.accel = np.broadcast_to(np.asarray(settings.accel, float), (6,)).copy()
+        self.speed, self.accel = axis_limits(settings)
         self.N = inner.tuning.N if settings.preview else None
         self.plan: ApproachPlan | Follower | None = None
         self.target: np.ndarray | None = None

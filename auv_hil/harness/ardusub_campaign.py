@@ -74,15 +74,11 @@ def cases(n: int, seed: int = 0) -> list[dict[str, float]]:
 def duration(case: dict[str, float]) -> float:
     """Run length (s): ``mpc1-robust``'s planned approach to the case's target, plus
     ``STEP_SETTLE_S``."""
-    from auv_hil.controllers.approach import ApproachPlan
-    from auv_hil.controllers.tuning import ApproachSettings
+    from auv_hil.controllers.approach import planned_duration
 
-    a = ApproachSettings()
     start = np.array([0.0, 0.0, case["depth0"], 0.0, 0.0, 0.0])
     goal = np.array([case["ref_x"], case["ref_y"], case["ref_z"], 0.0, 0.0, case["ref_psi"]])
-    plan = ApproachPlan(0.0, start, goal, np.broadcast_to(a.speed, (6,)),
-                        np.broadcast_to(a.accel, (6,)))
-    return plan.duration + STEP_SETTLE_S
+    return planned_duration(start, goal) + STEP_SETTLE_S
 
 
 def case_toml(base: str, case: dict[str, float], i: int) -> str:

@@ -55,17 +55,13 @@ SETTLE_S = 25.0
 def run_length(point: dict[str, float]) -> float:
     """The run length (s) of an envelope point: the step, the planned approach from rest at
     the origin (heading ``init_psi``) to the target at ``mpc1-robust``'s limits
-    (``controllers.approach.ApproachPlan``), and ``SETTLE_S``."""
-    from auv_hil.controllers.approach import ApproachPlan
-    from auv_hil.controllers.tuning import ApproachSettings
+    (``controllers.approach.planned_duration``), and ``SETTLE_S``."""
+    from auv_hil.controllers.approach import planned_duration
 
-    a = ApproachSettings()
     start = np.array([0, 0, 0, 0, 0, point.get("init_psi", 0.0)])
     goal = np.array([point.get("ref_x", 0.0), point.get("ref_y", 0.0), point.get("ref_z", 0.0),
                      0, 0, point.get("ref_psi", 0.0)])
-    plan = ApproachPlan(0.0, start, goal, np.broadcast_to(a.speed, (6,)),
-                        np.broadcast_to(a.accel, (6,)))
-    return STEP_S + plan.duration + SETTLE_S
+    return STEP_S + planned_duration(start, goal) + SETTLE_S
 DOCK_POS_MM = 5.0
 DOCK_ATT_MRAD = 5.0
 DOCK_TILT_RAD = 0.5
