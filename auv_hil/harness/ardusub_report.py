@@ -13,7 +13,7 @@ from auv_hil.errors import ServiceError
 from auv_hil.harness.ardusub_firmware import firmware_params
 from auv_hil.harness.ardusub_procs import log_tail
 from auv_hil.offline.closed_loop import AXES, RunLog, metrics
-from auv_hil.offline.metrics import broached_at
+from auv_hil.offline.metrics import broached_at, wrap
 
 FINAL_WINDOW_S = 5.0
 DIVERGED_POS_M = 2.0    # m beyond the start's own offset from the target, on some axis
@@ -42,7 +42,7 @@ def estimator_error(truth_t: np.ndarray, truth_x: np.ndarray, est_t: np.ndarray,
         truth = np.interp(est_t[sel], tt, np.unwrap(tx[:, i]) if i >= 3 else tx[:, i])
         e = est_eta[sel, i] - truth
         if i >= 3:
-            e = np.angle(np.exp(1j * e))
+            e = wrap(e)
         out[k] = float(np.mean(np.abs(e)) * 1000.0)
     return out, None
 
@@ -61,7 +61,7 @@ def report(s: Any, wall: float) -> dict:
         raise ServiceError(f"ardusub sitl: only {int(rec['frames'])} of {sc.n_control} control "
                            "periods ran")
     x = rec["x"].copy()   # angle errors wrapped to +-pi: whole turns (a bridge killed) are no error
-    x[:, 3:6] = rec["ref"][:, 3:6] + np.angle(np.exp(1j * (x[:, 3:6] - rec["ref"][:, 3:6])))
+    x[:, 3:6] = rec["ref"][:, 3:6] + wrap(x[:, 3:6] - rec["ref"][:, 3:6])
     log = RunLog(rec["t"], x, rec["ref"], rec["tau"], np.zeros(0))
     m = metrics(log)
     if s.opt.plot:

@@ -15,6 +15,12 @@ DEFAULT_PITCH_MARGIN = 0.01
 """rad: J(eta) refuses |theta| closer than this to pi/2 (T(Theta) is singular there)."""
 
 
+def wrap(a: np.ndarray) -> np.ndarray:
+    """Angles (rad) wrapped to (-pi, pi]."""
+    w = np.mod(np.asarray(a, float) + math.pi, 2.0 * math.pi) - math.pi
+    return np.where(w == -math.pi, math.pi, w)
+
+
 def Rzyx(phi: float, theta: float, psi: float) -> np.ndarray:
     """Rotation body -> NED, zyx convention (Fossen 2011, eq. 2.18)."""
     cphi, sphi = math.cos(phi), math.sin(phi)

@@ -31,6 +31,8 @@ import math
 
 import numpy as np
 
+from auv_hil.model.kinematics import wrap
+
 AXES = ("x_mm", "y_mm", "z_mm", "phi_mrad", "theta_mrad", "psi_mrad")
 _SCALE = 1000.0  # m -> mm, rad -> mrad
 
@@ -39,12 +41,6 @@ RUNAWAY_M = 2.0
 SETTLE_POS_M = 0.05
 SETTLE_ATT_RAD = 0.005
 REASONS = ("numerical", "roll-over", "broached", "runaway")
-
-
-def wrap(a: np.ndarray) -> np.ndarray:
-    """Angles (rad) wrapped to (-pi, pi]."""
-    w = np.mod(np.asarray(a, float) + math.pi, 2.0 * math.pi) - math.pi
-    return np.where(w == -math.pi, math.pi, w)
 
 
 def errors(x: np.ndarray, ref: np.ndarray) -> np.ndarray:

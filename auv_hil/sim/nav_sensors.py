@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from auv_hil.model.kinematics import wrap
 from auv_hil.model.navigation import DockFix, Dvl
 
 DVL_STREAM, FIX_STREAM = 101, 102     # seed offsets of the two random streams
@@ -66,7 +67,7 @@ class DvlSensor:
         euler = np.asarray(x[3:6], float)
         dt = 0.0 if self.last_t is None or t < self.last_t else t - self.last_t
         d_euler = (np.zeros(3) if self.last_euler is None
-                   else np.angle(np.exp(1j * (euler - self.last_euler))))
+                   else wrap(euler - self.last_euler))
         self.last_t, self.last_euler = t, euler.copy()
         if np.linalg.norm(x[6:9]) > self.max_speed:
             return None                 # no bottom lock that fast: the driver sends nothing
@@ -92,4 +93,4 @@ class FixSensor:
         angles rad wrapped to (-pi, pi], each with its noise)."""
         pos = np.asarray(x[:3], float) - self.origin + self.rng.normal(0.0, self.sigma, 3)
         euler = np.asarray(x[3:6], float) + self.rng.normal(0.0, self.sigma_yaw, 3)
-        return pos, np.angle(np.exp(1j * euler))
+        return pos, wrap(euler)
