@@ -27,6 +27,9 @@ from auv_hil.model.compiled import M_A, M_RB, MINV, coriolis_add, damping_add, k
 
 drop_stale()   # before numba loads any of the kernels below from its cache
 
+JAC_STEP = 1e-6
+"""Central-difference step of ``jacobian_A`` (m/s, rad/s), as ``auv_hil.model.lpv``'s."""
+
 
 @njit(cache=True)
 def cd_matrix(p, nu):
@@ -48,6 +51,21 @@ def lpv_AH(p, eta, nu, Ts):
     if not kinematics(p, eta, H):
         return A, np.zeros((6, 6)), False
     return A, H * Ts, True
+
+
+@njit(cache=True)
+def jacobian_A(p, nu, Ts):
+    """A_k = I - M^-1 Ts d[(C(nu) + D(nu)) nu]/d nu at nu (see ``auv_hil.model.lpv.jacobian_A``),
+    by central differences: exact for the Coriolis terms (bilinear in nu) and for the quadratic
+    damping away from zero speed."""
+    Jf = np.empty((6, 6))
+    for i in range(6):
+        vp = nu.copy()
+        vm = nu.copy()
+        vp[i] += JAC_STEP
+        vm[i] -= JAC_STEP
+        Jf[:, i] = (cd_matrix(p, vp) @ vp - cd_matrix(p, vm) @ vm) / (2.0 * JAC_STEP)
+    return np.eye(6) - (p[MINV].reshape(6, 6) @ Jf) * Ts
 
 
 @njit(cache=True)

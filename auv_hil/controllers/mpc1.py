@@ -29,6 +29,12 @@ and the controller over-reacts to large errors. "integrated" keeps that term: th
 y_{k+i} = y_k + i dy_k + H T_i dnu_k + sum_j H T_{i-1-j} B dtau_j with T_i = sum_{m=1..i} S_m.
 Its terminal state is [dnu; dy - dybar; y - ybar] (18), weighted by the DARE of that pair.
 
+Velocity model (``tuning.velocity_model``): "factored" is eq. (13) as published, A_k =
+I - M^-1 (C(nu_k) + D(nu_k)) Ts; "jacobian" is its linearisation at nu_k, A_k^J (13J,
+``auv_hil.model.lpv``), the first-order increment of the velocity update, which the velocity form
+dnu_{k+1} = A_k dnu_k + B dtau_k needs. The factored matrix keeps couplings that cancel in
+C(nu) nu (on the Naminow-D a sway-to-roll term that grows with the heave speed).
+
 Constraints: the paper's pitch output bound |theta_{k+i|k}| <= theta_max on every predicted step;
 optional wrench and wrench-rate limits (off by default). Fallback when the QP fails: hold
 tau_{k-1} (dtau = 0), flag it, count it.
@@ -47,7 +53,7 @@ from auv_hil.controllers.riccati import dare
 from auv_hil.controllers.tuning import MPC1_PAPER, MPCTuning
 from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
-from auv_hil.model.lpv import lpv_matrices
+from auv_hil.model.lpv import jacobian_A, lpv_matrices
 
 
 class Prediction(NamedTuple):
@@ -134,6 +140,10 @@ class MPC1(PredictiveController):
         if tuning.dy_from not in ("position", "velocity"):
             raise ConfigError(f"dy_from must be 'position' (eq. 16) or 'velocity', got "
                               f"{tuning.dy_from!r}")
+        if tuning.velocity_model not in ("factored", "jacobian"):
+            raise ConfigError(f"velocity_model must be 'factored' (eq. 13) or 'jacobian' (13J), "
+                              f"got {tuning.velocity_model!r}")
+        self.jacobian = tuning.velocity_model == "jacobian"
         nx = 18 if self.integrated else 12
         self._Qx = np.zeros((nx, nx))
         self._Qx[nx - 6:, nx - 6:] = self.Q
@@ -171,6 +181,8 @@ class MPC1(PredictiveController):
         t = self.tuning
         N = t.N
         A, B, _w, Hk = lpv_matrices(self.model, eta, nu, self.Ts)
+        if self.jacobian:
+            A = jacobian_A(self.model, nu, self.Ts)
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
         dy = self.output_increment(eta, nu, Hk)
         x = np.concatenate((dnu, eta))
@@ -208,6 +220,8 @@ class MPC1(PredictiveController):
             prof["model_us"].append((t1 - t0) * 1e6)
         if not ok:  # let the reference raise its clear pitch-singularity error
             return self.qp_matrices(eta, nu, eta_ref)
+        if self.jacobian:
+            A = compiled.jacobian_A(self._packed, nu, self.Ts)
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
         dy = self.output_increment(eta, nu, Hk)
         if t.P == "dare":

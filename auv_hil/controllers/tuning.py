@@ -53,7 +53,8 @@ class MPCTuning:
     ``kf_measure`` ``pose`` (eq. 11: the filter sees eta) or ``full`` (all 12 INS channels);
     MPC1-only: ``output_increment`` ``held`` (eq. 19: dy constant over the horizon) or
     ``integrated`` (dy integrates the predicted velocity increments; see ``mpc1``), ``dy_from``
-    ``position`` (eq. 16: dy_k = y_k - y_{k-1}) or ``velocity`` (dy_k = H_k nu_{k-1});
+    ``position`` (eq. 16: dy_k = y_k - y_{k-1}) or ``velocity`` (dy_k = H_k nu_{k-1}),
+    ``velocity_model`` ``factored`` (eq. 13's A_k) or ``jacobian`` (its linearisation, 13J);
     ``approach``: an approach planned in front of the MPC (None: the target is used as given,
     as in the paper).
     """
@@ -71,6 +72,7 @@ class MPCTuning:
     kf_measure: str = "pose"
     output_increment: str = "held"
     dy_from: str = "position"
+    velocity_model: str = "factored"
     approach: ApproachSettings | None = None
 
     def with_(self, **kw) -> MPCTuning:
@@ -109,6 +111,9 @@ MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 # - the output increment integrated over the horizon (eq. 19 holds it constant, which predicts a
 #   wrench move's effect on the output in proportion to i instead of i^2), measured from the
 #   velocity, dy_k = H_k nu_{k-1} (one velocity sample's noise, not a difference of positions);
+# - the velocity increment moved by the Jacobian of the velocity update (13J, auv_hil.model.lpv)
+#   instead of eq. (13)'s factored A_k, whose sway-to-roll term made it push up to 700 N in sway
+#   following a fast heave (docs/tracking.md);
 # - move weights set per axis for one bandwidth, R_i = r / M_ii^2 with r = 20 (M_ii = 204 kg,
 #   428 kg, 428 kg, 275 kg m^2, 275 kg m^2), rounded; roll, with 7.1 kg m^2 of inertia, keeps
 #   R = 0.2 (100x the paper's), the weight that holds under the bridge's delay prediction;
@@ -118,6 +123,7 @@ MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 MPC1_ROBUST = MPC1_PAPER.with_(R=(5e-4, 1e-4, 1e-4, 0.2, 2.5e-4, 2.5e-4),
                            limits=Limits(tau_max=(800.0, 800.0, 800.0, 300.0, 300.0, 300.0)),
                            output_increment="integrated", dy_from="velocity",
+                           velocity_model="jacobian",
                            approach=ApproachSettings())
 # The benchmarks with the same approach in front of them (planned reference and its preview),
 # for a fair comparison over the envelope; their own tuning is the paper's.
