@@ -88,6 +88,41 @@ def test_target_motion_estimates_holds_and_restarts():
     assert np.allclose(tm.velocity(10.1), 0.05)
 
 
+def _heave(tm, f, given, n=300, dt=0.1):
+    """Stream a dock heaving 0.3 m at f Hz; (t, estimated acceleration, its true value)."""
+    w = 2 * math.pi * f
+    out = []
+    for k in range(n):
+        t = k * dt
+        pose, vel = np.zeros(6), np.zeros(6)
+        pose[2], vel[2] = 0.3 * math.sin(w * t), 0.3 * w * math.cos(w * t)
+        tm.arrive(t, pose, vel if given else None)
+        out.append((t, tm.acceleration(t)[2], tm.velocity(t)[2]))
+    return np.array(out), w
+
+
+def test_target_motion_tracks_a_constant_acceleration_and_a_heave():
+    """The constant-acceleration filter: a uniformly accelerating target without lag, and on a
+    heave at 0.2 Hz the acceleration within about a sample interval (0.11 s) from the poses
+    alone, half of one with the operator's velocity, the velocity without lag."""
+    tm = TargetMotion()
+    a = np.array([0.05, -0.02, 0.1, 0.0, 0.0, 0.01])
+    for k in range(40):
+        t = 0.1 * k
+        tm.arrive(t, 0.5 * a * t * t)
+    assert np.allclose(tm.acceleration(3.9), a, atol=1e-4)
+    assert np.allclose(tm.velocity(3.9), a * 3.9, atol=1e-4)
+    for given, most in ((False, 0.13), (True, 0.07)):
+        run, w = _heave(TargetMotion(), 0.2, given)
+        t, acc, vel = run[100:].T
+        lags = np.linspace(0.0, 0.3, 301)
+        miss = [np.sqrt(np.mean((acc + 0.3 * w * w * np.sin(w * (t - lag))) ** 2))
+                for lag in lags]
+        best = int(np.argmin(miss))
+        assert lags[best] <= most and miss[best] < 0.01 * 0.3 * w * w, (lags[best], miss[best])
+        assert np.abs(vel - 0.3 * w * np.cos(w * t)).max() < 0.01 * 0.3 * w
+
+
 @pytest.mark.slow
 def test_mpc1_robust_follows_a_moving_dock_and_docks_when_it_stops(naminow):
     """A dock moving 0.2 m/s in x for 30 s, its pose scheduled every 0.5 s (2 Hz), under the

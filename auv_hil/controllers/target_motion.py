@@ -7,12 +7,20 @@ stream carries a velocity (SET_POSITION_TARGET_LOCAL_NED with the velocity field
 type_mask), that is used; otherwise a Kalman filter (filterpy) estimates it.
 
 The estimator's assumptions: each of the six axes [x y z phi theta psi] (NED m, rad) moves at a
-nearly constant velocity, driven by white acceleration noise of ``ACCEL_SIGMA`` (m/s^2, rad/s^2)
-(the discrete white-noise model, Bar-Shalom et al. 2001, sec. 6.3.2); a ground station's
-positions are exact to ``POSITION_SIGMA`` (m, rad). It tracks a constant velocity without lag
-(a type-2 loop); on a turning target its velocity lags by about one sample interval of the
-target's acceleration (measured: docs/tracking.md). Angles are unwrapped against the filter's
-own prediction, so a heading streamed through +-pi is a continuous turn.
+nearly constant acceleration, driven by white jerk noise of ``JERK_SIGMA`` (m/s^3, rad/s^3)
+(the discrete white-noise jerk model, Bar-Shalom et al. 2001, sec. 6.3.3); a ground station's
+positions are exact to ``POSITION_SIGMA`` (m, rad), and a velocity it sends to
+``VELOCITY_SIGMA`` (m/s, rad/s), which the filter then takes as a measurement too. It gives the
+target's velocity and its acceleration (which the preview extrapolates in depth, ``follow``). It
+tracks a constant velocity and a constant acceleration without lag (a type-3 loop). A heave of
+0.3 m at 0.2 Hz streamed at 10 Hz: its acceleration lags by 0.11 s from the poses alone (0.05 s
+with the operator's velocity), its velocity by 1 ms (within 1 % of its amplitude); a 2 m circle
+at 0.3 m/s: the velocity within 0.04 mm/s (the constant-velocity filter this replaced lagged by
+0.06 s there, 2.8 mm/s).
+Angles are unwrapped against the filter's own prediction, so a heading streamed through +-pi is
+a continuous turn. A pose less than half the stream's interval after the last (a burst, or a
+clock that changed) updates the pose and velocity but is no evidence of an acceleration: the
+filter's acceleration is kept as it was.
 
 A stream that stops arriving (nothing for ``HOLD_AFTER`` intervals) gives velocity 0: the last
 target is held. A pose after a longer gap than ``STREAM_GAP_S`` starts a new stream at rest.
@@ -28,8 +36,13 @@ from filterpy.kalman import KalmanFilter
 
 STREAM_GAP_S = 1.5      # s: a pose later than this after the last starts a new stream
 HOLD_AFTER = 2.5        # sample intervals without a pose: the stream has stopped
-ACCEL_SIGMA = 0.2       # m/s^2 (rad/s^2): the target's unmodelled acceleration
+JERK_SIGMA = 0.3        # m/s^3 (rad/s^3): the target's unmodelled jerk. A heave of 0.3 m at
+                        # 0.2 Hz (the tracking campaign's fastest) peaks at 0.6 m/s^3; at 1.0
+                        # it follows that 10 % closer, but the reference lurches 0.57 m/s^2
+                        # when a stream starts moving from rest (0.27 at 0.3)
 POSITION_SIGMA = 1e-3   # m (rad): the target's positions as a ground station sends them
+VELOCITY_SIGMA = 1e-3   # m/s (rad/s): a velocity the ground station sends with them
+ACCEL0_SIGMA = 0.05     # m/s^2 (rad/s^2): a new stream's acceleration, before its poses tell
 
 
 class TargetMotion:
@@ -44,32 +57,21 @@ class TargetMotion:
         self.t_last: float | None = None
         self.interval: float | None = None
         self.given: np.ndarray | None = None
-        self._v_prev: np.ndarray | None = None
-        self._accel = np.zeros(6)
 
     def arrive(self, t: float, pose: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """A new target ``pose`` (6,) at time t (s), with the operator's ``velocity`` (6,;
         m/s, rad/s; None: estimate it from the poses)."""
         pose = np.asarray(pose, float)
+        given = None if velocity is None else np.asarray(velocity, float).copy()
         gap = None if self.t_last is None else t - self.t_last
         rhythm = self.interval                   # the stream's interval before this pose
         if gap is None or gap > STREAM_GAP_S or gap <= 0.0:
-            self._start(pose)
+            self._start(pose, given)
         else:
-            self._update(pose, gap)
+            self._update(pose, given, gap, off_rhythm=rhythm is not None and gap < 0.5 * rhythm)
             self.interval = gap if self.interval is None else 0.7 * self.interval + 0.3 * gap
-        self.given = None if velocity is None else np.asarray(velocity, float).copy()
+        self.given = given
         self.t_last = float(t)
-        v = self.velocity(t) if gap is not None and gap <= STREAM_GAP_S else None
-        if v is not None and self._v_prev is not None and gap > 0:
-            # the target's acceleration: the change of its velocity, smoothed over ~2 samples;
-            # a pose far off the stream's rhythm (less than half its interval after the last:
-            # a burst, or a clock that changed) is no evidence of one, and leaves it as it was
-            if rhythm is None or gap >= 0.5 * rhythm:
-                self._accel = 0.5 * self._accel + 0.5 * (v - self._v_prev) / gap
-        else:
-            self._accel = np.zeros(6)
-        self._v_prev = v
 
     def shift(self, dt: float) -> None:
         """Move the stream's past by ``dt`` (s): its poses were timed on a clock that is
@@ -79,8 +81,11 @@ class TargetMotion:
             self.t_last += float(dt)
 
     def acceleration(self, t: float) -> np.ndarray:
-        """The target's acceleration at time t (6,): zero without a stream or once it stopped."""
-        return self._accel.copy() if np.any(self.velocity(t)) else np.zeros(6)
+        """The target's acceleration at time t (6,): zero without a stream, at its first pose or
+        once it stopped."""
+        if self.interval is None or not np.any(self.velocity(t)):
+            return np.zeros(6)
+        return self.kf.x[2::3, 0].copy()
 
     def velocity(self, t: float) -> np.ndarray:
         """The target's velocity at time t (6,): zero without a stream or once it stopped."""
@@ -91,24 +96,36 @@ class TargetMotion:
             return np.zeros(6)
         if self.given is not None:
             return self.given.copy()
-        return self.kf.x[1::2, 0].copy()
+        return self.kf.x[1::3, 0].copy()
 
     # -- the filter ----------------------------------------------------------------------------
-    def _start(self, pose: np.ndarray) -> None:
-        kf = KalmanFilter(dim_x=12, dim_z=6)
-        kf.x = np.zeros((12, 1))
-        kf.x[0::2, 0] = pose
-        kf.P = np.kron(np.eye(6), np.diag([POSITION_SIGMA ** 2, 1.0]))
-        kf.H = np.kron(np.eye(6), np.array([[1.0, 0.0]]))
-        kf.R = POSITION_SIGMA ** 2 * np.eye(6)
+    def _start(self, pose: np.ndarray, given: np.ndarray | None) -> None:
+        kf = KalmanFilter(dim_x=18, dim_z=12)
+        kf.x = np.zeros((18, 1))
+        kf.x[0::3, 0] = pose
+        if given is not None:
+            kf.x[1::3, 0] = given
+        kf.P = np.kron(np.eye(6), np.diag([POSITION_SIGMA ** 2, 1.0, ACCEL0_SIGMA ** 2]))
         self.kf, self.interval = kf, None
 
-    def _update(self, pose: np.ndarray, dt: float) -> None:
+    def _update(self, pose: np.ndarray, given: np.ndarray | None, dt: float,
+                off_rhythm: bool) -> None:
         kf = self.kf
-        kf.F = np.kron(np.eye(6), np.array([[1.0, dt], [0.0, 1.0]]))
-        kf.Q = np.kron(np.eye(6), Q_discrete_white_noise(2, dt, ACCEL_SIGMA ** 2))
+        kf.F = np.kron(np.eye(6), np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt],
+                                            [0.0, 0.0, 1.0]]))
+        kf.Q = np.kron(np.eye(6), Q_discrete_white_noise(3, dt, JERK_SIGMA ** 2))
         kf.predict()
         z = pose.copy()
-        pred = kf.x[0::2, 0]
+        pred = kf.x[0::3, 0]
         z[3:] += 2.0 * math.pi * np.round((pred[3:] - z[3:]) / (2.0 * math.pi))
-        kf.update(z.reshape(6, 1))
+        accel = kf.x[2::3, 0].copy()
+        if given is None:
+            H = np.kron(np.eye(6), np.array([[1.0, 0.0, 0.0]]))
+            kf.update(z.reshape(6, 1), R=POSITION_SIGMA ** 2 * np.eye(6), H=H)
+        else:
+            H = np.vstack((np.kron(np.eye(6), np.array([[1.0, 0.0, 0.0]])),
+                           np.kron(np.eye(6), np.array([[0.0, 1.0, 0.0]]))))
+            R = np.diag(np.r_[np.full(6, POSITION_SIGMA ** 2), np.full(6, VELOCITY_SIGMA ** 2)])
+            kf.update(np.r_[z, given].reshape(12, 1), R=R, H=H)
+        if off_rhythm:
+            kf.x[2::3, 0] = accel
