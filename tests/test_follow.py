@@ -51,6 +51,20 @@ def test_a_constant_velocity_target_is_followed_with_no_steady_error():
     assert np.all(np.abs(np.diff(rel, axis=0)) <= ACCEL * TS + 1e-12)
 
 
+def test_an_accelerating_target_is_followed_exactly():
+    """A target on the reference with a constant acceleration: the reference moves with it to
+    rounding (each step by the target's mean velocity over the step), and never catches up."""
+    a = np.array([0.05, -0.02, 0.3, 0.0, 0.0, 0.01])
+    v0 = np.array([0.1, 0.0, -0.2, 0.0, 0.0, 0.02])
+    f = Follower(0.0, np.zeros(6), v0, SPEED, ACCEL, TS, target_velocity=v0)
+    f.set_target(0.0, np.zeros(6), v0, a)
+    for k in range(1, 50):
+        f.advance(k * TS)
+        t = k * TS
+        np.testing.assert_allclose(f.r, v0 * t + 0.5 * a * t * t, rtol=0, atol=1e-12)
+    assert np.abs(f.rel).max() < 1e-12
+
+
 def test_a_far_still_target_is_approached_at_the_limits_without_overshoot():
     goal = np.array([8.0, -6.0, 1.5, 0, 0, 1.0])
     rs, vs = _follow(lambda t: goal, 600, rate_hz=1.0)

@@ -78,7 +78,10 @@ class Follower:
         stop = np.minimum(stop, np.abs(e) / dt)
         want = np.clip(np.sign(e) * stop, -self.speed, self.speed)
         rel = rel + np.clip(want - rel, -a * dt, a * dt)
-        return r + (vg + rel) * dt, rel
+        # the target's own motion over the step exactly (its mean velocity, vg + ag dt / 2):
+        # with vg alone the reference trailed an accelerating target by ag dt^2 / 2 a step,
+        # 2.3 mm RMS on a heave at 0.2 Hz
+        return r + (vg + 0.5 * ag * dt + rel) * dt, rel
 
     def advance(self, t: float) -> None:
         """Step the reference on to time t (whole control periods; a shorter last step). A gap
