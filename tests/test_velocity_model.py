@@ -74,6 +74,24 @@ def test_mpc1_compiled_and_numpy_agree_on_the_jacobian_model(naminow):
     np.testing.assert_allclose(taus[0], taus[1], rtol=1e-7, atol=1e-6)
 
 
+def test_mpc1_moves_on_the_model_it_is_given(naminow):
+    """Heaving at 0.3 m/s with a sway error, the two models ask for different wrenches (the
+    factored one steers the phantom sway-to-roll coupling), on both kernels alike."""
+    eta = np.array([0.0, 0.05, 0.0, 0.0, 0.0, 0.0])
+    nu = np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
+    taus = {}
+    for model in ("factored", "jacobian"):
+        for kernels in ("compiled", "numpy"):
+            c = make_controller("mpc1", naminow, TS, kernels=kernels, velocity_model=model,
+                                output_increment="integrated", dy_from="velocity")
+            c.step(0.0, eta, nu, np.zeros(6))
+            taus[model, kernels] = c.step(TS, eta, nu + 0.001, np.zeros(6))
+    for model in ("factored", "jacobian"):
+        np.testing.assert_allclose(taus[model, "compiled"], taus[model, "numpy"], rtol=1e-7,
+                                   atol=1e-6)
+    assert np.abs(taus["factored", "numpy"] - taus["jacobian", "numpy"]).max() > 1.0
+
+
 def test_unknown_velocity_model_is_refused(naminow):
     with pytest.raises(ConfigError, match="velocity_model"):
         make_controller("mpc1", naminow, TS, velocity_model="exact")

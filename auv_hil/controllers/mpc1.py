@@ -215,13 +215,13 @@ class MPC1(PredictiveController):
         prof = self.profile
         t0 = time.perf_counter() if prof is not None else 0.0
         A, Hk, ok = compiled.lpv_AH(self._packed, eta, nu, self.Ts)
+        if self.jacobian:
+            A = compiled.jacobian_A(self._packed, nu, self.Ts)
         if prof is not None:
             t1 = time.perf_counter()
             prof["model_us"].append((t1 - t0) * 1e6)
         if not ok:  # let the reference raise its clear pitch-singularity error
             return self.qp_matrices(eta, nu, eta_ref)
-        if self.jacobian:
-            A = compiled.jacobian_A(self._packed, nu, self.Ts)
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
         dy = self.output_increment(eta, nu, Hk)
         if t.P == "dare":
