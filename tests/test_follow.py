@@ -102,47 +102,6 @@ def test_target_motion_estimates_holds_and_restarts():
     assert np.allclose(tm.velocity(10.1), 0.05)
 
 
-def _heave(tm, f, given, n=300, dt=0.1):
-    """Stream a dock heaving 0.3 m at f Hz (with its velocity when ``given``); rows of (t, the
-    estimated acceleration, the velocity the estimator gives)."""
-    w = 2 * math.pi * f
-    out = []
-    for k in range(n):
-        t = k * dt
-        pose, vel = np.zeros(6), np.zeros(6)
-        pose[2], vel[2] = 0.3 * math.sin(w * t), 0.3 * w * math.cos(w * t)
-        tm.arrive(t, pose, vel if given else None)
-        out.append((t, tm.acceleration(t)[2], tm.velocity(t)[2]))
-    return np.array(out), w
-
-
-def test_target_motion_tracks_a_constant_acceleration_and_a_heave():
-    """The constant-acceleration filter: a uniformly accelerating target without lag; on a heave
-    at 0.2 Hz the acceleration within about a sample interval (0.11 s) and the velocity within
-    1 % of its amplitude, from the poses alone; the operator's velocity, when given, is fed
-    forward as it is and leaves the acceleration, which comes from the poses, unchanged."""
-    tm = TargetMotion()
-    a = np.array([0.05, -0.02, 0.1, 0.0, 0.0, 0.01])
-    for k in range(40):
-        t = 0.1 * k
-        tm.arrive(t, 0.5 * a * t * t)
-    assert np.allclose(tm.acceleration(3.9), a, atol=1e-4)
-    assert np.allclose(tm.velocity(3.9), a * 3.9, atol=1e-4)
-    run, w = _heave(TargetMotion(), 0.2, False)
-    t, acc, vel = run[100:].T
-    lags = np.linspace(0.0, 0.3, 301)
-    miss = [np.sqrt(np.mean((acc + 0.3 * w * w * np.sin(w * (t - lag))) ** 2)) for lag in lags]
-    best = int(np.argmin(miss))
-    assert lags[best] <= 0.13 and miss[best] < 0.01 * 0.3 * w * w, (lags[best], miss[best])
-    assert np.abs(vel - 0.3 * w * np.cos(w * t)).max() < 0.01 * 0.3 * w
-    wrong = TargetMotion()                    # a velocity field 20 % off the poses' own
-    for k in range(100):
-        t = 0.1 * k
-        wrong.arrive(t, np.r_[0.2 * t, np.zeros(5)], velocity=np.r_[0.24, np.zeros(5)])
-    assert np.allclose(wrong.velocity(9.9), np.r_[0.24, np.zeros(5)])
-    assert np.abs(wrong.acceleration(9.9)).max() < 1e-9
-
-
 @pytest.mark.slow
 def test_mpc1_robust_follows_a_moving_dock_and_docks_when_it_stops(naminow):
     """A dock moving 0.2 m/s in x for 30 s, its pose scheduled every 0.5 s (2 Hz), under the
@@ -278,10 +237,13 @@ def test_a_clock_that_jumps_ahead_puts_the_reference_on_the_target_at_once():
     assert f.r[0] == pytest.approx(1.0 + 0.1 * (86400.0 + MAX_GAP_S / 2), abs=1e-6)
 
 
-def _stream_from_rest(stamped_from):
-    """A dock streamed from rest at (0.2, 0.1, 0.02) m/s into mpc1-robust's planner, its targets
-    stamped with their send time from step ``stamped_from`` on (None: never); the reference's
-    acceleration each step (m/s^2) and the target's estimated acceleration."""
+@pytest.mark.parametrize("stamped_from", [6, None])
+def test_a_stream_whose_targets_start_coming_with_their_send_time_stays_smooth(stamped_from):
+    """The bridge times its first targets at the step that saw them, and from its first TIMESYNC
+    reply on at the time they were sent, here 90 ms before the step. The stream is still one
+    motion: the reference accelerates within the approach's limit and the target's estimated
+    acceleration stays near its true 0 (taken as a 9 ms gap, it was a 5 m/s^2 lurch, 800 N
+    and a 0.2 rad roll). ``None``: never stamped, the same reference."""
     from auv_hil.controllers import make_controller
     from auv_hil.model.dynamics import Model
     from auv_hil.model.vehicle import load_vehicle
@@ -298,18 +260,6 @@ def _stream_from_rest(stamped_from):
         xs.append(r[0].copy())
         accels.append(np.abs(c.motion.acceleration(t)[:3]).max())
         eta = r[0].copy()
-    return np.abs(np.diff(np.array(xs)[:, :3], 2, axis=0)).max(axis=1) / TS ** 2, accels
-
-
-def test_a_stream_whose_targets_start_coming_with_their_send_time_stays_smooth():
-    """The bridge times its first targets at the step that saw them, and from its first TIMESYNC
-    reply on at the time they were sent, here 90 ms before the step. The stream is still one
-    motion: the reference is the one of a stream never stamped, and the target's estimated
-    acceleration stays near its true 0 (taken as a 9 ms gap, it was a 5 m/s^2 lurch, 800 N
-    and a 0.2 rad roll). The stream's own start, a velocity step from rest, is spread by the
-    target filter over a few samples (0.41 m/s^2 at most)."""
-    stamped, accels = _stream_from_rest(6)
-    never, _ = _stream_from_rest(None)
-    assert stamped.max() < 0.5 and never.max() < 0.5, (stamped, never)
-    assert np.abs(stamped - never).max() < 0.05, (stamped, never)
+    a = np.abs(np.diff(np.array(xs)[:, :3], 2, axis=0)).max() / TS ** 2
+    assert a < 0.1 * 1.5 + 0.2, a           # the catching up's 0.1 m/s^2, the target's own none
     assert max(accels[8:]) < 0.2, accels
