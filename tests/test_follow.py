@@ -102,6 +102,44 @@ def test_target_motion_estimates_holds_and_restarts():
     assert np.allclose(tm.velocity(10.1), 0.05)
 
 
+def test_the_target_filter_is_filterpys_kalman_filter_with_the_same_model():
+    """target_motion writes its constant-velocity filter out (one 2x2 covariance for the six
+    axes); filterpy's KalmanFilter on the 12-state model gives the same velocities, here over
+    an irregular, noisy stream (gaps 0.02-0.9 s) that crosses the yaw seam."""
+    from filterpy.common import Q_discrete_white_noise
+    from filterpy.kalman import KalmanFilter
+
+    from auv_hil.controllers import target_motion as m
+
+    rng = np.random.default_rng(3)
+    kf = KalmanFilter(dim_x=12, dim_z=6)
+    tm = TargetMotion()
+    t, pose = 0.0, np.array([1.0, -2.0, 0.5, 0.0, 0.1, 3.1])
+    v = np.array([0.2, -0.1, 0.05, 0.01, -0.02, 0.4])
+    for k in range(60):
+        if k:
+            dt = float(rng.uniform(0.02, 0.9))
+            t += dt
+            pose = pose + v * dt + rng.normal(0, 2e-3, 6)
+            pose[5] = math.remainder(pose[5], 2 * math.pi)
+            kf.F = np.kron(np.eye(6), np.array([[1.0, dt], [0.0, 1.0]]))
+            kf.Q = np.kron(np.eye(6), Q_discrete_white_noise(2, dt, m.ACCEL_SIGMA ** 2))
+            kf.predict()
+            z = pose.copy()
+            z[3:] += 2 * math.pi * np.round((kf.x[0::2, 0][3:] - z[3:]) / (2 * math.pi))
+            kf.update(z.reshape(6, 1))
+        else:
+            kf.x = np.zeros((12, 1))
+            kf.x[0::2, 0] = pose
+            kf.P = np.kron(np.eye(6), np.diag([m.POSITION_SIGMA ** 2, 1.0]))
+            kf.H = np.kron(np.eye(6), np.array([[1.0, 0.0]]))
+            kf.R = m.POSITION_SIGMA ** 2 * np.eye(6)
+        tm.arrive(t, pose)
+        if k:
+            assert np.allclose(tm.velocity(t), kf.x[1::2, 0], rtol=1e-9, atol=1e-12), k
+    assert np.allclose(tm.velocity(t), v, atol=0.05)
+
+
 @pytest.mark.slow
 def test_mpc1_robust_follows_a_moving_dock_and_docks_when_it_stops(naminow):
     """A dock moving 0.2 m/s in x for 30 s, its pose scheduled every 0.5 s (2 Hz), under the

@@ -4,7 +4,7 @@ from its positions alone.
 A target that arrives as a stream (each pose within ``STREAM_GAP_S`` of the last, i.e. at 1 Hz
 or faster) is followed with feed-forward of its velocity (``approach.Follower``). Where the
 stream carries a velocity (SET_POSITION_TARGET_LOCAL_NED with the velocity fields in its
-type_mask), that is used; otherwise a Kalman filter (filterpy) estimates it.
+type_mask), that is used; otherwise a Kalman filter estimates it.
 
 The estimator's assumptions: each of the six axes [x y z phi theta psi] (NED m, rad) moves at a
 nearly constant velocity, driven by white acceleration noise of ``ACCEL_SIGMA`` (m/s^2, rad/s^2)
@@ -13,6 +13,11 @@ positions are exact to ``POSITION_SIGMA`` (m, rad). It tracks a constant velocit
 (a type-2 loop); on a turning target its velocity lags by about one sample interval of the
 target's acceleration (measured: docs/tracking.md). Angles are unwrapped against the filter's
 own prediction, so a heading streamed through +-pi is a continuous turn.
+
+The filter is written out here rather than taken from filterpy: the six axes share one model,
+so they share one 2x2 covariance, and filterpy's import (scipy.stats, 1.8 s) would be half of
+every service's start-up. ``tests/test_follow.py`` checks it against filterpy's
+``KalmanFilter`` with the same model.
 
 A stream that stops arriving (nothing for ``HOLD_AFTER`` intervals) gives velocity 0: the last
 target is held. A pose after a longer gap than ``STREAM_GAP_S`` starts a new stream at rest.
@@ -23,8 +28,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
 
 STREAM_GAP_S = 1.5      # s: a pose later than this after the last starts a new stream
 HOLD_AFTER = 2.5        # sample intervals without a pose: the stream has stopped
@@ -40,7 +43,8 @@ class TargetMotion:
 
     def reset(self) -> None:
         """No stream: the next pose starts one, at rest."""
-        self.kf: KalmanFilter | None = None
+        self.x: np.ndarray | None = None    # (2, 6): each axis's position and velocity
+        self.P = np.zeros((2, 2))           # their covariance, the same on every axis
         self.t_last: float | None = None
         self.interval: float | None = None
         self.given: np.ndarray | None = None
@@ -91,24 +95,24 @@ class TargetMotion:
             return np.zeros(6)
         if self.given is not None:
             return self.given.copy()
-        return self.kf.x[1::2, 0].copy()
+        return self.x[1].copy()
 
     # -- the filter ----------------------------------------------------------------------------
     def _start(self, pose: np.ndarray) -> None:
-        kf = KalmanFilter(dim_x=12, dim_z=6)
-        kf.x = np.zeros((12, 1))
-        kf.x[0::2, 0] = pose
-        kf.P = np.kron(np.eye(6), np.diag([POSITION_SIGMA ** 2, 1.0]))
-        kf.H = np.kron(np.eye(6), np.array([[1.0, 0.0]]))
-        kf.R = POSITION_SIGMA ** 2 * np.eye(6)
-        self.kf, self.interval = kf, None
+        self.x = np.vstack((pose, np.zeros(6)))
+        self.P = np.diag([POSITION_SIGMA ** 2, 1.0])
+        self.interval = None
 
     def _update(self, pose: np.ndarray, dt: float) -> None:
-        kf = self.kf
-        kf.F = np.kron(np.eye(6), np.array([[1.0, dt], [0.0, 1.0]]))
-        kf.Q = np.kron(np.eye(6), Q_discrete_white_noise(2, dt, ACCEL_SIGMA ** 2))
-        kf.predict()
+        """One predict (constant velocity over dt, discrete white acceleration noise) and one
+        update with the pose, per axis; the covariance in Joseph form."""
+        F = np.array([[1.0, dt], [0.0, 1.0]])
+        Q = ACCEL_SIGMA ** 2 * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
+        x = F @ self.x
+        P = F @ self.P @ F.T + Q
         z = pose.copy()
-        pred = kf.x[0::2, 0]
-        z[3:] += 2.0 * math.pi * np.round((pred[3:] - z[3:]) / (2.0 * math.pi))
-        kf.update(z.reshape(6, 1))
+        z[3:] += 2.0 * math.pi * np.round((x[0, 3:] - z[3:]) / (2.0 * math.pi))
+        K = P[:, 0] / (P[0, 0] + POSITION_SIGMA ** 2)         # gain (2,), H = [1 0]
+        self.x = x + np.outer(K, z - x[0])
+        IKH = np.eye(2) - np.outer(K, [1.0, 0.0])
+        self.P = IKH @ P @ IKH.T + POSITION_SIGMA ** 2 * np.outer(K, K)
