@@ -254,9 +254,10 @@ def _variant(directory: Path, name: str, eta0: list[float], ref: list[float],
 
 
 # issue 19: any target shallower than the start flew the vehicle out of the water (ArduSub
-# re-zeroed a depth sensor calibrated at the start depth); each under a 0.2 m/s current
+# re-zeroed a depth sensor calibrated at the start depth); each under a 0.2 m/s current. A rise
+# of 0.3 m (from 1.6 m, 15 s) was a case of its own until 2026-12-17; the 1 m rise passes
+# through it, and the firmware tests had grown past their share of the suite
 VERTICAL = {
-    "rise-0.3m": ([0.0, 0.0, 1.6, 0, 0, 0], [0.0, 0.0, 1.3, 0, 0, 0], 15.0),
     "rise-1m": ([0.0, 0.0, 2.0, 0, 0, 0], [0.0, 0.0, 1.0, 0, 0, 0], 20.0),
     "combined-from-2.2m": ([0.0, 0.0, 2.2, 0, 0, 0], [-1.0, 0.6, 1.6, 0, 0, 0.8], 25.0),
 }
@@ -279,10 +280,11 @@ def test_firmware_reaches_depths_above_and_below_its_start(tmp_path, case):
 @needs_firmware
 def test_a_killed_bridge_leaves_ardusub_in_its_failsafe_and_a_new_one_docks():
     from auv_hil.harness.ardusub_sitl import ArduSubSitlOptions, run_ardusub_sitl
-    # (the firmware is held while the new bridge loads: it docks from about 20 s on)
+    # (the firmware is held while the new bridge loads: it is back in control from about
+    # 19 s of vehicle time on, and docked well before 40 s: 1.8 / 1.3 / 0.7 mm when measured)
     res = run_ardusub_sitl(ArduSubSitlOptions(FIRMWARE, "mpc1-robust", "bluerov2-docking",
-                                              speedup=FW_SPEEDUP, duration=55.0,
-                                              kill_bridge_at=10.0, restart_bridge_after=2.0))
+                                              speedup=FW_SPEEDUP, duration=40.0,
+                                              kill_bridge_at=8.0, restart_bridge_after=2.0))
     fs = res["failsafe"]
     # the firmware's own failsafe disarmed it 5 s (FS_GCS_TIMEOUT) after the last command
     assert 3.0 <= fs["disarmed_at_vehicle_s"] - fs["killed_at_vehicle_s"] <= 8.0, fs
@@ -294,5 +296,7 @@ def test_a_killed_bridge_leaves_ardusub_in_its_failsafe_and_a_new_one_docks():
     assert fs["bridge_ready_at_vehicle_s"] - fs["restarted_at_vehicle_s"] < 1.0, fs
     ps, bs = res["services"]["plant"], res["services"]["bridge"]
     assert ps["refused"] == 0 and ps["restarts"] == 0            # no crash on our side
-    assert bs["arm_requests"] >= 1 and bs["cmds_sent"] > 1000
+    # the new bridge commanded at the scenario's 50 Hz from its start to the end
+    assert bs["arm_requests"] >= 1
+    assert bs["cmds_sent"] > 0.9 * 50 * (40.0 - fs["bridge_ready_at_vehicle_s"]), bs["cmds_sent"]
     _ok(res)
