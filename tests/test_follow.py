@@ -102,6 +102,29 @@ def test_target_motion_estimates_holds_and_restarts():
     assert np.allclose(tm.velocity(10.1), 0.05)
 
 
+def test_an_operators_velocities_give_the_acceleration_at_the_newest_pose():
+    """With the velocity given, the acceleration is the slope at the newest pose of the
+    parabola through the last three velocities: exact on a constant acceleration (also when
+    the intervals differ), and on time on a sinusoid, where the difference of the last two is
+    half an interval late."""
+    tm = TargetMotion()
+    a = np.array([0.1, -0.2, 0.3, 0.0, 0.01, -0.02])
+    for t in (0.0, 0.1, 0.2, 0.32, 0.41):
+        tm.arrive(t, a * t * t / 2, velocity=a * t)
+    assert np.allclose(tm.acceleration(0.41), a, atol=1e-12)
+    w, tm = 2 * math.pi * 0.2, TargetMotion()
+    err, lag = [], []
+    for k in range(60):
+        t = 0.1 * k
+        tm.arrive(t, np.array([0, 0, 0.3 * math.sin(w * t), 0, 0, 0]),
+                  velocity=np.array([0, 0, 0.3 * w * math.cos(w * t), 0, 0, 0]))
+        if k >= 3:
+            truth = -0.3 * w * w * math.sin(w * t)
+            err.append(tm.acceleration(t)[2] - truth)
+            lag.append(-0.3 * w * w * math.sin(w * (t - 0.05)) - truth)
+    assert np.sqrt(np.mean(np.square(err))) < 0.2 * np.sqrt(np.mean(np.square(lag)))
+
+
 def test_the_target_filter_is_filterpys_kalman_filter_with_the_same_model():
     """target_motion writes its constant-velocity filter out (one 2x2 covariance for the six
     axes); filterpy's KalmanFilter on the 12-state model gives the same velocities, here over

@@ -163,6 +163,10 @@ class ApproachController(Controller):
         self.settings = settings
         self.speed, self.accel = axis_limits(settings)
         self.N = inner.tuning.N if settings.preview else None
+        # MPC1 scheduled along the preview (controllers.scheduled) takes the rows either side
+        # of the horizon too: r_{k-1}, r_k, ..., r_{k+N+1}
+        self.rows = bool(self.N is not None and getattr(inner, "wants_rows", False))
+        self._last: tuple[float, np.ndarray] | None = None   # (t, the reference given at t)
         self.plan: ApproachPlan | Follower | None = None
         self.target: np.ndarray | None = None
         self.target_velocity: np.ndarray | None = None
@@ -209,6 +213,7 @@ class ApproachController(Controller):
         self.plan = None
         self.target = None
         self._stamp_offset = None
+        self._last = None
         self.motion.reset()
 
     def inject_qp_failure(self, active) -> None:
@@ -219,8 +224,9 @@ class ApproachController(Controller):
 
     def reference(self, t: float, eta_meas: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
         """The reference handed to the inner controller at time t: (N, 6) with preview, else
-        (6,). A new target (or none planned yet) is planned from the measured pose when the
-        reference is at rest (:class:`ApproachPlan`), and followed from the planned pose and
+        (6,); to a controller that ``wants_rows``, the rows at t - Ts, t, ..., t + (N + 1) Ts
+        (N + 3, 6). A new target (or none planned yet) is planned from the measured pose when
+        the reference is at rest (:class:`ApproachPlan`), and followed from the planned pose and
         velocity when it is moving (:class:`~auv_hil.controllers.follow.Follower`)."""
         target = np.asarray(eta_ref, float)
         if target.shape != (6,):
@@ -231,10 +237,28 @@ class ApproachController(Controller):
             self.plan.set_target(self.motion.t_last, self.target, self.motion.velocity(t),
                                  self.motion.acceleration(t))
             self.plan.advance(t)
-            return self.plan.r.copy() if self.N is None else self.plan.preview(self.N)
-        if self.N is None:
+            if self.N is None:
+                return self.plan.r.copy()
+            if not self.rows:
+                return self.plan.preview(self.N)
+            now = self.plan.r.copy()
+            rows = np.vstack((self._before(t, now - self.plan.rd * self.Ts), now,
+                              self.plan.preview(self.N + 1)))
+        elif self.N is None:
             return self.plan(t)
-        return self.plan(t + self.Ts * np.arange(1, self.N + 1))
+        elif not self.rows:
+            return self.plan(t + self.Ts * np.arange(1, self.N + 1))
+        else:
+            rows = self.plan(t + self.Ts * np.arange(-1, self.N + 2))   # at rest before t0
+        self._last = (t, rows[1].copy())
+        return rows
+
+    def _before(self, t: float, guess: np.ndarray) -> np.ndarray:
+        """The followed reference one period before t: the one given then, if the last step
+        was one period ago (the reference as it went), else ``guess``."""
+        if self._last is not None and abs(t - self.Ts - self._last[0]) < 1e-6 * self.Ts:
+            return self._last[1]
+        return guess
 
     def _new_target(self, t: float, eta_meas: np.ndarray, target: np.ndarray) -> None:
         arrived = t if self.target_time is None else min(float(self.target_time), t)

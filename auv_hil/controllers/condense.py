@@ -52,17 +52,24 @@ class InputConstraints:
         self.rows = rows
         self.A = np.vstack(self._A) if self._A else np.zeros((0, nz))
 
-    def bounds(self, tau_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper bounds of the rows given the last applied wrench."""
+    def bounds(self, tau_prev: np.ndarray,
+               moves: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of the rows given the last applied wrench; ``moves`` (>= Nu,
+        6): known moves added to the variables' (MPC1's feed-forward), which the bounds
+        make room for."""
         lo, hi = [], []
+        m = None if moves is None else np.asarray(moves, float)[:self.Nu].ravel()
         if self.tau_max is not None:
             tm, tp = np.tile(self.tau_max, self.Nu), np.tile(tau_prev, self.Nu)
+            if m is not None:
+                tp = tp + np.cumsum(m.reshape(self.Nu, 6), axis=0).ravel()
             lo.append(-tm - tp)
             hi.append(tm - tp)
         if self.dtau_max is not None:
             dm = np.tile(self.dtau_max, self.Nu)
-            lo.append(-dm)
-            hi.append(dm)
+            off = 0.0 if m is None else m
+            lo.append(-dm - off)
+            hi.append(dm - off)
         if not lo:
             return np.zeros(0), np.zeros(0)
         return np.concatenate(lo), np.concatenate(hi)

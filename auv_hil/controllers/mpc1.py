@@ -50,6 +50,14 @@ import numpy as np
 from auv_hil.controllers.base import PredictiveController, reference_horizon
 from auv_hil.controllers.condense import condensed_cost
 from auv_hil.controllers.riccati import dare
+from auv_hil.controllers.scheduled import (
+    FF_ROWS,
+    POSITION_UPDATES,
+    node_velocities,
+    schedule,
+    scheduled_prediction,
+    terminal_target,
+)
 from auv_hil.controllers.tuning import MPC1_PAPER, MPCTuning
 from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import Model
@@ -113,13 +121,14 @@ def augmented(A: np.ndarray, B: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, 
     return At, Bt, Dt, Gt
 
 
-def augmented_integrated(A: np.ndarray, B: np.ndarray,
-                         H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def augmented_integrated(A: np.ndarray, B: np.ndarray, H: np.ndarray,
+                         w: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """At, Bt of the integrated output increment, state [dnu; dy; y] (18):
-    dnu' = A dnu + B dtau, dy' = dy + H dnu, y' = y + dy'."""
+    dnu' = A dnu + B dtau, dy' = dy + H dnu, y' = y + dy' + w H dnu' (w of the position
+    update, ``scheduled`` (S2): 0 explicit Euler, 1/2 the trapezoid)."""
     Z, eye = np.zeros((6, 6)), np.eye(6)
-    At = np.block([[A, Z, Z], [H, eye, Z], [H, eye, eye]])
-    Bt = np.vstack((B, Z, Z))
+    At = np.block([[A, Z, Z], [H, eye, Z], [H + w * (H @ A), eye, eye]])
+    Bt = np.vstack((B, Z, w * (H @ B)))
     return At, Bt
 
 
@@ -144,12 +153,40 @@ class MPC1(PredictiveController):
             raise ConfigError(f"velocity_model must be 'factored' (eq. 13) or 'jacobian' (13J), "
                               f"got {tuning.velocity_model!r}")
         self.jacobian = tuning.velocity_model == "jacobian"
+        self.scheduled = self._check_scheduling(tuning)
+        self._w = POSITION_UPDATES[tuning.position_update]
         nx = 18 if self.integrated else 12
         self._Qx = np.zeros((nx, nx))
         self._Qx[nx - 6:, nx - 6:] = self.Q
         self._reset()
 
+    def _check_scheduling(self, t: MPCTuning) -> bool:
+        """Whether the horizon is scheduled along the preview (``scheduled``); raises
+        ConfigError for a combination the frozen model (eq. 19) cannot carry."""
+        if t.scheduling not in ("frozen", "preview"):
+            raise ConfigError(f"scheduling must be 'frozen' (eq. 19) or 'preview' (S1), got "
+                              f"{t.scheduling!r}")
+        if t.position_update not in POSITION_UPDATES:
+            raise ConfigError(f"position_update must be 'euler' or 'trapezoid' (S2), got "
+                              f"{t.position_update!r}")
+        if t.scheduling == "frozen":
+            if t.feedforward or t.position_update != "euler":
+                raise ConfigError("feedforward and position_update 'trapezoid' need "
+                                  "scheduling 'preview'")
+            return False
+        if not (self.integrated and self.jacobian):
+            raise ConfigError("scheduling 'preview' needs output_increment 'integrated' and "
+                              "velocity_model 'jacobian'")
+        return True
+
+    @property
+    def wants_rows(self) -> bool:
+        """Whether the reference should come as the rows r_{k-1} .. r_{k+N+1} (``scheduled``'s
+        FF_ROWS besides the horizon's): scheduled along the preview."""
+        return self.scheduled
+
     def _reset(self) -> None:
+        self._ff0 = np.zeros(6)              # (F1)'s first move, applied with the QP's
         self.nu_prev: np.ndarray | None = None
         self.eta_prev: np.ndarray | None = None
         self._P: np.ndarray | None = None   # last terminal weight (warm start of the DARE)
@@ -207,6 +244,59 @@ class MPC1(PredictiveController):
         hi = np.concatenate((th - free[4::6], hi_u))
         return Hq, fq, Ac, lo, hi
 
+    def qp_matrices_scheduled(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
+        """The QP of eq. (22) scheduled along the preview, with (S2) and (F1) as tuned
+        (``auv_hil.controllers.scheduled``); both kernels: the compiled one takes the
+        Jacobians and the DARE from ``compiled``."""
+        t = self.tuning
+        N, Nu, w = t.N, t.Nu, self._w
+        B = self._B
+        ref = np.asarray(eta_ref, float)
+        rows = ref if ref.shape == (N + FF_ROWS, 6) else None
+        refs = rows[2:N + 2] if rows is not None else reference_horizon(ref, N)
+        if self.kernels == "compiled":
+            from auv_hil.controllers import compiled
+            A, Hk, ok = compiled.lpv_AH(self._packed, eta, nu, self.Ts)
+            if not ok:   # let the reference raise its clear pitch-singularity error
+                lpv_matrices(self.model, eta, nu, self.Ts)
+            jac = lambda v: compiled.jacobian_A(self._packed, v, self.Ts)  # noqa: E731
+        else:
+            Hk = lpv_matrices(self.model, eta, nu, self.Ts)[3]
+            jac = lambda v: jacobian_A(self.model, v, self.Ts)  # noqa: E731
+        nubar = node_velocities(rows, Hk, w) if rows is not None else None
+        As = schedule(jac, nu, nubar if t.feedforward or rows is not None else None, N)
+        dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
+        x0 = np.concatenate((dnu, self.output_increment(eta, nu, Hk), eta))
+        pr = scheduled_prediction(As, B, Hk, x0, N, Nu, w, rows,
+                                  nubar if t.feedforward else None)
+        e = pr.free - refs
+        eT = pr.xN - terminal_target(rows, nubar if t.feedforward else None, refs, Hk, w)
+        Pt = self._terminal_scheduled(As[-1], Hk)
+        Hq, fq = condensed_cost(pr.G, e.ravel(), pr.GT, eT, self.Q, Pt, self.Rbar)
+        self._ff0 = pr.ff[0]
+        lo_u, hi_u = self.limits.bounds(self.tau_prev, pr.ff)
+        th = t.theta_max
+        Ac = np.vstack((pr.G[4::6], self.limits.A))
+        lo = np.concatenate((-th - pr.free[:, 4], lo_u))
+        hi = np.concatenate((th - pr.free[:, 4], hi_u))
+        return Hq, fq, Ac, lo, hi
+
+    def _terminal_scheduled(self, A: np.ndarray, Hk: np.ndarray) -> np.ndarray:
+        """The DARE of the horizon's last pair (A_{N-1}, with the position update), warm
+        started from the last step's on the compiled path."""
+        if self.tuning.P != "dare":
+            return self.terminal_weight(A, self._B, Hk)
+        At, Bt = augmented_integrated(A, self._B, Hk, self._w)
+        if self.kernels == "compiled" and self._P is not None:
+            from auv_hil.controllers import compiled
+            P, conv = compiled.dare_newton(At, Bt, self._Qx, self.R, self._P)
+            if conv:
+                self._P = P
+                return P
+            self.dare_fallbacks += 1
+        self._P = dare(At, Bt, self._Qx, self.R)
+        return self._P
+
     def qp_matrices_fast(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
         """The same QP as :meth:`qp_matrices`, from the compiled path of ``compiled``."""
         from auv_hil.controllers import compiled  # numba: only on the compiled path
@@ -250,13 +340,16 @@ class MPC1(PredictiveController):
         return Hq, fq, thr, lo_t, hi_t
 
     def _step(self, t: float, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray) -> np.ndarray:
-        build = self.qp_matrices_fast if self.kernels == "compiled" else self.qp_matrices
+        if self.scheduled:
+            build = self.qp_matrices_scheduled
+        else:
+            build = self.qp_matrices_fast if self.kernels == "compiled" else self.qp_matrices
         Hq, fq, Ac, lo, hi = build(eta, nu, eta_ref)
         z = self._solve(self.qp, Hq, fq, Ac, lo, hi)
         if self.profile is not None:
             self.profile["qp_us"].append(self.info.solve_us)
         self.nu_prev, self.eta_prev = nu.copy(), eta.copy()
-        dtau = np.zeros(6) if z is None else z[:6]
+        dtau = np.zeros(6) if z is None else z[:6] + (self._ff0 if self.scheduled else 0.0)
         tau = self.tau_prev + dtau
         self.info.saturated = self.limits.saturated(tau)
         return tau

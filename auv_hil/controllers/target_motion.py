@@ -49,6 +49,8 @@ class TargetMotion:
         self.interval: float | None = None
         self.given: np.ndarray | None = None
         self._v_prev: np.ndarray | None = None
+        self._v_prev2: np.ndarray | None = None
+        self._gap_prev: float | None = None
         self._accel = np.zeros(6)
 
     def arrive(self, t: float, pose: np.ndarray, velocity: np.ndarray | None = None) -> None:
@@ -66,14 +68,29 @@ class TargetMotion:
         self.t_last = float(t)
         v = self.velocity(t) if gap is not None and gap <= STREAM_GAP_S else None
         if v is not None and self._v_prev is not None and gap > 0:
-            # the target's acceleration: the change of its velocity, smoothed over ~2 samples;
-            # a pose far off the stream's rhythm (less than half its interval after the last:
-            # a burst, or a clock that changed) is no evidence of one, and leaves it as it was
+            # the target's acceleration: a pose far off the stream's rhythm (less than half its
+            # interval after the last: a burst, or a clock that changed) is no evidence of one,
+            # and leaves it as it was
             if rhythm is None or gap >= 0.5 * rhythm:
-                self._accel = 0.5 * self._accel + 0.5 * (v - self._v_prev) / gap
+                self._accel = self._acceleration(v, gap)
         else:
             self._accel = np.zeros(6)
+        self._v_prev2 = self._v_prev if v is not None else None
+        self._gap_prev = gap
         self._v_prev = v
+
+    def _acceleration(self, v: np.ndarray, gap: float) -> np.ndarray:
+        """The acceleration at the newest pose from its velocity v and the last ones (gap s
+        since the last). An operator's velocities: the slope at the newest of the parabola
+        through the last three (exact on a constantly accelerating target, and on time where a
+        difference of two is half an interval late); estimated ones: the change of velocity,
+        smoothed over ~2 samples (a parabola through them would triple their noise), as for
+        intervals more than 2x apart."""
+        h1, h0, v0 = gap, self._gap_prev, self._v_prev2
+        if self.given is None or v0 is None or h0 is None or not 0.5 * h1 <= h0 <= 2.0 * h1:
+            return 0.5 * self._accel + 0.5 * (v - self._v_prev) / h1
+        return (v * (2 * h1 + h0) / (h1 * (h1 + h0)) - self._v_prev * (h1 + h0) / (h1 * h0)
+                + v0 * h1 / (h0 * (h1 + h0)))
 
     def shift(self, dt: float) -> None:
         """Move the stream's past by ``dt`` (s): its poses were timed on a clock that is

@@ -55,6 +55,10 @@ class MPCTuning:
     ``integrated`` (dy integrates the predicted velocity increments; see ``mpc1``), ``dy_from``
     ``position`` (eq. 16: dy_k = y_k - y_{k-1}) or ``velocity`` (dy_k = H_k nu_{k-1}),
     ``velocity_model`` ``factored`` (eq. 13's A_k) or ``jacobian`` (its linearisation, 13J);
+    ``scheduling`` ``frozen`` (eq. 19: A_k over the whole horizon) or ``preview`` (A_j along the
+    previewed velocities, ``auv_hil.controllers.scheduled`` S1), and with ``preview`` only:
+    ``position_update`` ``euler`` or ``trapezoid`` (S2) and ``feedforward`` (F1: the moves the
+    model needs to follow the preview, carried on past Nu);
     ``approach``: an approach planned in front of the MPC (None: the target is used as given,
     as in the paper).
     """
@@ -73,6 +77,9 @@ class MPCTuning:
     output_increment: str = "held"
     dy_from: str = "position"
     velocity_model: str = "factored"
+    scheduling: str = "frozen"
+    position_update: str = "euler"
+    feedforward: bool = False
     approach: ApproachSettings | None = None
 
     def with_(self, **kw) -> MPCTuning:
@@ -114,6 +121,10 @@ MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 # - the velocity increment moved by the Jacobian of the velocity update (13J, auv_hil.model.lpv)
 #   instead of eq. (13)'s factored A_k, whose sway-to-roll term made it push up to 700 N in sway
 #   following a fast heave (docs/tracking.md);
+# - for a moving reference, the horizon scheduled along the preview, the trapezoid position
+#   update and the feed-forward of the moves the model needs (auv_hil.controllers.scheduled,
+#   S1-S2, F1): with A_k frozen over 2 s and Euler's position update the model mispredicted a
+#   fast heave, and the moves it needed were priced by R as corrections (docs/tracking.md);
 # - move weights set per axis for one bandwidth, R_i = r / M_ii^2 with r = 20 (M_ii = 204 kg,
 #   428 kg, 428 kg, 275 kg m^2, 275 kg m^2), rounded; roll, with 7.1 kg m^2 of inertia, keeps
 #   R = 0.2 (100x the paper's), the weight that holds under the bridge's delay prediction;
@@ -123,7 +134,8 @@ MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 MPC1_ROBUST = MPC1_PAPER.with_(R=(5e-4, 1e-4, 1e-4, 0.2, 2.5e-4, 2.5e-4),
                            limits=Limits(tau_max=(800.0, 800.0, 800.0, 300.0, 300.0, 300.0)),
                            output_increment="integrated", dy_from="velocity",
-                           velocity_model="jacobian",
+                           velocity_model="jacobian", scheduling="preview",
+                           position_update="trapezoid", feedforward=True,
                            approach=ApproachSettings())
 # The benchmarks with the same approach in front of them (planned reference and its preview),
 # for a fair comparison over the envelope; their own tuning is the paper's.
