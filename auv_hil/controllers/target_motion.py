@@ -81,13 +81,14 @@ class TargetMotion:
 
     def _acceleration(self, v: np.ndarray, gap: float) -> np.ndarray:
         """The acceleration at the newest pose from its velocity v and the last ones (gap s
-        since the last). An operator's velocities: the slope at the newest of the parabola
-        through the last three (exact on a constantly accelerating target, and on time where a
-        difference of two is half an interval late); estimated ones: the change of velocity,
-        smoothed over ~2 samples (a parabola through them would triple their noise), as for
-        intervals more than 2x apart."""
+        since the last): the slope at the newest of the parabola through the last three
+        velocities, the operator's or the filter's (exact on a constantly accelerating target,
+        and on time where the difference of two is half an interval late). It passes about
+        2.5x the velocities' noise, where a difference of two smoothed over ~2 samples passed
+        0.6x (measured: docs/tracking.md); that smoothed difference is kept for the first
+        samples of a stream and for intervals more than 2x apart."""
         h1, h0, v0 = gap, self._gap_prev, self._v_prev2
-        if self.given is None or v0 is None or h0 is None or not 0.5 * h1 <= h0 <= 2.0 * h1:
+        if v0 is None or h0 is None or not 0.5 * h1 <= h0 <= 2.0 * h1:
             return 0.5 * self._accel + 0.5 * (v - self._v_prev) / h1
         return (v * (2 * h1 + h0) / (h1 * (h1 + h0)) - self._v_prev * (h1 + h0) / (h1 * h0)
                 + v0 * h1 / (h0 * (h1 + h0)))
