@@ -54,16 +54,42 @@ JAC_STEP = 1e-6
 """Central-difference step of ``jacobian_A`` (m/s, rad/s)."""
 
 
-def jacobian_A(model: Model, nu: np.ndarray, Ts: float) -> np.ndarray:
-    """A_k^J of (13J) at nu_k (body m/s, rad/s) for sample time Ts (s), by central differences:
-    exact for the Coriolis terms (bilinear in nu) and for the quadratic damping away from zero
-    speed."""
-    def f(v: np.ndarray) -> np.ndarray:
-        return (coriolis_rb(model, v) + coriolis_a(model, v) + damping(model, v)) @ v
+def _coriolis_basis(model: Model) -> np.ndarray:
+    """C(e_i) = C_RB(e_i) + C_A(e_i) for the unit velocities e_i (6, 6, 6): C is linear in nu,
+    so C(nu) = sum_i nu_i C(e_i) and d[C(nu) nu]/dnu = C(nu) + [C(e_1) nu ... C(e_6) nu].
+    Kept on the model (it is immutable in use)."""
+    basis = getattr(model, "_coriolis_basis", None)
+    if basis is None:
+        eye = np.eye(6)
+        basis = np.array([coriolis_rb(model, e) + coriolis_a(model, e) for e in eye])
+        object.__setattr__(model, "_coriolis_basis", basis)
+    return basis
 
-    Jf = np.empty((6, 6))
-    for i in range(6):
-        e = np.zeros(6)
-        e[i] = JAC_STEP
-        Jf[:, i] = (f(nu + e) - f(nu - e)) / (2.0 * JAC_STEP)
+
+def jacobian_A(model: Model, nu: np.ndarray, Ts: float) -> np.ndarray:
+    """A_k^J of (13J) at nu_k (body m/s, rad/s) for sample time Ts (s): the Coriolis terms'
+    Jacobian exactly from their basis (they are bilinear in nu), the damping's term by term as
+    the central difference of step ``JAC_STEP`` gives it (exact for the quadratic terms away
+    from zero speed). The compiled twin takes central differences of the whole velocity
+    update; they agree to rounding (~1e-11)."""
+    nu = np.asarray(nu, float)
+    T = _coriolis_basis(model)
+    Jf = np.tensordot(nu, T, axes=1) + np.einsum("iab,b->ai", T, nu)
+    # damping: D(nu) nu = -[lin_i nu_i + c |x| x ...] (``dynamics.damping``); the central
+    # difference of |x| x is g(x) below (2 |x| away from zero, as the compiled twin takes it)
+    h = JAC_STEP
+    g = (np.abs(nu + h) * (nu + h) - np.abs(nu - h) * (nu - h)) / (2.0 * h)
+    dm = model.dmp
+    Jd = np.diag(np.asarray(model.lin, float)).copy()
+    Jd[0, 0] += dm["Xuu"] * g[0]
+    Jd[1, 1] += dm["Yvv"] * g[1]
+    Jd[1, 5] += dm["Yrr"] * g[5]
+    Jd[2, 2] += dm["Zww"] * g[2]
+    Jd[2, 4] += dm["Zqq"] * g[4]
+    Jd[3, 3] += dm["Kpp"] * g[3]
+    Jd[4, 2] += dm["Mww"] * g[2]
+    Jd[4, 4] += dm["Mqq"] * g[4]
+    Jd[5, 1] += dm["Nvv"] * g[1]
+    Jd[5, 5] += dm["Nrr"] * g[5]
+    Jf -= Jd
     return np.eye(6) - model.Minv @ Jf * Ts
