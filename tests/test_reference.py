@@ -2,7 +2,8 @@
 the same wrench.
 
 Tolerance: |tau_fast - tau_ref| <= 1e-9 * max |tau_ref| over the sequence, i.e. relative to the
-wrench scale of the run (hundreds of N here, so about 1e-7 N absolute).
+wrench scale of the run (hundreds of N here, so about 1e-7 N absolute); 1e-8 for mpc1-robust
+(``RTOL_BY_NAME``).
 """
 
 from __future__ import annotations
@@ -17,6 +18,11 @@ from auv_hil.sim.plant import INS, Plant
 
 NAMES = ["mpc1", "mpc1-robust", "mpc2", "mpc3"]
 RTOL = 1e-9
+# mpc1-robust's terminal weight is the DARE of the horizon's last scheduled pair
+# (controllers.scheduled), which moves with the preview from step to step: the compiled path's
+# Newton iteration from the last step's P ends within ~3e-9 of scipy's there (measured), and
+# the wrench follows it
+RTOL_BY_NAME = {"mpc1-robust": 1e-8}
 
 
 def _pair(name, model, Ts):
@@ -93,7 +99,7 @@ def test_fast_equals_reference_on_varied_states(naminow, name):
         tr.append(ref.step(0.1 * k, eta, nu, eta_ref, tau_applied=applied))
     tf, tr = np.array(tf), np.array(tr)
     assert fast.qp_failures == ref.qp_failures
-    assert np.abs(tf - tr).max() <= RTOL * np.abs(tr).max()
+    assert np.abs(tf - tr).max() <= RTOL_BY_NAME.get(name, RTOL) * np.abs(tr).max()
 
 
 @pytest.mark.parametrize("name", ["mpc1", "mpc2", "mpc3"])

@@ -62,6 +62,37 @@ def test_feed_forward_makes_the_model_follow_the_rows(naminow, w):
     assert np.abs(pr.ff).max() > 1.0                     # the moves are real wrench changes
 
 
+def test_compiled_scheduled_prediction_and_step_equal_the_reference(naminow):
+    """The compiled twins (``compiled.scheduled_As``, ``compiled.scheduled_prediction``) give
+    the numpy path's prediction, and mpc1-robust's step is the same wrench on both kernels."""
+    from auv_hil.controllers import compiled
+    from auv_hil.controllers.scheduled import feedforward_moves, schedule
+    from auv_hil.model.packing import pack_model
+
+    k = np.arange(-1, N + 2) * TS
+    rows = np.array([0.5, 0.2, 1.0, 0.0, 0.0, -3.0]) + np.outer(k, [0.2, 0.1, -0.1, 0, 0, -0.3])
+    rows[:, 2] += 0.3 * np.sin(1.2 * k)
+    nu = np.array([0.25, 0.05, -0.1, 0.01, 0.0, -0.3])
+    B, H = _pair(naminow, nu)
+    nubar = node_velocities(rows, H, 0.5)
+    As = schedule(lambda v: jacobian_A(naminow, v, TS), nu, nubar, N)
+    Asc = compiled.scheduled_As(pack_model(naminow), nu, np.ascontiguousarray(nubar[1:N + 1]), TS)
+    np.testing.assert_allclose(Asc, np.array(As), rtol=0, atol=1e-10)
+    x0 = np.concatenate((np.full(6, 1e-3), H @ nu, rows[1]))
+    ref = scheduled_prediction(As, B, H, x0, N, NU, 0.5, rows, nubar)
+    ff = feedforward_moves(Asc, B, nubar, N)
+    free, G, xN, GT = compiled.scheduled_prediction(Asc, B, H, x0, N, NU, 0.5, ff)
+    for a, b in ((free, ref.free), (G, ref.G), (xN, ref.xN), (GT, ref.GT), (ff, ref.ff)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    taus = []
+    for kernels in ("compiled", "numpy"):
+        c = make_controller("mpc1-robust", naminow, TS, kernels=kernels)
+        for i in range(3):
+            tau = c.step(TS * i, rows[1] + 0.01 * i, nu, np.array([1.0, 0.5, 1.2, 0, 0, 2.9]))
+        taus.append(tau)
+    np.testing.assert_allclose(taus[0], taus[1], rtol=1e-6, atol=1e-5)
+
+
 def test_the_trapezoid_predicts_an_accelerating_hull(naminow):
     """Two periods of a constant heave force from 0.2 m/s: Euler's position update mispredicts
     the depth by ~ a Ts^2 / 2 a period, the trapezoid by far less (the plant: eq. 2 at 1 ms)."""
@@ -102,8 +133,8 @@ def test_scheduling_needs_the_integrated_jacobian_model(naminow):
 def test_mpc1_robust_follows_the_fastest_heave_closer_than_the_frozen_model():
     """Campaign dock 41 (0.3 m at 0.195 Hz under a (0.35, -0.18) m/s current, the paper's
     INS, the velocity given): the scheduled, fed-forward preset follows it to 3.7 mm RMS
-    (measured), the frozen model with Euler's update to 9.0 mm, as the tracking campaign
-    ran it before 2026-12-17's change."""
+    (measured), the frozen model with Euler's update to 7.2 mm with the same estimate of the
+    dock's acceleration (9.0 mm with the smoothed difference it had before)."""
     from auv_hil.model.dynamics import Model
     from auv_hil.model.vehicle import load_vehicle
     from auv_hil.offline.closed_loop import run_closed_loop
@@ -126,4 +157,4 @@ def test_mpc1_robust_follows_the_fastest_heave_closer_than_the_frozen_model():
         rms[name] = float(np.sqrt(np.mean(np.sum(e[fol, :3] ** 2, axis=1))))
         assert np.abs(log.x[:, 3:5]).max() < 0.05
     assert rms["scheduled"] < 5e-3, rms
-    assert rms["scheduled"] < 0.5 * rms["frozen"], rms
+    assert rms["scheduled"] < 0.6 * rms["frozen"], rms

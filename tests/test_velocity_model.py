@@ -58,8 +58,7 @@ def test_compiled_jacobian_equals_the_reference(naminow, bluerov):
     for model in (naminow, bluerov):
         nu = np.array([0.3, -0.1, 0.2, 0.01, 0.02, -0.05])
         np.testing.assert_allclose(compiled.jacobian_A(pack_model(model), nu, TS),
-                                   jacobian_A(model, nu, TS), rtol=0, atol=1e-10)
-        # (the compiled twin differences the Coriolis terms too: rounding of ~1e-11 at 1e-6)
+                                   jacobian_A(model, nu, TS), rtol=0, atol=1e-13)
 
 
 def test_mpc1_compiled_and_numpy_agree_on_the_jacobian_model(naminow):

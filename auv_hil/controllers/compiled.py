@@ -24,6 +24,7 @@ from numba import njit
 
 from auv_hil.controllers.kernel_cache import drop_stale
 from auv_hil.model.compiled import M_A, M_RB, MINV, coriolis_add, damping_add, kinematics
+from auv_hil.model.packing import DAMP
 
 drop_stale()   # before numba loads any of the kernels below from its cache
 
@@ -55,17 +56,80 @@ def lpv_AH(p, eta, nu, Ts):
 
 @njit(cache=True)
 def jacobian_A(p, nu, Ts):
-    """A_k = I - M^-1 Ts d[(C(nu) + D(nu)) nu]/d nu at nu (see ``auv_hil.model.lpv.jacobian_A``),
-    by central differences: exact for the Coriolis terms (bilinear in nu) and for the quadratic
-    damping away from zero speed."""
-    Jf = np.empty((6, 6))
+    """A_k = I - M^-1 Ts d[(C(nu) + D(nu)) nu]/d nu at nu, as ``auv_hil.model.lpv.jacobian_A``
+    takes it: the Coriolis terms from their basis C(e_i) (C is linear in nu), the damping term
+    by term as the central difference of step JAC_STEP gives it (exact for the quadratic terms
+    away from zero speed)."""
+    Jf = np.zeros((6, 6))
     for i in range(6):
-        vp = nu.copy()
-        vm = nu.copy()
-        vp[i] += JAC_STEP
-        vm[i] -= JAC_STEP
-        Jf[:, i] = (cd_matrix(p, vp) @ vp - cd_matrix(p, vm) @ vm) / (2.0 * JAC_STEP)
+        e = np.zeros(6)
+        e[i] = 1.0
+        Ti = np.zeros((6, 6))
+        coriolis_add(p[M_RB].reshape(6, 6), e, Ti)
+        coriolis_add(p[M_A].reshape(6, 6), e, Ti)
+        Jf += nu[i] * Ti
+        Jf[:, i] += Ti @ nu
+    h = JAC_STEP
+    g = (np.abs(nu + h) * (nu + h) - np.abs(nu - h) * (nu - h)) / (2.0 * h)
+    # the damping's D(v) v as damping_add builds D: diagonal lin + X_uu |u| ... and the cross
+    # terms; its Jacobian puts g(x) = d(|x| x)/dx for |x|
+    Jd = np.zeros((6, 6))
+    damping_add(p, np.zeros(6), Jd)                        # -lin on the diagonal
+    Xuu, Yvv, Zww, Kpp, Mqq, Nrr, Yrr, Zqq, Mww, Nvv = p[DAMP]
+    Jd[0, 0] -= Xuu * g[0]
+    Jd[1, 1] -= Yvv * g[1]
+    Jd[1, 5] -= Yrr * g[5]
+    Jd[2, 2] -= Zww * g[2]
+    Jd[2, 4] -= Zqq * g[4]
+    Jd[3, 3] -= Kpp * g[3]
+    Jd[4, 2] -= Mww * g[2]
+    Jd[4, 4] -= Mqq * g[4]
+    Jd[5, 1] -= Nvv * g[1]
+    Jd[5, 5] -= Nrr * g[5]
+    Jf += Jd
     return np.eye(6) - (p[MINV].reshape(6, 6) @ Jf) * Ts
+
+
+@njit(cache=True)
+def scheduled_As(p, nu, V, Ts):
+    """A_0 .. A_{N-1} of ``scheduled`` (S1), (N, 6, 6): the Jacobian at nu, then at
+    nu + V_j - V_0 for the previewed node velocities V (N, 6)."""
+    N = V.shape[0]
+    As = np.empty((N, 6, 6))
+    As[0] = jacobian_A(p, nu, Ts)
+    for j in range(1, N):
+        As[j] = jacobian_A(p, nu + V[j] - V[0], Ts)
+    return As
+
+
+@njit(cache=True)
+def scheduled_prediction(As, B, H, x0, N, Nu, w, ff):
+    """``auv_hil.controllers.scheduled.scheduled_prediction``'s free response (N, 6), move
+    matrix (6N, 6Nu), terminal state (18) and its move rows (18, 6Nu), along As (N, 6, 6) with
+    the feed-forward moves ff (N, 6; zeros: none)."""
+    nz = 6 * Nu
+    nc = 19 + nz
+    S = np.zeros((18, nc))
+    S[:, 0] = x0
+    free = np.empty((N, 6))
+    G = np.empty((6 * N, nz))
+    for j in range(N):
+        dn = np.ascontiguousarray(S[:6])
+        dn_next = np.ascontiguousarray(As[j]) @ dn
+        dn_next[:, 1] += B @ np.ascontiguousarray(ff[j])
+        if j < Nu:
+            dn_next[:, 19 + 6 * j:25 + 6 * j] += B
+        dy_next = S[6:12] + H @ dn
+        y_next = S[12:] + dy_next + w * (H @ dn_next)
+        S[:6] = dn_next
+        S[6:12] = dy_next
+        S[12:] = y_next
+        for a in range(6):
+            free[j, a] = y_next[a, 0] + y_next[a, 1]
+            for c in range(nz):
+                G[6 * j + a, c] = y_next[a, 19 + c]
+    xN = S[:, 0] + S[:, 1]
+    return free, G, xN, np.ascontiguousarray(S[:, 19:])
 
 
 @njit(cache=True)

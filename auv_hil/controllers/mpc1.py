@@ -53,6 +53,8 @@ from auv_hil.controllers.riccati import dare
 from auv_hil.controllers.scheduled import (
     FF_ROWS,
     POSITION_UPDATES,
+    ScheduledPrediction,
+    feedforward_moves,
     node_velocities,
     schedule,
     scheduled_prediction,
@@ -251,6 +253,8 @@ class MPC1(PredictiveController):
         t = self.tuning
         N, Nu, w = t.N, t.Nu, self._w
         B = self._B
+        prof = self.profile
+        t0 = time.perf_counter()
         ref = np.asarray(eta_ref, float)
         rows = ref if ref.shape == (N + FF_ROWS, 6) else None
         refs = rows[2:N + 2] if rows is not None else reference_horizon(ref, N)
@@ -259,20 +263,32 @@ class MPC1(PredictiveController):
             A, Hk, ok = compiled.lpv_AH(self._packed, eta, nu, self.Ts)
             if not ok:   # let the reference raise its clear pitch-singularity error
                 lpv_matrices(self.model, eta, nu, self.Ts)
-            jac = lambda v: compiled.jacobian_A(self._packed, v, self.Ts)  # noqa: E731
         else:
             Hk = lpv_matrices(self.model, eta, nu, self.Ts)[3]
             jac = lambda v: jacobian_A(self.model, v, self.Ts)  # noqa: E731
         nubar = node_velocities(rows, Hk, w) if rows is not None else None
-        As = schedule(jac, nu, nubar if t.feedforward or rows is not None else None, N)
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
         x0 = np.concatenate((dnu, self.output_increment(eta, nu, Hk), eta))
-        pr = scheduled_prediction(As, B, Hk, x0, N, Nu, w, rows,
-                                  nubar if t.feedforward else None)
+        fed = nubar if t.feedforward else None
+        if self.kernels == "compiled":
+            V = nubar[1:N + 1] if nubar is not None else np.zeros((N, 6))
+            As = compiled.scheduled_As(self._packed, nu, np.ascontiguousarray(V), self.Ts)
+            ff = feedforward_moves(As, B, fed, N)
+            pr = ScheduledPrediction(*compiled.scheduled_prediction(
+                As, B, Hk, x0, N, Nu, w, np.ascontiguousarray(ff)), ff)
+        else:
+            As = schedule(jac, nu, nubar, N)
+            pr = scheduled_prediction(As, B, Hk, x0, N, Nu, w, rows, fed)
+        t1 = time.perf_counter()
         e = pr.free - refs
         eT = pr.xN - terminal_target(rows, nubar if t.feedforward else None, refs, Hk, w)
         Pt = self._terminal_scheduled(As[-1], Hk)
+        t2 = time.perf_counter()
         Hq, fq = condensed_cost(pr.G, e.ravel(), pr.GT, eT, self.Q, Pt, self.Rbar)
+        if prof is not None:   # the model and its prediction together, as scheduled
+            prof["model_us"].append((t1 - t0) * 1e6)
+            prof["terminal_us"].append((t2 - t1) * 1e6)
+            prof["prediction_us"].append((time.perf_counter() - t2) * 1e6)
         self._ff0 = pr.ff[0]
         lo_u, hi_u = self.limits.bounds(self.tau_prev, pr.ff)
         th = t.theta_max

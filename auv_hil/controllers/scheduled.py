@@ -83,11 +83,7 @@ def scheduled_prediction(As: list[np.ndarray], B: np.ndarray, Hk: np.ndarray,
     nz = 6 * Nu
     S = np.zeros((18, 19 + nz))          # sensitivities to [x0 | ff response | u_0 .. u_{Nu-1}]
     S[:, 0] = x0
-    ff = np.zeros((N, 6))
-    if nubar is not None:
-        dnub = np.diff(nubar, axis=0)                        # dnubar_0 .. dnubar_N
-        for j in range(N):
-            ff[j] = np.linalg.solve(B, dnub[j + 1] - As[j] @ dnub[j])
+    ff = feedforward_moves(As, B, nubar, N)
     Y = np.empty((N, 6, 19 + nz))
     for j in range(N):
         dn, dy, y = S[:6], S[6:12], S[12:]
@@ -102,6 +98,16 @@ def scheduled_prediction(As: list[np.ndarray], B: np.ndarray, Hk: np.ndarray,
     free = Y[:, :, 0] + Y[:, :, 1]
     G = Y[:, :, 19:].reshape(6 * N, nz)
     return ScheduledPrediction(free, G, S[:, 0] + S[:, 1], S[:, 19:], ff)
+
+
+def feedforward_moves(As, B: np.ndarray, nubar: np.ndarray | None, N: int) -> np.ndarray:
+    """dtaubar_j = B^-1 (dnubar_{j+1} - A_j dnubar_j), j = 0..N-1 (F1; N, 6; N, N m): zeros
+    without node velocities."""
+    if nubar is None:
+        return np.zeros((N, 6))
+    dnub = np.diff(nubar, axis=0)                            # dnubar_0 .. dnubar_N
+    rhs = dnub[1:N + 1] - np.einsum("jab,jb->ja", np.asarray(As)[:N], dnub[:N])
+    return np.linalg.solve(B, rhs.T).T
 
 
 def terminal_target(rows: np.ndarray | None, nubar: np.ndarray | None, refs: np.ndarray,

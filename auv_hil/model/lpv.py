@@ -70,8 +70,8 @@ def jacobian_A(model: Model, nu: np.ndarray, Ts: float) -> np.ndarray:
     """A_k^J of (13J) at nu_k (body m/s, rad/s) for sample time Ts (s): the Coriolis terms'
     Jacobian exactly from their basis (they are bilinear in nu), the damping's term by term as
     the central difference of step ``JAC_STEP`` gives it (exact for the quadratic terms away
-    from zero speed). The compiled twin takes central differences of the whole velocity
-    update; they agree to rounding (~1e-11)."""
+    from zero speed). The compiled twin (``controllers.compiled.jacobian_A``) takes it the same
+    way; they agree to rounding."""
     nu = np.asarray(nu, float)
     T = _coriolis_basis(model)
     Jf = np.tensordot(nu, T, axes=1) + np.einsum("iab,b->ai", T, nu)
