@@ -10,7 +10,11 @@ import pytest
 
 from auv_hil.controllers import make_controller
 from auv_hil.controllers.mpc1 import velocity_form_prediction
-from auv_hil.controllers.scheduled import node_velocities, scheduled_prediction
+from auv_hil.controllers.scheduled import (
+    node_velocities,
+    scheduled_prediction,
+    terminal_target,
+)
 from auv_hil.errors import ConfigError
 from auv_hil.model.dynamics import nu_dot
 from auv_hil.model.lpv import jacobian_A, lpv_matrices
@@ -18,9 +22,12 @@ from auv_hil.model.lpv import jacobian_A, lpv_matrices
 TS, N, NU = 0.1, 20, 2
 
 
+ETA = np.array([0.0, 0.0, 0.0, 0.05, 0.2, 2.0])    # tilted and turned: H is not Ts I
+
+
 def _pair(model, nu):
-    B, H = lpv_matrices(model, np.zeros(6), nu, TS)[1], lpv_matrices(model, np.zeros(6), nu, TS)[3]
-    return B, H
+    m = lpv_matrices(model, ETA, nu, TS)
+    return m.B, m.H
 
 
 def test_held_model_without_feed_forward_is_the_integrated_eq_19(naminow):
@@ -59,6 +66,10 @@ def test_feed_forward_makes_the_model_follow_the_rows(naminow, w):
     err = pr.free - rows[2:N + 2]
     err[:, 3:] -= 2 * np.pi * np.round(err[:, 3:] / (2 * np.pi))
     assert np.abs(err).max() < 1e-9
+    # ... and ends on the reference's own terminal state, which the QP prices it against
+    eT = pr.xN - terminal_target(rows, nubar, rows[2:N + 2], H, w)
+    eT[15:] -= 2 * np.pi * np.round(eT[15:] / (2 * np.pi))
+    assert np.abs(eT).max() < 1e-9
     assert np.abs(pr.ff).max() > 1.0                     # the moves are real wrench changes
 
 

@@ -241,8 +241,11 @@ class ApproachController(Controller):
                 return self.plan.r.copy()
             if not self.rows:
                 return self.plan.preview(self.N)
-            now = self.plan.r.copy()
-            rows = np.vstack((self._before(t, now - self.plan.rd * self.Ts), now,
+            now, f = self.plan.r.copy(), self.plan
+            # the reference's mean velocity over the last period: the target's at its middle
+            # (its acceleration included) plus the catching up
+            back = f.vg + f.ag * (t - f.tg - 0.5 * self.Ts) + f.rel
+            rows = np.vstack((self._before(t, now - back * self.Ts), now,
                               self.plan.preview(self.N + 1)))
         elif self.N is None:
             return self.plan(t)
@@ -255,7 +258,8 @@ class ApproachController(Controller):
 
     def _before(self, t: float, guess: np.ndarray) -> np.ndarray:
         """The followed reference one period before t: the one given then, if the last step
-        was one period ago (the reference as it went), else ``guess``."""
+        was exactly one period ago (the reference as it went; in-process and lockstep), else
+        ``guess`` (a bridge's step times move with its delay prediction)."""
         if self._last is not None and abs(t - self.Ts - self._last[0]) < 1e-6 * self.Ts:
             return self._last[1]
         return guess

@@ -268,7 +268,10 @@ class MPC1(PredictiveController):
             jac = lambda v: jacobian_A(self.model, v, self.Ts)  # noqa: E731
         nubar = node_velocities(rows, Hk, w) if rows is not None else None
         dnu = nu - (self.nu_prev if self.nu_prev is not None else nu)
-        x0 = np.concatenate((dnu, self.output_increment(eta, nu, Hk), eta))
+        dy = self.output_increment(eta, nu, Hk)
+        if t.dy_from == "position":   # the state's dy is the Euler part of the last move (S2)
+            dy = dy - w * (Hk @ dnu)
+        x0 = np.concatenate((dnu, dy, eta))
         fed = nubar if t.feedforward else None
         if self.kernels == "compiled":
             V = nubar[1:N + 1] if nubar is not None else np.zeros((N, 6))
