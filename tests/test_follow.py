@@ -324,3 +324,34 @@ def test_a_stream_whose_targets_start_coming_with_their_send_time_stays_smooth(s
     a = np.abs(np.diff(np.array(xs)[:, :3], 2, axis=0)).max() / TS ** 2
     assert a < 0.1 * 1.5 + 0.2, a           # the catching up's 0.1 m/s^2, the target's own none
     assert max(accels[8:]) < 0.2, accels
+
+
+@pytest.mark.parametrize("jitter", [0.004, -0.003])
+def test_the_row_before_t_is_the_followed_reference_at_a_jittered_step(naminow, jitter):
+    """The scheduled MPC1 takes the reference rows r_{k-1} .. r_{k+N+1}. A bridge steps at the
+    vehicle's time plus its delay prediction, never exactly one period after the last step:
+    r_{k-1} then comes from the reference's mean velocity over the period, the target's
+    acceleration included (left out, it was ~1e-4 m off here and biased the first
+    feed-forward move). On a constantly accelerating dock, followed and caught up, it is the
+    dock's pose one period before."""
+    import copy
+
+    from auv_hil.controllers import make_controller
+
+    c = make_controller("mpc1-robust", naminow, TS)
+    acc, v0 = np.array([0.0, 0.0, 0.02, 0, 0, 0]), np.array([0.1, 0.05, 0.0, 0, 0, 0])
+
+    def dock(t):
+        return v0 * t + 0.5 * acc * t * t
+
+    start = np.array([-0.3, 0.0, 0.0, 0, 0, 0])
+    for k in range(300):                                   # on the dock by the end
+        c.target_velocity = v0 + acc * k * TS
+        c.reference(k * TS, start, dock(k * TS))
+    assert isinstance(c.plan, Follower)
+    t = 300 * TS + jitter
+    c.target_velocity = v0 + acc * t
+    rows = copy.deepcopy(c).reference(t, start, dock(t))
+    assert rows.shape == (c.N + 3, 6)
+    assert np.abs(rows[1] - dock(t)).max() < 1e-9
+    assert np.abs(rows[0] - dock(t - TS)).max() < 1e-9
