@@ -37,7 +37,7 @@ def test_held_model_without_feed_forward_is_the_integrated_eq_19(naminow):
     B, H = _pair(naminow, nu)
     A = jacobian_A(naminow, nu, TS)
     x0 = np.concatenate((np.full(6, 1e-3), H @ nu, np.array([1.0, -2.0, 3.0, 0.1, 0.0, 2.0])))
-    pr = scheduled_prediction([A] * N, B, H, x0, N, NU, 0.0, None, None)
+    pr = scheduled_prediction([A] * N, B, H, x0, N, NU, 0.0, None)
     ref = velocity_form_prediction(A, B, H, N, NU, integrated=True)
     free = ref.Phi @ np.concatenate((x0[:6], x0[12:])) + ref.Psi @ x0[6:12]
     assert np.allclose(pr.free.ravel(), free, atol=1e-12)
@@ -62,7 +62,7 @@ def test_feed_forward_makes_the_model_follow_the_rows(naminow, w):
     As = [jacobian_A(naminow, v, TS) for v in nubar[1:N + 1]]
     # on the reference at k: dnu_k = dnubar_0, dy_k = H nubar_{-1}, y_k = r_k
     x0 = np.concatenate((nubar[1] - nubar[0], H @ nubar[0], rows[1]))
-    pr = scheduled_prediction(As, B, H, x0, N, NU, w, rows, nubar)
+    pr = scheduled_prediction(As, B, H, x0, N, NU, w, nubar)
     err = pr.free - rows[2:N + 2]
     err[:, 3:] -= 2 * np.pi * np.round(err[:, 3:] / (2 * np.pi))
     assert np.abs(err).max() < 1e-9
@@ -90,7 +90,7 @@ def test_compiled_scheduled_prediction_and_step_equal_the_reference(naminow):
     Asc = compiled.scheduled_As(pack_model(naminow), nu, np.ascontiguousarray(nubar[1:N + 1]), TS)
     np.testing.assert_allclose(Asc, np.array(As), rtol=0, atol=1e-10)
     x0 = np.concatenate((np.full(6, 1e-3), H @ nu, rows[1]))
-    ref = scheduled_prediction(As, B, H, x0, N, NU, 0.5, rows, nubar)
+    ref = scheduled_prediction(As, B, H, x0, N, NU, 0.5, nubar)
     ff = feedforward_moves(Asc, B, nubar, N)
     free, G, xN, GT = compiled.scheduled_prediction(Asc, B, H, x0, N, NU, 0.5, ff)
     for a, b in ((free, ref.free), (G, ref.G), (xN, ref.xN), (GT, ref.GT), (ff, ref.ff)):
@@ -121,7 +121,7 @@ def test_the_trapezoid_predicts_an_accelerating_hull(naminow):
     out = {}
     for w in (0.0, 0.5):
         x0 = np.concatenate((np.zeros(6), H @ nu, np.zeros(6)))
-        pr = scheduled_prediction([A] * 2, B, H, x0, 2, 1, w, None, None)
+        pr = scheduled_prediction([A] * 2, B, H, x0, 2, 1, w, None)
         # the move that takes the held wrench (zero) to tau, through the QP's first variable
         out[w] = (pr.free[1] + pr.G[6:12] @ tau)[2]
     err_euler, err_trap = abs(out[0.0] - z), abs(out[0.5] - z)

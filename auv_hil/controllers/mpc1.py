@@ -281,7 +281,7 @@ class MPC1(PredictiveController):
                 As, B, Hk, x0, N, Nu, w, np.ascontiguousarray(ff)), ff)
         else:
             As = schedule(jac, nu, nubar, N)
-            pr = scheduled_prediction(As, B, Hk, x0, N, Nu, w, rows, fed)
+            pr = scheduled_prediction(As, B, Hk, x0, N, Nu, w, fed)
         t1 = time.perf_counter()
         e = pr.free - refs
         eT = pr.xN - terminal_target(rows, nubar if t.feedforward else None, refs, Hk, w)
@@ -306,15 +306,23 @@ class MPC1(PredictiveController):
         if self.tuning.P != "dare":
             return self.terminal_weight(A, self._B, Hk)
         At, Bt = augmented_integrated(A, self._B, Hk, self._w)
-        if self.kernels == "compiled" and self._P is not None:
-            from auv_hil.controllers import compiled
-            P, conv = compiled.dare_newton(At, Bt, self._Qx, self.R, self._P)
-            if conv:
-                self._P = P
-                return P
-            self.dare_fallbacks += 1
+        if self.kernels == "compiled":
+            return self._warm_dare(At, Bt)
         self._P = dare(At, Bt, self._Qx, self.R)
         return self._P
+
+    def _warm_dare(self, At: np.ndarray, Bt: np.ndarray) -> np.ndarray:
+        """The DARE of (At, Bt) by the compiled Newton iteration from the last step's P, and by
+        ``riccati.dare`` when there is none or it does not converge (counted in
+        ``dare_fallbacks``); kept as the next warm start."""
+        from auv_hil.controllers import compiled
+        P, conv = (compiled.dare_newton(At, Bt, self._Qx, self.R, self._P)
+                   if self._P is not None else (None, False))
+        if not conv:
+            P = dare(At, Bt, self._Qx, self.R)
+            self.dare_fallbacks += 1
+        self._P = P
+        return P
 
     def qp_matrices_fast(self, eta: np.ndarray, nu: np.ndarray, eta_ref: np.ndarray):
         """The same QP as :meth:`qp_matrices`, from the compiled path of ``compiled``."""
@@ -336,12 +344,7 @@ class MPC1(PredictiveController):
         if t.P == "dare":
             At, Bt = (compiled.augmented_integrated(A, self._B, Hk) if self.integrated
                       else compiled.augmented(A, self._B, Hk))
-            P, conv = (compiled.dare_newton(At, Bt, self._Qx, self.R, self._P)
-                       if self._P is not None else (None, False))
-            if not conv:
-                P = dare(At, Bt, self._Qx, self.R)
-                self.dare_fallbacks += 1
-            self._P = P
+            P = self._warm_dare(At, Bt)
         else:
             P = self.terminal_weight(A, self._B, Hk)
         if prof is not None:

@@ -75,11 +75,10 @@ def node_velocities(rows: np.ndarray, Hk: np.ndarray, w: float) -> np.ndarray:
 
 def scheduled_prediction(As: list[np.ndarray], B: np.ndarray, Hk: np.ndarray,
                          x0: np.ndarray, N: int, Nu: int, w: float,
-                         rows: np.ndarray | None, nubar: np.ndarray | None
-                         ) -> ScheduledPrediction:
+                         nubar: np.ndarray | None) -> ScheduledPrediction:
     """The prediction of (S1)-(S2) with (F1) from x0 = [dnu_k; dy_k; y_k] (18) along A_0 ..
-    A_{N-1} (``As``); ``rows``/``nubar`` None: no feed-forward (moves from zero, held after
-    Nu), terminal reference [0; r_N - r_{N-1}; r_N] is then the caller's."""
+    A_{N-1} (``As``), fed forward along the node velocities ``nubar``; None: no feed-forward
+    (moves from zero, held after Nu)."""
     nz = 6 * Nu
     S = np.zeros((18, 19 + nz))          # sensitivities to [x0 | ff response | u_0 .. u_{Nu-1}]
     S[:, 0] = x0
