@@ -125,13 +125,16 @@ MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 #   update and the feed-forward of the moves the model needs (auv_hil.controllers.scheduled,
 #   S1-S2, F1): with A_k frozen over 2 s and Euler's position update the model mispredicted a
 #   fast heave, and the moves it needed were priced by R as corrections (docs/tracking.md);
-# - move weights set per axis for one bandwidth, R_i = r / M_ii^2 with r = 20 (M_ii = 204 kg,
+# - move weights set per axis for one bandwidth, R_i = r / M_ii^2 with r = 10 (M_ii = 204 kg,
 #   428 kg, 428 kg, 275 kg m^2, 275 kg m^2), rounded; roll, with 7.1 kg m^2 of inertia, keeps
-#   R = 0.2 (100x the paper's), the weight that holds under the bridge's delay prediction;
+#   R = 0.2 (100x the paper's), the weight that holds under the bridge's delay prediction.
+#   r was 20 until the preview was scheduled (S1-S2, F1); with it, r = 10 keeps the strongest,
+#   fastest-turning currents of the envelope inside 5 mm (docs/envelope.md) at the price of
+#   a third more wrench noise per step under the realistic INS (docs/robustness.md);
 # - the wrench kept inside +-800 N / +-300 N m as QP constraints, well inside the plant's
 #   absurd-wrench guard (2000 N / 1000 N m), so that a large error saturates the command
 #   instead of having it refused.
-MPC1_ROBUST = MPC1_PAPER.with_(R=(5e-4, 1e-4, 1e-4, 0.2, 2.5e-4, 2.5e-4),
+MPC1_ROBUST = MPC1_PAPER.with_(R=(2.5e-4, 5e-5, 5e-5, 0.2, 1.25e-4, 1.25e-4),
                            limits=Limits(tau_max=(800.0, 800.0, 800.0, 300.0, 300.0, 300.0)),
                            output_increment="integrated", dy_from="velocity",
                            velocity_model="jacobian", scheduling="preview",
