@@ -159,8 +159,48 @@ def test_the_target_filter_is_filterpys_kalman_filter_with_the_same_model():
             kf.R = m.POSITION_SIGMA ** 2 * np.eye(6)
         tm.arrive(t, pose)
         if k:
-            assert np.allclose(tm.velocity(t), kf.x[1::2, 0], rtol=1e-9, atol=1e-12), k
+            assert np.allclose(tm.filtered_velocity(t), kf.x[1::2, 0], rtol=1e-9,
+                               atol=1e-12), k
     assert np.allclose(tm.velocity(t), v, atol=0.05)
+
+
+def _heave_velocity_errors(noise: float, freq: float, seed: int = 0):
+    """RMS velocity error (m/s) of a 0.3 m heave at ``freq`` Hz streamed at 10 Hz with white
+    pose noise ``noise`` (m): the velocity given, and the filter's own (no lag correction)."""
+    rng, tm, w = np.random.default_rng(seed), TargetMotion(), 2 * math.pi * freq
+    given, filtered = [], []
+    for k in range(400):
+        t = 0.1 * k
+        tm.arrive(t, np.array([0, 0, 0.3 * math.sin(w * t) + rng.normal(0, noise), 0, 0, 0]))
+        if k >= 100:
+            truth = 0.3 * w * math.cos(w * t)
+            given.append(tm.velocity(t)[2] - truth)
+            filtered.append(tm.filtered_velocity(t)[2] - truth)
+    return np.sqrt(np.mean(np.square(given))), np.sqrt(np.mean(np.square(filtered)))
+
+
+def test_the_filters_lag_is_taken_out_where_the_target_manoeuvres_and_not_on_noise():
+    """From positions alone, the velocity is the filter's plus its steady-state lag times the
+    target's acceleration, weighted by the innovations' correlation:
+
+    * exact poses of a 0.2 Hz heave: the filter alone lags it by 0.62 of a sample (20.8 mm/s
+      RMS); corrected, the error is a tenth of that (measured 1.5 mm/s);
+    * a dock drifting at constant velocity, its poses with 1 mm of white noise: the filter's
+      innovations are not correlated, nothing is added, the noise is the filter's own
+      (measured equal to 4 digits; the correction unweighted passed 2.5x);
+    * the same heave with that noise: no worse than the filter's alone."""
+    corrected, filtered = _heave_velocity_errors(0.0, 0.2)
+    assert filtered > 0.015 and corrected < 0.1 * filtered
+    rng, tm, v = np.random.default_rng(1), TargetMotion(), np.array([0.2, -0.1, 0.02, 0, 0, 0])
+    err_c, err_f = [], []
+    for k in range(400):
+        tm.arrive(0.1 * k, v * 0.1 * k + np.r_[rng.normal(0, 1e-3, 3), 0, 0, 0])
+        if k >= 100:
+            err_c.append(tm.velocity(0.1 * k)[:3] - v[:3])
+            err_f.append(tm.filtered_velocity(0.1 * k)[:3] - v[:3])
+    assert np.sqrt(np.mean(np.square(err_c))) < 1.05 * np.sqrt(np.mean(np.square(err_f)))
+    corrected, filtered = _heave_velocity_errors(1e-3, 0.2)
+    assert corrected < 1.05 * filtered
 
 
 @pytest.mark.slow

@@ -10,9 +10,17 @@ The estimator's assumptions: each of the six axes [x y z phi theta psi] (NED m, 
 nearly constant velocity, driven by white acceleration noise of ``ACCEL_SIGMA`` (m/s^2, rad/s^2)
 (the discrete white-noise model, Bar-Shalom et al. 2001, sec. 6.3.2); a ground station's
 positions are exact to ``POSITION_SIGMA`` (m, rad). It tracks a constant velocity without lag
-(a type-2 loop); on a turning target its velocity lags by about one sample interval of the
-target's acceleration (measured: docs/tracking.md). Angles are unwrapped against the filter's
-own prediction, so a heading streamed through +-pi is a continuous turn.
+(a type-2 loop); under an acceleration a its velocity lags, in the steady state, by
+``a (K_p / K_v - dt / 2)`` (K_p, K_v its position and velocity gains, dt the interval: 0.62 of
+a sample at 10 Hz). The velocity it gives is corrected for that lag with the target's
+acceleration (below), by the weight w in [0, 1] of the evidence that the target manoeuvres:
+the lag-1 correlation of the filter's innovations on that axis (an exponential average over
+about ``INNOVATION_SAMPLES``). A filter whose model fits sees white innovations (w near 0: a
+noisy stream at constant velocity keeps the filter's velocity), an unmodelled acceleration
+makes them smooth (w near 1). Measured at 10 Hz (docs/tracking.md): on a 0.2 Hz, 0.3 m heave
+of exact poses the velocity error falls from 20.8 to about 1 mm/s RMS. Angles are unwrapped
+against the filter's own prediction, so a heading streamed through +-pi is a continuous
+turn.
 
 The filter is written out here rather than taken from filterpy: the six axes share one model,
 so they share one 2x2 covariance, and filterpy's import (scipy.stats, 1.8 s) would be half of
@@ -33,6 +41,7 @@ STREAM_GAP_S = 1.5      # s: a pose later than this after the last starts a new 
 HOLD_AFTER = 2.5        # sample intervals without a pose: the stream has stopped
 ACCEL_SIGMA = 0.2       # m/s^2 (rad/s^2): the target's unmodelled acceleration
 POSITION_SIGMA = 1e-3   # m (rad): the target's positions as a ground station sends them
+INNOVATION_SAMPLES = 10  # samples: the memory of the innovations' correlation (the lag weight)
 
 
 class TargetMotion:
@@ -52,6 +61,10 @@ class TargetMotion:
         self._v_prev2: np.ndarray | None = None
         self._gap_prev: float | None = None
         self._accel = np.zeros(6)
+        self._lag = 0.0                      # s: the filter's steady-state velocity lag
+        self._innov: np.ndarray | None = None        # the last innovation, per axis
+        self._r0 = np.zeros(6)               # the innovations' mean square, averaged
+        self._r1 = np.zeros(6)               # and their lag-1 product
 
     def arrive(self, t: float, pose: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """A new target ``pose`` (6,) at time t (s), with the operator's ``velocity`` (6,;
@@ -66,7 +79,7 @@ class TargetMotion:
             self.interval = gap if self.interval is None else 0.7 * self.interval + 0.3 * gap
         self.given = None if velocity is None else np.asarray(velocity, float).copy()
         self.t_last = float(t)
-        v = self.velocity(t) if gap is not None and gap <= STREAM_GAP_S else None
+        v = self._velocity(t) if gap is not None and gap <= STREAM_GAP_S else None
         if v is not None and self._v_prev is not None and gap > 0:
             # the target's acceleration: a pose far off the stream's rhythm (less than half its
             # interval after the last: a burst, or a clock that changed) is no evidence of one,
@@ -105,7 +118,27 @@ class TargetMotion:
         return self._accel.copy() if np.any(self.velocity(t)) else np.zeros(6)
 
     def velocity(self, t: float) -> np.ndarray:
-        """The target's velocity at time t (6,): zero without a stream or once it stopped."""
+        """The target's velocity at time t (6,): zero without a stream or once it stopped;
+        the operator's where given, else the filter's corrected for its lag (module
+        docstring)."""
+        v = self._velocity(t)
+        if self.given is None and self._innov is not None and np.any(v):
+            v = v + self.lag_weight() * self._lag * self._accel
+        return v
+
+    def filtered_velocity(self, t: float) -> np.ndarray:
+        """The velocity at time t as the Kalman filter has it (or the operator's), without
+        the lag correction."""
+        return self._velocity(t)
+
+    def lag_weight(self) -> np.ndarray:
+        """The weight (6,) of the lag correction: the innovations' lag-1 correlation per
+        axis, clipped to [0, 1] (0 before there are two innovations)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rho = np.where(self._r0 > 0.0, self._r1 / self._r0, 0.0)
+        return np.clip(rho, 0.0, 1.0)
+
+    def _velocity(self, t: float) -> np.ndarray:
         if self.t_last is None or (self.interval is None and self.given is None):
             return np.zeros(6)
         hold = HOLD_AFTER * (self.interval if self.interval is not None else STREAM_GAP_S)
@@ -120,6 +153,8 @@ class TargetMotion:
         self.x = np.vstack((pose, np.zeros(6)))
         self.P = np.diag([POSITION_SIGMA ** 2, 1.0])
         self.interval = None
+        self._lag, self._innov = 0.0, None
+        self._r0, self._r1 = np.zeros(6), np.zeros(6)
 
     def _update(self, pose: np.ndarray, dt: float) -> None:
         """One predict (constant velocity over dt, discrete white acceleration noise) and one
@@ -131,6 +166,14 @@ class TargetMotion:
         z = pose.copy()
         z[3:] += 2.0 * math.pi * np.round((x[0, 3:] - z[3:]) / (2.0 * math.pi))
         K = P[:, 0] / (P[0, 0] + POSITION_SIGMA ** 2)         # gain (2,), H = [1 0]
-        self.x = x + np.outer(K, z - x[0])
+        e = z - x[0]                                          # the innovation per axis
+        self.x = x + np.outer(K, e)
+        # the steady-state velocity lag under an acceleration a is a (K_p / K_v - dt / 2)
+        self._lag = max(K[0] / K[1] - 0.5 * dt, 0.0) if K[1] > 0.0 else 0.0
+        f = 1.0 / INNOVATION_SAMPLES
+        self._r0 += f * (e * e - self._r0)
+        if self._innov is not None:
+            self._r1 += f * (e * self._innov - self._r1)
+        self._innov = e
         IKH = np.eye(2) - np.outer(K, [1.0, 0.0])
         self.P = IKH @ P @ IKH.T + POSITION_SIGMA ** 2 * np.outer(K, K)
