@@ -18,7 +18,7 @@ the lag-1 correlation of the filter's innovations on that axis (an exponential a
 about ``INNOVATION_SAMPLES``). A filter whose model fits sees white innovations (w near 0: a
 noisy stream at constant velocity keeps the filter's velocity), an unmodelled acceleration
 makes them smooth (w near 1). Measured at 10 Hz (docs/tracking.md): on a 0.2 Hz, 0.3 m heave
-of exact poses the velocity error falls from 20.8 to about 1 mm/s RMS. Angles are unwrapped
+of exact poses the velocity error falls from 20.8 to 1.5 mm/s RMS. Angles are unwrapped
 against the filter's own prediction, so a heading streamed through +-pi is a continuous
 turn.
 
