@@ -166,17 +166,18 @@ def test_the_target_filter_is_filterpys_kalman_filter_with_the_same_model():
 
 def _heave_velocity_errors(noise: float, freq: float, seed: int = 0):
     """RMS velocity error (m/s) of a 0.3 m heave at ``freq`` Hz streamed at 10 Hz with white
-    pose noise ``noise`` (m): the velocity given, and the filter's own (no lag correction)."""
+    pose noise ``noise`` (m): the velocity the follower gets (lag-corrected), and the filter's
+    own."""
     rng, tm, w = np.random.default_rng(seed), TargetMotion(), 2 * math.pi * freq
-    given, filtered = [], []
+    corrected, filtered = [], []
     for k in range(400):
         t = 0.1 * k
         tm.arrive(t, np.array([0, 0, 0.3 * math.sin(w * t) + rng.normal(0, noise), 0, 0, 0]))
         if k >= 100:
             truth = 0.3 * w * math.cos(w * t)
-            given.append(tm.velocity(t)[2] - truth)
+            corrected.append(tm.velocity(t)[2] - truth)
             filtered.append(tm.filtered_velocity(t)[2] - truth)
-    return np.sqrt(np.mean(np.square(given))), np.sqrt(np.mean(np.square(filtered)))
+    return np.sqrt(np.mean(np.square(corrected))), np.sqrt(np.mean(np.square(filtered)))
 
 
 def test_the_filters_lag_is_taken_out_where_the_target_manoeuvres_and_not_on_noise():
@@ -188,7 +189,10 @@ def test_the_filters_lag_is_taken_out_where_the_target_manoeuvres_and_not_on_noi
     * a dock drifting at constant velocity, its poses with 1 mm of white noise: the filter's
       innovations are not correlated, nothing is added, the noise is the filter's own
       (measured equal to 4 digits; the correction unweighted passed 2.5x);
-    * the same heave with that noise: no worse than the filter's alone."""
+    * the same heave with that noise: within 5 % of the filter's alone (measured 20.3 against
+      23.0 mm/s);
+    * the acceleration is estimated from the filter's own velocities, not the corrected ones
+      (fed back, the correction drove itself: 21 % of the tracking runs diverged)."""
     corrected, filtered = _heave_velocity_errors(0.0, 0.2)
     assert filtered > 0.015 and corrected < 0.1 * filtered
     rng, tm, v = np.random.default_rng(1), TargetMotion(), np.array([0.2, -0.1, 0.02, 0, 0, 0])
@@ -201,6 +205,14 @@ def test_the_filters_lag_is_taken_out_where_the_target_manoeuvres_and_not_on_noi
     assert np.sqrt(np.mean(np.square(err_c))) < 1.05 * np.sqrt(np.mean(np.square(err_f)))
     corrected, filtered = _heave_velocity_errors(1e-3, 0.2)
     assert corrected < 1.05 * filtered
+    tm, twin, w = TargetMotion(), TargetMotion(), 2 * math.pi * 0.2
+    for k in range(60):                    # the same poses, with the operator's velocities
+        t = 0.1 * k
+        pose = np.array([0, 0, 0.3 * math.sin(w * t), 0, 0, 0])
+        tm.arrive(t, pose)
+        if k:
+            twin.arrive(t, pose, velocity=tm.filtered_velocity(t))
+    assert np.allclose(tm.acceleration(t), twin.acceleration(t), atol=1e-12)
 
 
 @pytest.mark.slow

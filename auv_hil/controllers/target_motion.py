@@ -75,7 +75,12 @@ class TargetMotion:
         if gap is None or gap > STREAM_GAP_S or gap <= 0.0:
             self._start(pose)
         else:
+            lag = self._lag
             self._update(pose, gap)
+            if rhythm is not None and gap < 0.5 * rhythm:
+                # off the stream's rhythm (a burst): the gains of so short a step are not
+                # the stream's, and the acceleration the lag multiplies is kept as it was
+                self._lag = lag
             self.interval = gap if self.interval is None else 0.7 * self.interval + 0.3 * gap
         self.given = None if velocity is None else np.asarray(velocity, float).copy()
         self.t_last = float(t)

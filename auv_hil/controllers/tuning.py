@@ -130,7 +130,8 @@ MPC2_PAPER = MPCTuning(N=20, Nu=2, Q=1000.0, R=2e-3, P=1e5)
 #   R = 0.2 (100x the paper's), the weight that holds under the bridge's delay prediction.
 #   r was 20 until the preview was scheduled (S1-S2, F1); with it, r = 10 keeps the strongest,
 #   fastest-turning currents of the envelope inside 5 mm (docs/envelope.md) at the price of
-#   a third more wrench noise per step under the realistic INS (docs/robustness.md);
+#   a third more wrench noise per step under the realistic INS and a delay margin of 40 ms
+#   instead of 50 ms (docs/robustness.md);
 # - the wrench kept inside +-800 N / +-300 N m as QP constraints, well inside the plant's
 #   absurd-wrench guard (2000 N / 1000 N m), so that a large error saturates the command
 #   instead of having it refused.
