@@ -61,35 +61,29 @@ class TargetMotion:
         self._v_prev2: np.ndarray | None = None
         self._gap_prev: float | None = None
         self._accel = np.zeros(6)
-        self._lag = 0.0                      # s: the filter's steady-state velocity lag
-        self._innov: np.ndarray | None = None        # the last innovation, per axis
-        self._r0 = np.zeros(6)               # the innovations' mean square, averaged
-        self._r1 = np.zeros(6)               # and their lag-1 product
+        self._forget_innovations()
 
     def arrive(self, t: float, pose: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """A new target ``pose`` (6,) at time t (s), with the operator's ``velocity`` (6,;
         m/s, rad/s; None: estimate it from the poses)."""
         pose = np.asarray(pose, float)
         gap = None if self.t_last is None else t - self.t_last
-        rhythm = self.interval                   # the stream's interval before this pose
+        # a pose far off the stream's rhythm (less than half its interval after the last: a
+        # burst, or a clock that changed) is no evidence of an acceleration, and the gains of
+        # so short a step are not the stream's: both are left as they were
+        on_rhythm = self.interval is None or gap is None or gap >= 0.5 * self.interval
         if gap is None or gap > STREAM_GAP_S or gap <= 0.0:
             self._start(pose)
         else:
-            lag = self._lag
-            self._update(pose, gap)
-            if rhythm is not None and gap < 0.5 * rhythm:
-                # off the stream's rhythm (a burst): the gains of so short a step are not
-                # the stream's, and the acceleration the lag multiplies is kept as it was
+            lag = self._update(pose, gap)
+            if on_rhythm:
                 self._lag = lag
             self.interval = gap if self.interval is None else 0.7 * self.interval + 0.3 * gap
         self.given = None if velocity is None else np.asarray(velocity, float).copy()
         self.t_last = float(t)
-        v = self._velocity(t) if gap is not None and gap <= STREAM_GAP_S else None
+        v = self.filtered_velocity(t) if gap is not None and gap <= STREAM_GAP_S else None
         if v is not None and self._v_prev is not None and gap > 0:
-            # the target's acceleration: a pose far off the stream's rhythm (less than half its
-            # interval after the last: a burst, or a clock that changed) is no evidence of one,
-            # and leaves it as it was
-            if rhythm is None or gap >= 0.5 * rhythm:
+            if on_rhythm:           # the target's acceleration
                 self._accel = self._acceleration(v, gap)
         else:
             self._accel = np.zeros(6)
@@ -126,15 +120,10 @@ class TargetMotion:
         """The target's velocity at time t (6,): zero without a stream or once it stopped;
         the operator's where given, else the filter's corrected for its lag (module
         docstring)."""
-        v = self._velocity(t)
+        v = self.filtered_velocity(t)
         if self.given is None and self._innov is not None and np.any(v):
             v = v + self.lag_weight() * self._lag * self._accel
         return v
-
-    def filtered_velocity(self, t: float) -> np.ndarray:
-        """The velocity at time t as the Kalman filter has it (or the operator's), without
-        the lag correction."""
-        return self._velocity(t)
 
     def lag_weight(self) -> np.ndarray:
         """The weight (6,) of the lag correction: the innovations' lag-1 correlation per
@@ -143,7 +132,9 @@ class TargetMotion:
             rho = np.where(self._r0 > 0.0, self._r1 / self._r0, 0.0)
         return np.clip(rho, 0.0, 1.0)
 
-    def _velocity(self, t: float) -> np.ndarray:
+    def filtered_velocity(self, t: float) -> np.ndarray:
+        """The velocity at time t as the Kalman filter has it (or the operator's), without
+        the lag correction; what the acceleration is estimated from."""
         if self.t_last is None or (self.interval is None and self.given is None):
             return np.zeros(6)
         hold = HOLD_AFTER * (self.interval if self.interval is not None else STREAM_GAP_S)
@@ -158,12 +149,18 @@ class TargetMotion:
         self.x = np.vstack((pose, np.zeros(6)))
         self.P = np.diag([POSITION_SIGMA ** 2, 1.0])
         self.interval = None
-        self._lag, self._innov = 0.0, None
-        self._r0, self._r1 = np.zeros(6), np.zeros(6)
+        self._forget_innovations()
 
-    def _update(self, pose: np.ndarray, dt: float) -> None:
+    def _forget_innovations(self) -> None:
+        self._lag = 0.0                        # s: the filter's steady-state velocity lag
+        self._innov: np.ndarray | None = None  # the last innovation, per axis
+        self._r0 = np.zeros(6)                 # the innovations' mean square, averaged
+        self._r1 = np.zeros(6)                 # and their lag-1 product
+
+    def _update(self, pose: np.ndarray, dt: float) -> float:
         """One predict (constant velocity over dt, discrete white acceleration noise) and one
-        update with the pose, per axis; the covariance in Joseph form."""
+        update with the pose, per axis; the covariance in Joseph form. Returns the filter's
+        steady-state velocity lag (s) at this step's gains."""
         F = np.array([[1.0, dt], [0.0, 1.0]])
         Q = ACCEL_SIGMA ** 2 * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
         x = F @ self.x
@@ -173,8 +170,6 @@ class TargetMotion:
         K = P[:, 0] / (P[0, 0] + POSITION_SIGMA ** 2)         # gain (2,), H = [1 0]
         e = z - x[0]                                          # the innovation per axis
         self.x = x + np.outer(K, e)
-        # the steady-state velocity lag under an acceleration a is a (K_p / K_v - dt / 2)
-        self._lag = max(K[0] / K[1] - 0.5 * dt, 0.0) if K[1] > 0.0 else 0.0
         f = 1.0 / INNOVATION_SAMPLES
         self._r0 += f * (e * e - self._r0)
         if self._innov is not None:
@@ -182,3 +177,5 @@ class TargetMotion:
         self._innov = e
         IKH = np.eye(2) - np.outer(K, [1.0, 0.0])
         self.P = IKH @ P @ IKH.T + POSITION_SIGMA ** 2 * np.outer(K, K)
+        # the steady-state velocity lag (s) under an acceleration a is a (K_p / K_v - dt / 2)
+        return max(K[0] / K[1] - 0.5 * dt, 0.0) if K[1] > 0.0 else 0.0
