@@ -48,7 +48,9 @@ TILT_RAD = 0.5
 
 @dataclass(frozen=True)
 class TrackCase:
-    """One dock motion for one controller, INS level and feed-forward mode."""
+    """One dock motion for one controller, INS level and feed-forward mode; ``overrides`` are
+    tuning fields of the controller's preset, (name, value) pairs (``make_controller``), for a
+    sweep (``tools/noise_floor.py``); the campaign uses the presets as they are."""
 
     index: int
     kind: str
@@ -56,6 +58,7 @@ class TrackCase:
     scenario: str
     controller: str
     mode: str
+    overrides: tuple[tuple[str, object], ...] = ()
 
 
 def sample(n: int, seed: int = 0) -> list[tuple[str, dict[str, float]]]:
@@ -128,8 +131,8 @@ def run_case(case: TrackCase) -> dict:
     model = Model.from_vehicle(load_vehicle(sc.vehicle))
     out = {"index": case.index, "kind": case.kind, "params": dict(case.params),
            "scenario": case.scenario, "controller": case.controller, "mode": case.mode}
-    log = run_closed_loop(sc, model, make_controller(case.controller, model, sc.Ts),
-                          give_velocity=case.mode == "given")
+    ctrl = make_controller(case.controller, model, sc.Ts, **dict(case.overrides))
+    log = run_closed_loop(sc, model, ctrl, give_velocity=case.mode == "given")
     m = metrics(log)
     e = errors(log.x, log.ref)
     fol = (log.t >= FOLLOW_FROM_S) & (log.t <= MOTION_S)
