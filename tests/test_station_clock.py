@@ -53,6 +53,24 @@ def test_a_constant_wait_is_a_constant_lag_without_arrival_stamps():
     assert np.allclose(late, 0.004)
 
 
+def test_a_stamp_rounded_the_other_way_does_not_put_the_next_targets_early():
+    """time_boot_ms counts whole ms. A 20 Hz station sends 0.1-0.2 ms after each whole ms and
+    rounds to the nearest, and once a send is 0.6 ms late, so its stamp is rounded up; the
+    transit is 40-60 us. The least offset would put the next 64 targets 0.5 ms early (a lead of
+    0.15 mm at 0.3 m/s); every target is stamped within 0.1 ms of when it was sent."""
+    rng = np.random.default_rng(5)
+    clock, errors, least = StationClock(), [], []
+    for k in range(400):
+        sent = 20.0 + 0.05 * k + (0.6e-3 if k == 100 else rng.uniform(0.1e-3, 0.2e-3))
+        ms = round((sent - 20.0 + 1.0) * 1e3)
+        arrived = sent + 30.0 + rng.uniform(40e-6, 60e-6)   # the vehicle clock is 30 s ahead
+        errors.append(clock.sent_at(ms, arrived) - (sent + 30.0))
+        least.append(ms / 1e3 + min(clock._offsets) - (sent + 30.0))
+    e, naive = np.array(errors[10:]), np.array(least[10:])
+    assert np.abs(e).max() < 1e-4, np.abs(e).max()
+    assert naive[95:150].mean() < -4e-4           # what the least alone did after the rounding
+
+
 def _station_and_operator():
     import socket
 
