@@ -3,16 +3,16 @@ mission software does: ``plant --clock realtime`` and ``bridge --gcs``, with a p
 station sending SET_POSITION_TARGET_LOCAL_NED (positions, or positions and velocity) at a
 rate, for a dock drifting in a straight line.
 
-The dock's true motion is known in the vehicle's clock: a second station socket takes the
-plant's ``--gcs`` ODOMETRY (stamped in vehicle time), whose least-delayed sample gives the
-offset between the wall clock and the vehicle's. A thread of its own reads that socket, each
-datagram stamped by the kernel when it arrived (read from the station's send loop, every
-sample would wait for the loop, and the least wait would be the loop's phase). States stamped
-t = 0, which the plant sends while it waits for the bridge, before its clock runs, are not
-samples: taken as such, they made the judged dock start about 4 ms late, an apparent lead of
-the vehicle of 0.9 mm at 0.22 m/s. The result is judged as the tracking campaign judges
-(``auv_hil.offline.tracking``): the RMS position error against the dock's motion from
-``follow_from_s`` to the end of the motion, and the still dock after it.
+The dock's true motion is known in the vehicle's clock: the plant writes its ``--ready-file``
+with the wall clock (``time.time()``) at the instant its clock starts, vehicle time 0, and the
+station reads the wall clock as the dock starts moving. Both are one machine's clock, so the
+dock's start in vehicle time is their difference, exact to microseconds. (Until 2026-12-23 the
+offset came from the least-delayed of the plant's ``--gcs`` ODOMETRY, stamped by the kernel as
+it arrived. Its least delay is the plant's own send after the physics step, about 0.2 ms, so
+the judged dock started that much early, and the vehicle looked 0.05 mm behind at 0.22 m/s.)
+The result is judged as the tracking campaign judges (``auv_hil.offline.tracking``): the RMS
+position error against the dock's motion from ``follow_from_s`` to the end of the motion, and
+the still dock after it.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ import os
 import signal
 import subprocess
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -30,7 +29,6 @@ import numpy as np
 
 from auv_hil.errors import ServiceError
 from auv_hil.harness.procs import free_port, service_cmd, service_env
-from auv_hil.link.transport.udp import UdpTransport
 
 SCENARIO = """
 name = "stream"
@@ -52,6 +50,8 @@ velocity = [0.1, 0.05, 0.0]
 [ins]
 sigma = [1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4]
 """
+
+LEAD_IN_S = 2.0         # s of the plant's clock before the dock starts moving
 
 
 def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
@@ -78,60 +78,30 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
     wd = Path(tmp.name if tmp is not None else workdir)
     sc = wd / "stream.toml"
     sc.write_text(SCENARIO.format(duration=repr(float(move_s + settle_s + 5.0))))
-    gport, tport, url = free_port(), free_port(), f"udp://127.0.0.1:{free_port()}"
+    gport, url = free_port(), f"udp://127.0.0.1:{free_port()}"
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gport}", dialect="common",
                                      source_system=255, source_component=190)
-    truth = UdpTransport("127.0.0.1", tport, listen=True)
-    kernel = truth.stamp_arrivals()
+    ready = wd / "plant.ready"
+    ready.unlink(missing_ok=True)
     env = service_env()
     plant = subprocess.Popen(service_cmd(
         "plant", "--scenario", str(sc), "--clock", "realtime", "--listen", url, "--stats-json",
-        str(wd / "plant.json"), "--record", str(wd / "rec.npz"), "--gcs",
-        f"udp://127.0.0.1:{tport}"), env=env, stderr=subprocess.DEVNULL)
+        str(wd / "plant.json"), "--record", str(wd / "rec.npz"), "--ready-file", str(ready)),
+        env=env, stderr=subprocess.DEVNULL)
     bridge = subprocess.Popen(service_cmd(
         "bridge", "--controller", controller, "--connect", url, "--scenario", str(sc), "--clock",
         "realtime", "--gcs", f"udp://127.0.0.1:{gport}", "--stats-json",
         str(wd / "bridge.json")), env=env, stderr=subprocess.DEVNULL)
-    offsets: list[float] = []
-    reader_failed: list[BaseException] = []
-    done = threading.Event()
-
-    def read_truth() -> None:      # each ODOMETRY stamped as it arrived (wall - vehicle, s)
-        try:
-            _read_truth()
-        except Exception as exc:   # said by the main thread, not lost with this one
-            reader_failed.append(exc)
-
-    def _read_truth() -> None:
-        parser = d.MAVLink(None)
-        parser.robust_parsing = True
-        while not done.is_set():
-            got = truth.recv_many(0.2, 64)
-            mono, wall = time.monotonic(), time.time()
-            for i, (data, _src) in enumerate(got):
-                arrived = mono - (wall - truth.arrivals[i]) if kernel else mono
-                for o in parser.parse_buffer(data) or []:
-                    # time_usec 0: sent while the plant waits for the bridge, its clock not run
-                    if o.get_type() == "ODOMETRY" and o.time_usec > 0:
-                        offsets.append(arrived - o.time_usec / 1e6)
-
-    reader = threading.Thread(target=read_truth, name="stream-truth", daemon=True)
     echoes = 0
     try:
         hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=180)
         if hb is None:
             raise ServiceError("stream: the bridge never sent its heartbeat")
         gcs.mav.heartbeat_send(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        reader.start()
-        end = time.monotonic() + 60.0
-        while len(offsets) < 20:
-            if reader_failed:
-                raise ServiceError(f"stream: reading the plant's ODOMETRY failed: "
-                                   f"{reader_failed[0]!r}")
-            if time.monotonic() > end:
-                raise ServiceError("stream: the plant sends no ODOMETRY to the station")
-            time.sleep(0.01)
-        w0, k = time.monotonic(), 0
+        clock_start = _clock_start(ready, plant, time.monotonic() + 60.0)
+        # the vehicle holds the still dock first, and the bridge's TIMESYNC clock has samples
+        time.sleep(max(0.0, clock_start + LEAD_IN_S - time.time()))
+        w0, w0_wall, k = time.monotonic(), time.time(), 0
         boot = w0 - 1.0        # the station's boot, for time_boot_ms
         while (tw := time.monotonic() - w0) <= move_s + 1.0:
             p = v * min(tw, move_s)
@@ -151,9 +121,6 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
         if plant.wait(timeout=120) != 0:
             raise ServiceError("stream: the plant failed")
     finally:
-        done.set()
-        if reader.is_alive():
-            reader.join(timeout=2.0)
         bridge.send_signal(signal.SIGTERM)
         try:
             bridge.wait(timeout=20)
@@ -162,12 +129,11 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
         if plant.poll() is None:
             plant.kill()
         gcs.close()
-        truth.close()
     rec = np.load(wd / "rec.npz")
     t, x = rec["t"], rec["x"]
     ok = np.isfinite(x[:, 0])
     t, x = t[ok], x[ok]
-    t0 = w0 - min(offsets)          # the dock starts moving at this vehicle time
+    t0 = w0_wall - clock_start      # the dock starts moving at this vehicle time
     s = np.clip(t - t0, 0.0, move_s)
     dev = x[:, :3] - np.outer(s, v)
     err = np.linalg.norm(dev, axis=1)
@@ -191,3 +157,18 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
     if tmp is not None:
         tmp.cleanup()
     return out
+
+
+def _clock_start(ready: Path, plant: subprocess.Popen, deadline: float) -> float:
+    """The wall time (s, ``time.time()``) the plant's clock started, from its ready file, waited
+    for until the monotonic ``deadline``."""
+    while True:
+        text = ready.read_text().strip() if ready.exists() else ""
+        if text:
+            return float(text)
+        if plant.poll() is not None:
+            raise ServiceError(f"stream: the plant exited ({plant.returncode}) before its "
+                               "clock started")
+        if time.monotonic() > deadline:
+            raise ServiceError("stream: the plant's clock never started (no ready file)")
+        time.sleep(0.01)
