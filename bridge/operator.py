@@ -277,9 +277,11 @@ class Operator:
                 if self.offer(m, scheduled):
                     received = vehicle_time
                     arrived = getattr(m, "arrived", None)
-                    if realtime and received is not None and arrived is not None:
+                    stamped = realtime and received is not None and arrived is not None
+                    if stamped:
                         received -= min(max(wall - arrived, 0.0), MAX_AGE_S)
-                    self.target_time = self.station_clock.sent_at(m.time_boot_ms, received)
+                    self.target_time = self.station_clock.sent_at(m.time_boot_ms, received,
+                                                                  stamped)
 
     def offer(self, m, scheduled: np.ndarray, now: float | None = None) -> bool:
         """Take one SET_POSITION_TARGET_LOCAL_NED, or refuse and count it; True if taken.

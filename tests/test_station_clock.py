@@ -10,8 +10,8 @@ from bridge.station_clock import MAX_AGE_S, StationClock
 
 def test_a_target_is_stamped_when_it_was_sent_whatever_the_poll_delay():
     """The station's clock runs 100 s behind the vehicle's; each target waits 0.1-20 ms for the
-    bridge's poll. After a few targets the stamps are the send times to within the least
-    wait (0.1 ms), where the poll times were up to 20 ms late."""
+    bridge's poll. After a few targets the stamps are the send times to within the least wait
+    of the window (under 2 ms), where the poll times were up to 20 ms late."""
     rng = np.random.default_rng(3)
     clock = StationClock()
     errors = []
@@ -31,6 +31,8 @@ def test_a_station_without_a_stamp_or_with_one_that_goes_back_is_stamped_at_the_
     assert abs(clock.sent_at(1100, 12.71) - 12.7) < 1e-9
     assert clock.sent_at(50, 12.8) == 12.8         # the station restarted: a new offset
     assert clock.sent_at(5, None) is None          # no vehicle clock yet
+    assert np.isnan(clock.sent_at(1200, float("nan"), arrived=True))   # not a time: kept out
+    assert abs(clock.sent_at(1300, 12.91, arrived=True) - 12.91) < 1e-9
 
 
 def test_a_stamp_is_never_in_the_future_nor_older_than_the_limit():
@@ -53,22 +55,52 @@ def test_a_constant_wait_is_a_constant_lag_without_arrival_stamps():
     assert np.allclose(late, 0.004)
 
 
-def test_a_stamp_rounded_the_other_way_does_not_put_the_next_targets_early():
-    """time_boot_ms counts whole ms. A 20 Hz station sends 0.1-0.2 ms after each whole ms and
-    rounds to the nearest, and once a send is 0.6 ms late, so its stamp is rounded up; the
-    transit is 40-60 us. The least offset would put the next 64 targets 0.5 ms early (a lead of
-    0.15 mm at 0.3 m/s); every target is stamped within 0.1 ms of when it was sent."""
-    rng = np.random.default_rng(5)
+def _kernel_stamped(phase, seed=5, n=400):
+    """A 20 Hz station whose time_boot_ms rounds to the nearest ms, each send at ``phase(k,
+    rng)`` s past a whole ms, its transit 40-60 us, the vehicle's clock 30 s ahead: per target
+    (the stamp's error, the least offset's error) (s, + late)."""
+    rng = np.random.default_rng(seed)
     clock, errors, least = StationClock(), [], []
-    for k in range(400):
-        sent = 20.0 + 0.05 * k + (0.6e-3 if k == 100 else rng.uniform(0.1e-3, 0.2e-3))
+    for k in range(n):
+        sent = 20.0 + 0.05 * k + phase(k, rng)
         ms = round((sent - 20.0 + 1.0) * 1e3)
-        arrived = sent + 30.0 + rng.uniform(40e-6, 60e-6)   # the vehicle clock is 30 s ahead
-        errors.append(clock.sent_at(ms, arrived) - (sent + 30.0))
+        arrived = sent + 30.0 + rng.uniform(40e-6, 60e-6)
+        errors.append(clock.sent_at(ms, arrived, arrived=True) - (sent + 30.0))
         least.append(ms / 1e3 + min(clock._offsets) - (sent + 30.0))
-    e, naive = np.array(errors[10:]), np.array(least[10:])
-    assert np.abs(e).max() < 1e-4, np.abs(e).max()
+    return np.array(errors[10:]), np.array(least[10:])
+
+
+def test_a_stamp_rounded_the_other_way_does_not_put_the_next_targets_early():
+    """time_boot_ms counts whole ms. The station sends 0.1-0.2 ms after each whole ms, and once
+    0.6 ms after, so that stamp is rounded up. The least offset alone then put the next 64
+    targets 0.5 ms early (a lead of 0.15 mm at 0.3 m/s); with arrival stamps every target is
+    taken as sent no earlier than it was and no later than its transit."""
+    e, naive = _kernel_stamped(lambda k, rng: 0.6e-3 if k == 100 else rng.uniform(1e-4, 2e-4))
+    assert e.min() >= 0.0 and e.max() < 1e-4, (e.min(), e.max())
     assert naive[95:150].mean() < -4e-4           # what the least alone did after the rounding
+
+
+def test_a_station_sending_anywhere_in_its_ms_is_not_taken_as_sent_early():
+    """Sends at any point within the station's ms: the least offset alone put targets up to
+    one ms early (half a ms on average); the arrival bound keeps them at the transit."""
+    e, naive = _kernel_stamped(lambda k, rng: rng.uniform(0.0, 1e-3))
+    assert e.min() >= 0.0 and e.max() < 1e-4, (e.min(), e.max())
+    assert naive.mean() < -3e-4 and naive.min() < -8e-4
+
+
+def test_a_transit_that_jitters_is_capped_by_the_stamp():
+    """Kernel-stamped, but the transit jitters by 0.1-20 ms: a target is taken as sent no later
+    than its stamp allows, one ms past the least transit of the window (itself under 1 ms
+    here), where its arrival was up to 20 ms late."""
+    rng = np.random.default_rng(11)
+    clock, late = StationClock(), []
+    for k in range(300):
+        sent = 50.0 + 0.1 * k + 3e-4                 # 0.3 ms past a whole ms, every time
+        arrived = sent + rng.uniform(1e-4, 0.02)
+        late.append(clock.sent_at(round((sent - 50.0) * 1e3) + 7000, arrived, arrived=True)
+                    - sent)
+    late = np.array(late[20:])
+    assert late.min() >= 0.0 and late.max() < 2e-3, late.max()
 
 
 def _station_and_operator():

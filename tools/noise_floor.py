@@ -17,7 +17,8 @@ can follow, and how far pid-dp and mpc1-robust do (docs/tracking.md has the tabl
    noise's share alone.
 2. **Measured**: the lines and circles of the tracking campaign's first N docks (seed 0), the
    dock's velocity given, at both INS levels, for pid-dp over a sweep of bandwidths and for
-   mpc1-robust over a sweep of its move weights (R scaled on every axis but roll's). Printed:
+   mpc1-robust over a sweep of its move weights (R scaled on every axis but roll's; the
+   preset's R as written, the campaign's vehicle being the one it was tuned on). Printed:
    the median and worst RMS 3-D position error while following (mm).
 """
 
@@ -40,7 +41,8 @@ R_SCALES = (0.25, 0.5, 1.0, 2.0, 4.0)
 
 def static_floor_mm(Ts: float, sigma_p: float, sigma_v: float, kp: float,
                     kd: float) -> float:
-    """The RMS 3-D position error (mm) of the loop in the module docstring; inf if unstable."""
+    """The RMS 3-D position error (mm) of the loop in the module docstring, the same sigmas on
+    x, y and z; inf if unstable."""
     A0 = np.array([[1.0, Ts], [0.0, 1.0]])
     B = np.array([[Ts * Ts / 2.0], [Ts]])
     K = np.array([[kp, kd]])
@@ -70,6 +72,8 @@ def measured(n: int, controller: str, overrides: dict) -> dict[str, tuple[float,
              and c.kind in ("line", "circle")]
     cases = [tr.TrackCase(c.index, c.kind, c.params, c.scenario, c.controller, c.mode,
                           tuple(overrides.items())) for c in cases]
+    if not cases:
+        raise SystemExit(f"noise_floor: the first {n} docks hold no line or circle")
     runs = tr.execute(cases)
     out = {}
     for sc in tr.SCENARIOS:
@@ -86,7 +90,10 @@ def main() -> None:
     print("|---|---|---|")
     for name in tr.SCENARIOS:
         sc = load_scenario(name)
-        sp, sv = float(sc.ins_sigma[0]), float(sc.ins_sigma[6])
+        sigma = np.asarray(sc.ins_sigma, float)
+        if np.ptp(sigma[0:3]) > 0 or np.ptp(sigma[6:9]) > 0:
+            raise SystemExit(f"noise_floor: {name}'s INS sigmas differ between axes")
+        sp, sv = float(sigma[0]), float(sigma[6])
         w = pid.bandwidth
         f = static_floor_mm(sc.Ts, sp, sv, w * w, 2.0 * pid.zeta * w)
         b, kp, kd = best_static_floor_mm(sc.Ts, sp, sv)

@@ -5,8 +5,9 @@ rate, for a dock drifting in a straight line.
 
 The dock's true motion is known in the vehicle's clock: the plant writes its ``--ready-file``
 with the wall clock (``time.time()``) at the instant its clock starts, vehicle time 0, and the
-station reads the wall clock as the dock starts moving. Both are one machine's clock, so the
-dock's start in vehicle time is their difference, exact to microseconds. (Until 2026-12-23 the
+station reads the wall clock as the dock starts moving. Both are one machine's wall clock,
+each read within microseconds of its event, so the dock's start in vehicle time is their
+difference (a step of the wall clock in the 2 s between them would shift it). (Until 2026-12-23 the
 offset came from the least-delayed of the plant's ``--gcs`` ODOMETRY, stamped by the kernel as
 it arrived. Its least delay is the plant's own send after the physics step, about 0.2 ms, so
 the judged dock started that much early, and the vehicle looked 0.05 mm behind at 0.22 m/s.)
@@ -98,7 +99,8 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
         if hb is None:
             raise ServiceError("stream: the bridge never sent its heartbeat")
         gcs.mav.heartbeat_send(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        clock_start = _clock_start(ready, plant, time.monotonic() + 60.0)
+        clock_start = _clock_start(ready, {"plant": plant, "bridge": bridge},
+                                   time.monotonic() + 60.0)
         # the vehicle holds the still dock first, and the bridge's TIMESYNC clock has samples
         time.sleep(max(0.0, clock_start + LEAD_IN_S - time.time()))
         w0, w0_wall, k = time.monotonic(), time.time(), 0
@@ -159,16 +161,18 @@ def run_stream(rate_hz: float, velocity=(0.2, 0.1, 0.02), move_s: float = 25.0,
     return out
 
 
-def _clock_start(ready: Path, plant: subprocess.Popen, deadline: float) -> float:
-    """The wall time (s, ``time.time()``) the plant's clock started, from its ready file, waited
-    for until the monotonic ``deadline``."""
+def _clock_start(ready: Path, services: dict[str, subprocess.Popen], deadline: float) -> float:
+    """The wall time (s, ``time.time()``) the plant's clock started, from its ready file (taken
+    once its line is whole: the plant writes it with a newline), waited for until the
+    monotonic ``deadline``; a service that exits first is named."""
     while True:
-        text = ready.read_text().strip() if ready.exists() else ""
-        if text:
+        text = ready.read_text() if ready.exists() else ""
+        if text.endswith("\n"):
             return float(text)
-        if plant.poll() is not None:
-            raise ServiceError(f"stream: the plant exited ({plant.returncode}) before its "
-                               "clock started")
+        for name, proc in services.items():
+            if proc.poll() is not None:
+                raise ServiceError(f"stream: the {name} exited ({proc.returncode}) before the "
+                                   "plant's clock started")
         if time.monotonic() > deadline:
             raise ServiceError("stream: the plant's clock never started (no ready file)")
         time.sleep(0.01)

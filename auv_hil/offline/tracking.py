@@ -49,8 +49,9 @@ TILT_RAD = 0.5
 @dataclass(frozen=True)
 class TrackCase:
     """One dock motion for one controller, INS level and feed-forward mode; ``overrides`` are
-    tuning fields of the controller's preset, (name, value) pairs (``make_controller``), for a
-    sweep (``tools/noise_floor.py``); the campaign uses the presets as they are."""
+    tuning fields of the controller's preset, (name, value) pairs (``make_controller``: they
+    replace the fields after any vehicle scaling), for a sweep (``tools/noise_floor.py``);
+    the campaign uses the presets as they are."""
 
     index: int
     kind: str
