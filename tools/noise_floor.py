@@ -25,6 +25,7 @@ can follow, and how far pid-dp and mpc1-robust do (docs/tracking.md has the tabl
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
@@ -68,10 +69,9 @@ def best_static_floor_mm(Ts: float, sigma_p: float, sigma_v: float) -> tuple[flo
 
 def measured(n: int, controller: str, overrides: dict) -> dict[str, tuple[float, float]]:
     """Scenario -> (median, worst) RMS position error (mm) on the lines and circles."""
-    cases = [c for c in tr.build_cases(n, [controller]) if c.mode == "given"
-             and c.kind in ("line", "circle")]
-    cases = [tr.TrackCase(c.index, c.kind, c.params, c.scenario, c.controller, c.mode,
-                          tuple(overrides.items())) for c in cases]
+    cases = [replace(c, overrides=tuple(overrides.items()))
+             for c in tr.build_cases(n, [controller])
+             if c.mode == "given" and c.kind in ("line", "circle")]
     if not cases:
         raise SystemExit(f"noise_floor: the first {n} docks hold no line or circle")
     runs = tr.execute(cases)
