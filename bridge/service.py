@@ -216,6 +216,7 @@ class BridgeService:
                 self.ctrl.target_velocity = self.operator.velocity   # None: estimated
                 self.ctrl.target_time = self.operator.target_time
         if delay > 0:
+            self.predict.learn(t, eta, nu, self._applied)
             eta, nu = self.predict(eta, nu, self._applied, delay)
             self.delays.record(delay)
         tau = self.ctrl.step(t + delay, eta, nu, self.reference(t + delay),
